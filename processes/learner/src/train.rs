@@ -1,0 +1,131 @@
+//! `pushq-learner train`: world and agent in-process, progress on the terminal, results
+//! written atomically to `--out`. Ctrl-C stops at the next window and saves.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use pushq_learning::table_file::{self, TableMeta, write_atomic};
+use pushq_learning::train::curve_csv;
+use pushq_learning::{Config, Trainer};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Number of balls (overrides [world] objects).
+    #[arg(long)]
+    objects: Option<usize>,
+    /// Steps to train.
+    #[arg(long, default_value_t = 2_000_000)]
+    steps: u64,
+    /// Learning rate α (overrides [agent] alpha).
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// Discount γ (overrides [agent] gamma).
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Exploration rate ε (overrides [agent] epsilon).
+    #[arg(long)]
+    epsilon: Option<f64>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// TOML file with [world], [grid], [agent], [reward], [training] tables.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Continue from a table written by an earlier run (its folder or q.npy).
+    #[arg(long, value_name = "TABLE")]
+    init: Option<PathBuf>,
+    /// Folder for curve.csv, q.npy and meta.toml.
+    #[arg(long, value_name = "DIR", default_value = "runs/train")]
+    out: PathBuf,
+    /// No progress bar (logs and CI).
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    if let Some(n) = args.objects {
+        config.world.objects = n;
+    }
+    config.agent.alpha = args.alpha.unwrap_or(config.agent.alpha);
+    config.agent.gamma = args.gamma.unwrap_or(config.agent.gamma);
+    config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
+    config
+        .validate()
+        .map_err(|(field, message)| anyhow::anyhow!("--{}: {message}", field.rsplit('.').next().unwrap_or(&field)))?;
+
+    let (table, prior_steps) = match &args.init {
+        Some(path) => {
+            let (table, meta) = table_file::load(path, config.grid)?;
+            (Some(table), meta.steps)
+        }
+        None => (None, 0),
+    };
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  {msg}  eta {eta}")
+            .expect("static template"),
+    );
+    let mut trainer = Trainer::new(&config, table, args.seed);
+    let mut curve = Vec::with_capacity((args.steps / config.training.window) as usize + 1);
+    let started = Instant::now();
+    trainer.run(
+        args.steps,
+        |p| {
+            curve.push(p);
+            if curve.len() % 16 == 0 {
+                bar.set_position(p.step);
+                bar.set_message(format!("avg reward {:.3}", p.avg_reward));
+            }
+        },
+        || !stop.load(Ordering::SeqCst),
+    );
+    bar.finish_and_clear();
+    let elapsed = started.elapsed().as_secs_f64();
+    let steps = trainer.steps();
+    let interrupted = stop.load(Ordering::SeqCst);
+
+    let meta = TableMeta {
+        pushq_version: env!("CARGO_PKG_VERSION").into(),
+        steps: prior_steps + steps,
+        objects: config.world.objects,
+        seed: args.seed,
+        dtype: String::new(),
+        shape: [0, 0],
+        table_sha256: String::new(),
+        grid: config.grid,
+        agent: config.agent,
+        reward: config.reward,
+        world: config.world.clone(),
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    write_atomic(&args.out.join("curve.csv"), curve_csv(&curve).as_bytes())?;
+    let meta = table_file::save(&args.out, &trainer.into_table(), &meta)?;
+    let last = curve.last().map_or(f64::NAN, |p| p.avg_reward);
+    let tail = &curve[curve.len() - curve.len() / 5..];
+    let plateau = tail.iter().map(|p| p.avg_reward).sum::<f64>() / tail.len().max(1) as f64;
+    println!(
+        "{}{} steps in {:.1} s ({:.2} M steps/s), N = {}, last window {:.3}, mean of last 20 % {:.3}; wrote {} (sha256 {})",
+        if interrupted { "interrupted: " } else { "" },
+        steps,
+        elapsed,
+        steps as f64 / elapsed / 1e6,
+        config.world.objects,
+        last,
+        plateau,
+        args.out.display(),
+        &meta.table_sha256[..12],
+    );
+    Ok(())
+}

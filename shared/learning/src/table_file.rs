@@ -1,0 +1,134 @@
+//! A trained table on disk: `q.npy` (the values, readable by `numpy.load`) beside
+//! `meta.toml` (what produced it and the file's SHA-256). Every file is written to a
+//! temporary name and renamed, so an interruption never leaves a torn table.
+
+use crate::agent::QTable;
+use crate::npy::{self, NpyError};
+use crate::{AgentParams, GridConfig, RewardRule};
+use pushq_world::{Action, WorldConfig};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+pub const TABLE_FILE: &str = "q.npy";
+pub const META_FILE: &str = "meta.toml";
+
+/// Everything needed to reuse or reproduce a table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableMeta {
+    pub pushq_version: String,
+    /// Steps trained into this table, counting those of any table it continued from.
+    pub steps: u64,
+    pub objects: usize,
+    pub seed: u64,
+    pub dtype: String,
+    pub shape: [usize; 2],
+    /// SHA-256 of the whole `q.npy` file, as `sha256sum q.npy` prints it.
+    pub table_sha256: String,
+    pub grid: GridConfig,
+    pub agent: AgentParams,
+    pub reward: RewardRule,
+    pub world: WorldConfig,
+}
+
+/// A table that cannot be saved or loaded; each variant prints as one line naming the file.
+#[derive(Debug, Error)]
+pub enum TableError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: missing; a table is loaded with the meta.toml written beside it", path.display())]
+    MissingMeta { path: PathBuf },
+    #[error("{}: {message}", path.display())]
+    Meta { path: PathBuf, message: String },
+    #[error("{}: {source}", path.display())]
+    Npy { path: PathBuf, source: NpyError },
+    #[error("{}: shape ({}, {}), expected ({}, {}) for a {}×{} grid", path.display(), got.0, got.1, expected.0, expected.1, grid.cells_x, grid.cells_y)]
+    Shape { path: PathBuf, got: (usize, usize), expected: (usize, usize), grid: GridConfig },
+    #[error("{}: grid {}×{}, expected {}×{}", path.display(), got.cells_x, got.cells_y, expected.cells_x, expected.cells_y)]
+    Grid { path: PathBuf, got: GridConfig, expected: GridConfig },
+    #[error("{}: sha256 {got} does not match table_sha256 {expected} in meta.toml (file changed or torn)", path.display())]
+    Checksum { path: PathBuf, got: String, expected: String },
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
+    let io = |source| TableError::Io { path: path.into(), source };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)?;
+        // The rename is durable once the folder itself is synced.
+        std::fs::File::open(dir)?.sync_all()
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io)
+}
+
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Saves `table` as `dir/q.npy` and `meta` (its checksum and shape filled in) as
+/// `dir/meta.toml`. The table lands first: a crash between the two renames leaves a
+/// checksum mismatch that loading reports, never a torn table.
+pub fn save(dir: &Path, table: &QTable, meta: &TableMeta) -> Result<TableMeta, TableError> {
+    std::fs::create_dir_all(dir).map_err(|source| TableError::Io { path: dir.into(), source })?;
+    let bytes = npy::encode(table.states(), Action::COUNT, table.values());
+    let mut meta = meta.clone();
+    meta.dtype = npy::DTYPE.into();
+    meta.shape = [table.states(), Action::COUNT];
+    meta.table_sha256 = sha256_hex(&bytes);
+    let meta_text = toml::to_string(&meta).map_err(|e| TableError::Meta {
+        path: dir.join(META_FILE),
+        message: e.to_string(),
+    })?;
+    write_atomic(&dir.join(TABLE_FILE), &bytes)?;
+    write_atomic(&dir.join(META_FILE), meta_text.as_bytes())?;
+    Ok(meta)
+}
+
+/// Loads a table saved by [`save`] from its folder or its `q.npy` path, and checks it
+/// against the grid it will be used with.
+pub fn load(path: &Path, grid: GridConfig) -> Result<(QTable, TableMeta), TableError> {
+    let table_path = if path.is_dir() { path.join(TABLE_FILE) } else { path.to_path_buf() };
+    let meta_path = table_path
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(META_FILE);
+    let bytes = std::fs::read(&table_path)
+        .map_err(|source| TableError::Io { path: table_path.clone(), source })?;
+    if !meta_path.exists() {
+        return Err(TableError::MissingMeta { path: meta_path });
+    }
+    let meta_text = std::fs::read_to_string(&meta_path)
+        .map_err(|source| TableError::Io { path: meta_path.clone(), source })?;
+    let meta: TableMeta = toml::from_str(&meta_text).map_err(|e| TableError::Meta {
+        path: meta_path.clone(),
+        message: e.message().replace('\n', " "),
+    })?;
+
+    let (rows, cols, values) =
+        npy::decode(&bytes).map_err(|source| TableError::Npy { path: table_path.clone(), source })?;
+    let expected = (grid.states(), Action::COUNT);
+    if (rows, cols) != expected {
+        return Err(TableError::Shape { path: table_path, got: (rows, cols), expected, grid });
+    }
+    if meta.grid != grid {
+        return Err(TableError::Grid { path: meta_path, got: meta.grid, expected: grid });
+    }
+    let got = sha256_hex(&bytes);
+    if got != meta.table_sha256 {
+        return Err(TableError::Checksum { path: table_path, got, expected: meta.table_sha256 });
+    }
+    let table = QTable::from_values(&values).expect("shape checked: whole rows");
+    Ok((table, meta))
+}

@@ -1,0 +1,139 @@
+//! Headless training: the world and the agent in one loop, as fast as one core allows.
+//! The same loop serves `pushq-learner train`, the reproduction and the benchmarks.
+
+use crate::{Agent, Config, CurvePoint, Grid, QTable, RewardRule, RewardWindow, StateIndex};
+use pushq_world::{Action, World};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+/// The random generator of a run: seedable, fast, and the same on every platform.
+pub type TrainRng = Pcg64Mcg;
+
+/// A world, an agent and the bookkeeping between them.
+pub struct Trainer {
+    world: World,
+    agent: Agent,
+    grid: Grid,
+    reward: RewardRule,
+    rng: TrainRng,
+    states: Vec<StateIndex>,
+    next_states: Vec<StateIndex>,
+    window: RewardWindow,
+    steps: u64,
+    learning: bool,
+}
+
+impl Trainer {
+    /// A fresh run; `table` continues from a trained table, else all zeros.
+    /// `config` must have passed [`Config::validate`].
+    pub fn new(config: &Config, table: Option<QTable>, seed: u64) -> Trainer {
+        let mut rng = TrainRng::seed_from_u64(seed);
+        let world = World::new(config.world.clone(), &mut rng).expect("config was validated");
+        let grid = Grid::new(config.grid, &config.world);
+        let table = table.unwrap_or_else(|| QTable::zeros(grid.states()));
+        assert_eq!(table.states(), grid.states(), "table rows match the grid");
+        let mut trainer = Trainer {
+            world,
+            agent: Agent::new(table, config.agent),
+            grid,
+            reward: config.reward,
+            rng,
+            states: Vec::new(),
+            next_states: Vec::new(),
+            window: RewardWindow::new(config.training.window),
+            steps: 0,
+            learning: true,
+        };
+        trainer.observe();
+        trainer
+    }
+
+    /// With learning off the agent only acts (to evaluate a table).
+    pub fn set_learning(&mut self, on: bool) {
+        self.learning = on;
+    }
+
+    fn observe(&mut self) {
+        let tool = self.world.tool();
+        self.states.clear();
+        self.states
+            .extend(self.world.balls().iter().map(|&b| self.grid.state(b, tool)));
+    }
+
+    /// One step of Fig. 4: choose, act, back up every ball. Returns the step reward:
+    /// 1 if the action moved at least one ball towards the right, else 0, so that the
+    /// average reads as the paper's "fraction of good pushing actions".
+    #[inline]
+    pub fn step(&mut self) -> (f64, Option<CurvePoint>) {
+        let action: Action = self.agent.act(&self.states, &mut self.rng);
+        self.world.step(action, &mut self.rng);
+        let tool_cell = self.grid.cell(self.world.tool());
+        let report = self.world.report();
+        self.next_states.clear();
+        for &ball in self.world.balls() {
+            let next = self.grid.state_from_tool_cell(ball, tool_cell);
+            self.agent.prefetch(next);
+            self.next_states.push(next);
+        }
+        let mut step_reward: f64 = 0.0;
+        for i in 0..self.states.len() {
+            let r = self.reward.reward(report.displacement(i));
+            step_reward = step_reward.max(r);
+            let next = self.next_states[i];
+            if self.learning {
+                let bootstrap = (!report.was_replaced(i)).then_some(next);
+                self.agent.backup(self.states[i], action, r, bootstrap);
+            }
+        }
+        std::mem::swap(&mut self.states, &mut self.next_states);
+        self.steps += 1;
+        (step_reward, self.window.push(step_reward))
+    }
+
+    /// Runs `steps` steps, calling `on_point` at every closed window; stops early when
+    /// `keep_going` returns false (checked once per window).
+    pub fn run(
+        &mut self,
+        steps: u64,
+        mut on_point: impl FnMut(CurvePoint),
+        mut keep_going: impl FnMut() -> bool,
+    ) {
+        for _ in 0..steps {
+            if let (_, Some(p)) = self.step() {
+                on_point(p);
+                if !keep_going() {
+                    return;
+                }
+            }
+        }
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub fn last_point(&self) -> Option<CurvePoint> {
+        self.window.last()
+    }
+
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn into_table(self) -> QTable {
+        self.agent.into_table()
+    }
+}
+
+/// Writes `curve.csv` (header `step,avg_reward`), one row per closed window.
+pub fn curve_csv(points: &[CurvePoint]) -> String {
+    let mut out = String::from("step,avg_reward\n");
+    for p in points {
+        out.push_str(&format!("{},{:.6}\n", p.step, p.avg_reward));
+    }
+    out
+}

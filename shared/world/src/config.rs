@@ -1,0 +1,112 @@
+//! World parameters: one struct, loadable from the `[world]` table of a TOML file.
+//! Every default is the paper's value where it gives one, and a stated choice where not.
+
+use crate::Millimetres;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// A world parameter that cannot describe a physical world.
+#[derive(Debug, Error, PartialEq)]
+#[error("world.{field}: {expected}, got {got}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub expected: String,
+    pub got: String,
+}
+
+/// Geometry and dynamics of the simulated slide.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldConfig {
+    /// Plane width. Fig. 7 is 764 px at 0.185 mm/px = 141.3 mm.
+    pub width: Millimetres,
+    /// Plane height. Fig. 7 is 573 px at 0.185 mm/px = 106.0 mm.
+    pub height: Millimetres,
+    /// Tool disc diameter: the paper's 5 mm steel cylinder, 5.5 mm as drawn in Fig. 7.
+    pub tool_diameter: Millimetres,
+    /// Ball disc diameter: 3.7 mm as drawn in Fig. 7 (the rig's balls are 3–4 mm).
+    pub ball_diameter: Millimetres,
+    /// Magnet travel per action along each driven axis. Not published. Two cells of
+    /// the paper's 193-cell state grid (1.46 mm): with one cell the same plateau is
+    /// learned but the take-off comes about 4× later than in Fig. 8 (see
+    /// docs/reproduction.md, "Unpublished parameters").
+    pub step: Millimetres,
+    /// Radius of the dead zone: the tool does not move while the magnet stays within
+    /// this distance of it. Not published. Half a step (0.73 mm): a reversal then costs
+    /// one idle step, as the thesis describes ("the tool does not move until the magnet
+    /// has passed under it"); at a dead zone of one step or more exploration stalls.
+    pub dead_zone: Millimetres,
+    /// Number of balls on the slide (the paper's N; 10 in Figs. 8–10).
+    pub objects: usize,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        let width = 764.0 * 0.185;
+        WorldConfig {
+            width: Millimetres(width),
+            height: Millimetres(573.0 * 0.185),
+            tool_diameter: Millimetres(5.5),
+            ball_diameter: Millimetres(3.7),
+            step: Millimetres(2.0 * width / 193.0),
+            dead_zone: Millimetres(width / 193.0),
+            objects: 10,
+        }
+    }
+}
+
+impl WorldConfig {
+    pub fn tool_radius(&self) -> f64 {
+        self.tool_diameter.0 / 2.0
+    }
+
+    pub fn ball_radius(&self) -> f64 {
+        self.ball_diameter.0 / 2.0
+    }
+
+    /// Checks that the parameters describe a world the step function handles.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |field: &'static str, v: Millimetres| {
+            if v.0.is_finite() && v.0 > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError {
+                    field,
+                    expected: "a positive length in mm".into(),
+                    got: v.0.to_string(),
+                })
+            }
+        };
+        positive("width", self.width)?;
+        positive("height", self.height)?;
+        positive("tool_diameter", self.tool_diameter)?;
+        positive("ball_diameter", self.ball_diameter)?;
+        positive("step", self.step)?;
+        if !(self.dead_zone.0.is_finite() && self.dead_zone.0 >= 0.0) {
+            return Err(ConfigError {
+                field: "dead_zone",
+                expected: "a length ≥ 0 mm".into(),
+                got: self.dead_zone.0.to_string(),
+            });
+        }
+        if self.tool_diameter.0 >= self.width.0.min(self.height.0) {
+            return Err(ConfigError {
+                field: "tool_diameter",
+                expected: "a tool smaller than the plane".into(),
+                got: self.tool_diameter.0.to_string(),
+            });
+        }
+        // Keep the plane mostly free: re-placement needs room to find a free spot.
+        let plane = self.width.0 * self.height.0;
+        let discs = std::f64::consts::PI
+            * (self.tool_radius().powi(2) + self.objects as f64 * self.ball_radius().powi(2));
+        if discs > 0.3 * plane {
+            return Err(ConfigError {
+                field: "objects",
+                expected: "discs covering at most 30 % of the plane".into(),
+                got: self.objects.to_string(),
+            });
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,13 @@
+//! The physical world of Laurent & Piat's block-pushing experiment, in millimetres.
+//! A magnet moved by eight actions drags a tool through a dead zone; the tool pushes
+//! balls, balls push balls, and a ball whose centre leaves the plane is re-placed.
+
+mod action;
+mod config;
+mod units;
+mod world;
+
+pub use action::Action;
+pub use config::{ConfigError, WorldConfig};
+pub use units::Millimetres;
+pub use world::{Point, StepReport, Vector, World};
