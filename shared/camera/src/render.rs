@@ -1,0 +1,486 @@
+//! The simulator's camera: draws the tool (dark disc) and balls (light discs) on a grey, noisy
+//! background directly into a caller's Grey8 buffer (e.g. a loaned shared-memory slice).
+//!
+//! Cost model: the background and noise come from a pre-generated noise texture copied row by row
+//! from a random offset (a memcpy per frame); only pixels inside a disc's bounding box get per-pixel
+//! work, and only pixels on a disc's edge are supersampled (4×4) for area coverage. That area
+//! coverage is the only blur: each edge ramps over about one pixel, which is what a 1-pixel box
+//! filter applied to the ideal disc gives and close to a sharp lens on a real sensor.
+//! Coverage is exact up to the 4×4 quantisation, so the intensity-weighted centroid of a disc
+//! (relative to the background) sits at `CameraModel::plane_to_pixel(centre)`.
+
+use crate::model::CameraModel;
+use nalgebra::{Point2, Vector2};
+use pushq_world::Millimetres;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use thiserror::Error;
+
+/// A grey level of an 8-bit image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grey(pub u8);
+
+/// A frame buffer does not fit the layout it came with.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum RenderError {
+    #[error("frame layout: stride {stride} is smaller than width {width}")]
+    Stride { width: usize, stride: usize },
+    #[error(
+        "frame buffer: {len} bytes is too small for {width}×{height} with stride {stride} (need {need})"
+    )]
+    Buffer {
+        len: usize,
+        need: usize,
+        width: usize,
+        height: usize,
+        stride: usize,
+    },
+}
+
+/// Geometry of a Grey8 buffer: `height` rows of `width` pixels, row `j` starting at byte `j * stride`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameLayout {
+    pub width: usize,
+    pub height: usize,
+    pub stride: usize,
+}
+
+impl FrameLayout {
+    /// Rows without padding.
+    pub const fn packed(width: usize, height: usize) -> FrameLayout {
+        FrameLayout {
+            width,
+            height,
+            stride: width,
+        }
+    }
+
+    /// Bytes a buffer needs (the last row need not be padded).
+    pub const fn min_len(&self) -> usize {
+        if self.height == 0 {
+            0
+        } else {
+            (self.height - 1) * self.stride + self.width
+        }
+    }
+
+    /// Checks a buffer of `len` bytes against this layout.
+    pub fn check(&self, len: usize) -> Result<(), RenderError> {
+        if self.stride < self.width {
+            return Err(RenderError::Stride {
+                width: self.width,
+                stride: self.stride,
+            });
+        }
+        if len < self.min_len() {
+            return Err(RenderError::Buffer {
+                len,
+                need: self.min_len(),
+                width: self.width,
+                height: self.height,
+                stride: self.stride,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A disc on the plane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disc {
+    pub centre: Point2<f64>,
+    pub radius: Millimetres,
+}
+
+/// What the camera sees: the tool (if in view) and equal balls, all in plane millimetres.
+#[derive(Clone, Copy, Debug)]
+pub struct Scene<'a> {
+    pub tool: Option<Disc>,
+    pub balls: &'a [Point2<f64>],
+    pub ball_radius: Millimetres,
+}
+
+/// Look of the simulated image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderConfig {
+    pub background: Grey,
+    pub tool: Grey,
+    pub ball: Grey,
+    /// Sensor noise: every pixel gets a uniform integer offset in `[-noise, +noise]` grey levels.
+    pub noise: u8,
+    pub seed: u64,
+}
+
+impl Default for RenderConfig {
+    fn default() -> RenderConfig {
+        RenderConfig {
+            background: Grey(150),
+            tool: Grey(40),
+            ball: Grey(230),
+            noise: 3,
+            seed: 0x0070_7573_6871, // "pushq"
+        }
+    }
+}
+
+/// How many frames' worth of noise the texture holds; the random offset per frame ranges over all
+/// but one of them, so consecutive frames see shifted, not identical, noise.
+const TEXTURE_FRAMES: usize = 3;
+/// Supersampling grid per edge pixel, per axis.
+const SUBSAMPLES: usize = 4;
+
+/// Seeded, deterministic Grey8 renderer. Allocates only when the frame size grows.
+pub struct Renderer {
+    cfg: RenderConfig,
+    rng: Pcg64Mcg,
+    /// Background + noise, `TEXTURE_FRAMES × pixels` bytes for the current frame size.
+    texture: Vec<u8>,
+    texture_pixels: usize,
+}
+
+impl Renderer {
+    pub fn new(cfg: RenderConfig) -> Renderer {
+        Renderer {
+            rng: Pcg64Mcg::seed_from_u64(cfg.seed),
+            cfg,
+            texture: Vec::new(),
+            texture_pixels: 0,
+        }
+    }
+
+    pub fn config(&self) -> &RenderConfig {
+        &self.cfg
+    }
+
+    fn ensure_texture(&mut self, pixels: usize) {
+        if self.texture_pixels >= pixels && !self.texture.is_empty() {
+            return;
+        }
+        let bg = i32::from(self.cfg.background.0);
+        let a = i32::from(self.cfg.noise);
+        let len = pixels * TEXTURE_FRAMES;
+        self.texture.clear();
+        self.texture.reserve_exact(len);
+        for _ in 0..len {
+            let n = if a == 0 {
+                0
+            } else {
+                self.rng.random_range(-a..=a)
+            };
+            self.texture.push((bg + n).clamp(0, 255) as u8);
+        }
+        self.texture_pixels = pixels;
+    }
+
+    /// Draws `scene` as seen through `model` into `frame` (Grey8, `layout`). Bytes between `width`
+    /// and `stride` are left untouched. Discs partly or wholly outside the image are clipped.
+    pub fn render(
+        &mut self,
+        model: &CameraModel,
+        scene: &Scene<'_>,
+        frame: &mut [u8],
+        layout: FrameLayout,
+    ) -> Result<(), RenderError> {
+        layout.check(frame.len())?;
+        let (w, h) = (layout.width, layout.height);
+        if w == 0 || h == 0 {
+            return Ok(());
+        }
+        self.ensure_texture(w * h);
+        let max_offset = self.texture.len() - w * h;
+        let offset = self.rng.random_range(0..=max_offset);
+        let noise = &self.texture[offset..offset + w * h];
+        for j in 0..h {
+            frame[j * layout.stride..j * layout.stride + w]
+                .copy_from_slice(&noise[j * w..(j + 1) * w]);
+        }
+        let bg = f32::from(self.cfg.background.0);
+        if let Some(tool) = scene.tool {
+            draw_disc(model, tool, self.cfg.tool, bg, noise, frame, layout);
+        }
+        for &centre in scene.balls {
+            let disc = Disc {
+                centre,
+                radius: scene.ball_radius,
+            };
+            draw_disc(model, disc, self.cfg.ball, bg, noise, frame, layout);
+        }
+        Ok(())
+    }
+}
+
+/// Composites one disc over what is already in `frame`. The disc's own noise is the texture's
+/// deviation from the background, so noise stays the same per pixel whatever covers it.
+fn draw_disc(
+    model: &CameraModel,
+    disc: Disc,
+    level: Grey,
+    bg: f32,
+    noise: &[u8],
+    frame: &mut [u8],
+    layout: FrameLayout,
+) {
+    let r = disc.radius.get();
+    if r <= 0.0 {
+        return;
+    }
+    let c = disc.centre;
+    // Pixel bounding box: the four corners of the mm bounding square (enough for affine maps and
+    // mild perspective), plus a margin for edge pixels.
+    let corners = [(-r, -r), (r, -r), (-r, r), (r, r)]
+        .map(|(dx, dy)| model.plane_to_pixel(c + Vector2::new(dx, dy)));
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in corners {
+        u0 = u0.min(p.x);
+        u1 = u1.max(p.x);
+        v0 = v0.min(p.y);
+        v1 = v1.max(p.y);
+    }
+    let (w, h) = (layout.width as f64, layout.height as f64);
+    if !(u1 >= -1.0 && v1 >= -1.0 && u0 <= w && v0 <= h) {
+        return;
+    }
+    let i0 = (u0 - 1.0).floor().max(0.0) as usize;
+    let i1 = ((u1 + 1.0).ceil().min(w - 1.0)) as usize;
+    let j0 = (v0 - 1.0).floor().max(0.0) as usize;
+    let j1 = ((v1 + 1.0).ceil().min(h - 1.0)) as usize;
+    // A pixel whose centre is farther than half its diagonal from the rim is wholly in or out.
+    let s = model.mm_per_px_at(c);
+    let half_diag = 0.5 * s.norm() * 1.05;
+    let (inner2, outer2) = ((r - half_diag).max(0.0).powi(2), (r + half_diag).powi(2));
+    let r2 = r * r;
+    let level = f32::from(level.0);
+    let step = 1.0 / SUBSAMPLES as f64;
+    let first = -0.5 + step / 2.0;
+    for j in j0..=j1 {
+        let row = j * layout.stride;
+        let nrow = j * layout.width;
+        for i in i0..=i1 {
+            let p = model.pixel_to_plane(Point2::new(i as f64, j as f64));
+            let d2 = (p - c).norm_squared();
+            let coverage = if d2 >= outer2 {
+                continue;
+            } else if d2 <= inner2 {
+                1.0
+            } else {
+                let mut hits = 0u32;
+                for sj in 0..SUBSAMPLES {
+                    for si in 0..SUBSAMPLES {
+                        let q = Point2::new(
+                            i as f64 + first + si as f64 * step,
+                            j as f64 + first + sj as f64 * step,
+                        );
+                        if (model.pixel_to_plane(q) - c).norm_squared() < r2 {
+                            hits += 1;
+                        }
+                    }
+                }
+                if hits == 0 {
+                    continue;
+                }
+                hits as f32 / (SUBSAMPLES * SUBSAMPLES) as f32
+            };
+            let old = f32::from(frame[row + i]);
+            let own = level + (f32::from(noise[nrow + i]) - bg);
+            frame[row + i] = (old + (own - old) * coverage).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: usize = 768;
+    const H: usize = 576;
+
+    fn model() -> CameraModel {
+        CameraModel::for_plane(141.34, 106.0, W, H)
+    }
+
+    fn render(scene: &Scene<'_>, cfg: RenderConfig, layout: FrameLayout) -> Vec<u8> {
+        let mut frame = vec![7u8; layout.min_len()];
+        Renderer::new(cfg)
+            .render(&model(), scene, &mut frame, layout)
+            .unwrap();
+        frame
+    }
+
+    /// Intensity-weighted centroid of |pixel − background| in a window.
+    fn centroid(
+        frame: &[u8],
+        layout: FrameLayout,
+        around: Point2<f64>,
+        half: i64,
+        bg: f64,
+    ) -> (Point2<f64>, f64) {
+        let (mut m0, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for j in
+            (around.y as i64 - half).max(0)..=(around.y as i64 + half).min(layout.height as i64 - 1)
+        {
+            for i in (around.x as i64 - half).max(0)
+                ..=(around.x as i64 + half).min(layout.width as i64 - 1)
+            {
+                let v = (f64::from(frame[j as usize * layout.stride + i as usize]) - bg).abs();
+                m0 += v;
+                mx += v * i as f64;
+                my += v * j as f64;
+            }
+        }
+        (Point2::new(mx / m0, my / m0), m0)
+    }
+
+    #[test]
+    fn background_is_grey_with_bounded_noise_and_padding_untouched() {
+        let layout = FrameLayout {
+            width: W,
+            height: H,
+            stride: W + 16,
+        };
+        let scene = Scene {
+            tool: None,
+            balls: &[],
+            ball_radius: Millimetres(1.85),
+        };
+        let f = render(&scene, RenderConfig::default(), layout);
+        let mut sum = 0u64;
+        let mut distinct = std::collections::HashSet::new();
+        for j in 0..H {
+            for i in 0..W {
+                let v = f[j * layout.stride + i];
+                assert!((147..=153).contains(&v), "pixel ({i}, {j}) = {v}");
+                sum += u64::from(v);
+                distinct.insert(v);
+            }
+            if j + 1 < H {
+                assert!(
+                    f[j * layout.stride + W..(j + 1) * layout.stride]
+                        .iter()
+                        .all(|&b| b == 7)
+                );
+            }
+        }
+        let mean = sum as f64 / (W * H) as f64;
+        assert!((mean - 150.0).abs() < 0.05, "mean {mean}");
+        assert_eq!(distinct.len(), 7, "noise should use all of ±3");
+    }
+
+    #[test]
+    fn discs_have_their_levels_and_centroids_at_the_model_position() {
+        let layout = FrameLayout::packed(W, H);
+        let tool = Disc {
+            centre: Point2::new(40.123, 60.456),
+            radius: Millimetres(2.75),
+        };
+        let balls = [Point2::new(80.31, 20.77), Point2::new(100.05, 90.9)];
+        let scene = Scene {
+            tool: Some(tool),
+            balls: &balls,
+            ball_radius: Millimetres(1.85),
+        };
+        let cfg = RenderConfig {
+            noise: 0,
+            ..RenderConfig::default()
+        };
+        let f = render(&scene, cfg, layout);
+        let m = model();
+        let tp = m.plane_to_pixel(tool.centre);
+        assert_eq!(f[tp.y.round() as usize * W + tp.x.round() as usize], 40);
+        let (c, mass) = centroid(&f, layout, tp, 20, 150.0);
+        assert!((c - tp).norm() < 0.02, "tool centroid {c} vs {tp}");
+        // Mass = area × contrast: checks the coverage is an area, not a hard edge.
+        let expect = m.disc_area_px(tool.centre, 2.75) * 110.0;
+        assert!(
+            (mass / expect - 1.0).abs() < 0.01,
+            "mass {mass} vs {expect}"
+        );
+        for b in balls {
+            let bp = m.plane_to_pixel(b);
+            assert_eq!(f[bp.y.round() as usize * W + bp.x.round() as usize], 230);
+            let (c, _) = centroid(&f, layout, bp, 15, 150.0);
+            assert!((c - bp).norm() < 0.02, "ball centroid {c} vs {bp}");
+        }
+        // Edges are anti-aliased: some pixels lie strictly between background and ball.
+        assert!(f.iter().any(|&v| v > 160 && v < 220));
+    }
+
+    #[test]
+    fn seeded_and_deterministic_but_noise_changes_between_frames() {
+        let layout = FrameLayout::packed(W, H);
+        let balls = [Point2::new(10.0, 10.0)];
+        let scene = Scene {
+            tool: None,
+            balls: &balls,
+            ball_radius: Millimetres(1.85),
+        };
+        let mut a = Renderer::new(RenderConfig::default());
+        let mut b = Renderer::new(RenderConfig::default());
+        let (mut fa, mut fb) = (vec![0u8; W * H], vec![0u8; W * H]);
+        a.render(&model(), &scene, &mut fa, layout).unwrap();
+        b.render(&model(), &scene, &mut fb, layout).unwrap();
+        assert_eq!(fa, fb);
+        let first = fa.clone();
+        a.render(&model(), &scene, &mut fa, layout).unwrap();
+        assert_ne!(fa, first);
+        let mut c = Renderer::new(RenderConfig {
+            seed: 1,
+            ..RenderConfig::default()
+        });
+        c.render(&model(), &scene, &mut fb, layout).unwrap();
+        assert_ne!(fb, first);
+    }
+
+    #[test]
+    fn discs_at_and_beyond_the_edge_are_clipped() {
+        let layout = FrameLayout::packed(W, H);
+        let balls = [
+            Point2::new(141.0, 50.0),
+            Point2::new(-1.0, -1.0),
+            Point2::new(500.0, 500.0),
+        ];
+        let scene = Scene {
+            tool: None,
+            balls: &balls,
+            ball_radius: Millimetres(1.85),
+        };
+        let f = render(
+            &scene,
+            RenderConfig {
+                noise: 0,
+                ..RenderConfig::default()
+            },
+            layout,
+        );
+        let p = model().plane_to_pixel(balls[0]);
+        assert_eq!(f[p.y.round() as usize * W + W - 1], 230);
+        assert_eq!(f[0], 230);
+    }
+
+    #[test]
+    fn rejects_short_buffers_and_bad_strides() {
+        let scene = Scene {
+            tool: None,
+            balls: &[],
+            ball_radius: Millimetres(1.85),
+        };
+        let mut r = Renderer::new(RenderConfig::default());
+        let mut buf = vec![0u8; 100];
+        assert!(matches!(
+            r.render(&model(), &scene, &mut buf, FrameLayout::packed(20, 20)),
+            Err(RenderError::Buffer { need: 400, .. })
+        ));
+        assert!(matches!(
+            r.render(
+                &model(),
+                &scene,
+                &mut buf,
+                FrameLayout {
+                    width: 10,
+                    height: 5,
+                    stride: 5
+                }
+            ),
+            Err(RenderError::Stride { .. })
+        ));
+    }
+}
