@@ -1,0 +1,150 @@
+//! Invariants of the world: dead zone, pushing, no overlap, re-placement, determinism.
+
+use pushq_world::{Action, Millimetres, Point, World, WorldConfig};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+fn rng(seed: u64) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(seed)
+}
+
+fn max_overlap(w: &World) -> f64 {
+    let cfg = w.config();
+    let mut worst: f64 = 0.0;
+    for (i, a) in w.balls().iter().enumerate() {
+        worst = worst.max(cfg.tool_radius() + cfg.ball_radius() - (a - w.tool()).norm());
+        for b in &w.balls()[i + 1..] {
+            worst = worst.max(2.0 * cfg.ball_radius() - (a - b).norm());
+        }
+    }
+    worst
+}
+
+#[test]
+fn nothing_overlaps_after_any_step() {
+    // A crowded slide makes ball–ball chains common.
+    let cfg = WorldConfig { objects: 40, ..WorldConfig::default() };
+    let mut r = rng(7);
+    let mut w = World::new(cfg, &mut r).unwrap();
+    let mut contacts = 0;
+    for _ in 0..200_000 {
+        let a = Action::ALL[r.random_range(0..8)];
+        w.step(a, &mut r);
+        if (0..w.balls().len()).any(|i| w.report().displacement(i).norm() > 0.0) {
+            contacts += 1;
+        }
+        assert!(max_overlap(&w) < 1e-6, "overlap {}", max_overlap(&w));
+    }
+    assert!(contacts > 1_000, "the walk should push balls often, pushed {contacts} times");
+}
+
+#[test]
+fn dead_zone_holds_the_tool_until_the_magnet_leaves_it() {
+    let cfg = WorldConfig {
+        step: Millimetres(1.0),
+        dead_zone: Millimetres(1.5),
+        ..WorldConfig::default()
+    };
+    let start = Point::new(50.0, 50.0);
+    let far = vec![Point::new(120.0, 90.0)];
+    let mut w = World::from_parts(cfg, start, start, far).unwrap();
+    let mut r = rng(1);
+    w.step(Action::East, &mut r);
+    assert_eq!(w.tool(), start, "1 mm inside a 1.5 mm dead zone: the tool stays");
+    w.step(Action::East, &mut r);
+    assert!((w.tool().x - 50.5).abs() < 1e-12, "dragged to trail by 1.5 mm: {}", w.tool());
+    assert!((w.magnet().x - w.tool().x - 1.5).abs() < 1e-12);
+    // Reversal: the magnet crosses back over the tool before the tool moves again.
+    w.step(Action::West, &mut r);
+    w.step(Action::West, &mut r);
+    assert!((w.tool().x - 50.5).abs() < 1e-12, "still inside after two reversal steps");
+    w.step(Action::West, &mut r);
+    w.step(Action::West, &mut r);
+    assert!(w.tool().x < 50.5, "dragged west once the magnet passed 1.5 mm beyond it");
+}
+
+#[test]
+fn tool_pushes_a_ball_and_the_ball_pushes_the_next() {
+    let cfg = WorldConfig { dead_zone: Millimetres(0.0), ..WorldConfig::default() };
+    let reach = cfg.tool_radius() + cfg.ball_radius();
+    let d = 2.0 * cfg.ball_radius();
+    let tool = Point::new(30.0, 50.0);
+    let first = Point::new(30.0 + reach + 0.01, 50.0);
+    let second = Point::new(first.x + d + 0.01, 50.0);
+    let mut w = World::from_parts(cfg.clone(), tool, tool, vec![first, second]).unwrap();
+    let mut r = rng(2);
+    for _ in 0..5 {
+        w.step(Action::East, &mut r);
+    }
+    let moved = 5.0 * cfg.step.0;
+    assert!((w.tool().x - (30.0 + moved)).abs() < 1e-9);
+    assert!((w.balls()[0].x - (w.tool().x + reach)).abs() < 1e-6, "first ball in contact ahead of the tool");
+    assert!((w.balls()[1].x - (w.balls()[0].x + d)).abs() < 1e-6, "second ball pushed by the first");
+    assert!(w.report().displacement(1).x > 0.0);
+    assert!((w.balls()[1].y - 50.0).abs() < 1e-9, "a head-on push stays on the line");
+}
+
+#[test]
+fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
+    let cfg = WorldConfig { dead_zone: Millimetres(0.0), ..WorldConfig::default() };
+    let reach = cfg.tool_radius() + cfg.ball_radius();
+    let width = cfg.width.0;
+    let tool = Point::new(width - cfg.tool_radius() - 3.0 * cfg.step.0, 40.0);
+    let ball = Point::new(tool.x + reach, 40.0);
+    let others = vec![ball, Point::new(20.0, 20.0), Point::new(60.0, 80.0)];
+    let mut w = World::from_parts(cfg.clone(), tool, tool, others).unwrap();
+    let mut r = rng(3);
+    let mut replaced_at = None;
+    for k in 0..10 {
+        let rep = w.step(Action::East, &mut r);
+        if rep.was_replaced(0) {
+            assert!(rep.displacement(0).x > 0.0, "displacement is measured before re-placement");
+            replaced_at = Some(k);
+            break;
+        }
+    }
+    assert!(replaced_at.is_some(), "the ball left across the right edge");
+    let b = w.balls()[0];
+    let r_ball = cfg.ball_radius();
+    assert!(b.x >= r_ball && b.x <= width - r_ball && b.y >= r_ball && b.y <= cfg.height.0 - r_ball);
+    assert!(max_overlap(&w) <= 0.0, "re-placed where it touches nothing");
+}
+
+#[test]
+fn the_tool_never_leaves_the_plane() {
+    let cfg = WorldConfig::default();
+    let mut r = rng(4);
+    let mut w = World::new(cfg.clone(), &mut r).unwrap();
+    for _ in 0..2_000 {
+        w.step(Action::NorthWest, &mut r);
+    }
+    let (t, m, r_tool) = (w.tool(), w.magnet(), cfg.tool_radius());
+    assert!((m.x - r_tool).abs() < 1e-9 && (m.y - r_tool).abs() < 1e-9, "magnet in the corner: {m}");
+    assert!(t.x >= r_tool && t.y >= r_tool, "the whole tool stays on the slide: {t}");
+    assert!((t - m).norm() <= cfg.dead_zone.0 + 1e-9, "the tool trails within the dead zone");
+}
+
+#[test]
+fn same_seed_same_world() {
+    let run = |seed| {
+        let mut r = rng(seed);
+        let mut w = World::new(WorldConfig::default(), &mut r).unwrap();
+        for _ in 0..50_000 {
+            let a = Action::ALL[r.random_range(0..8)];
+            w.step(a, &mut r);
+        }
+        (w.tool(), w.balls().to_vec())
+    };
+    assert_eq!(run(11), run(11));
+    assert_ne!(run(11), run(12));
+}
+
+#[test]
+fn impossible_worlds_are_rejected_naming_the_field() {
+    let bad = WorldConfig { ball_diameter: Millimetres(-1.0), ..WorldConfig::default() };
+    let e = World::new(bad, &mut rng(0)).unwrap_err();
+    assert_eq!(e.field, "ball_diameter");
+    assert!(e.to_string().starts_with("world.ball_diameter: a positive length"), "{e}");
+    let crowded = WorldConfig { objects: 5_000, ..WorldConfig::default() };
+    assert_eq!(World::new(crowded, &mut rng(0)).unwrap_err().field, "objects");
+}
