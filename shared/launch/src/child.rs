@@ -1,0 +1,380 @@
+//! One supervised child: spawned in its own process group with a parent-death signal, its
+//! output forwarded line by line prefixed with its name, its exit described, and the
+//! bookkeeping of its restart policy (count, exponential backoff).
+
+use std::ffi::OsString;
+use std::fmt;
+use std::io::{self, BufRead, BufReader, Read, Write};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tracing::{info, warn};
+
+use crate::file::{ProcessSpec, RestartPolicy};
+
+/// Which output of a child a line came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stream {
+    Stdout,
+    Stderr,
+}
+
+/// Receives every output line of every child: `(child name, stream, line without newline)`.
+pub type LogSink = Arc<dyn Fn(&str, Stream, &str) + Send + Sync>;
+
+/// Prints `[name] line` to the supervisor's stdout or stderr, matching the child's stream.
+pub fn print_sink() -> LogSink {
+    Arc::new(|name, stream, line| {
+        // A closed terminal must not kill the supervisor: write errors are dropped.
+        let _ = match stream {
+            Stream::Stdout => writeln!(io::stdout().lock(), "[{name}] {line}"),
+            Stream::Stderr => writeln!(io::stderr().lock(), "[{name}] {line}"),
+        };
+    })
+}
+
+/// How a child ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExitReport(pub ExitStatus);
+
+impl ExitReport {
+    /// A non-zero exit or a death by signal.
+    pub fn is_failure(&self) -> bool {
+        !self.0.success()
+    }
+
+    pub fn code(&self) -> Option<i32> {
+        self.0.code()
+    }
+
+    pub fn signal(&self) -> Option<i32> {
+        self.0.signal()
+    }
+}
+
+impl fmt::Display for ExitReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match (self.0.code(), self.0.signal()) {
+            (Some(code), _) => write!(f, "status {code}"),
+            (None, Some(sig)) => write!(f, "signal {sig} ({})", signal_name(sig)),
+            (None, None) => write!(f, "{}", self.0),
+        }
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGINT => "SIGINT",
+        libc::SIGQUIT => "SIGQUIT",
+        libc::SIGILL => "SIGILL",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGPIPE => "SIGPIPE",
+        libc::SIGTERM => "SIGTERM",
+        _ => "other",
+    }
+}
+
+/// What the restart policy says after an exit.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Decision {
+    /// Start again after `after`; this is restart number `attempt` of at most `max`.
+    Restart {
+        attempt: u32,
+        max: u32,
+        after: Duration,
+    },
+    /// The pipeline must stop; `reason` is the end of the one-line message.
+    Stop { reason: String },
+}
+
+/// A child failed to start.
+#[derive(Debug, thiserror::Error)]
+#[error("{name}: cannot start {program}: {source}")]
+pub struct SpawnError {
+    pub name: String,
+    pub program: String,
+    #[source]
+    pub source: io::Error,
+}
+
+struct Running {
+    child: Child,
+    readers: Vec<JoinHandle<()>>,
+}
+
+/// One process of the pipeline across its restarts.
+pub struct SupervisedChild {
+    spec: ProcessSpec,
+    env: Vec<(OsString, OsString)>,
+    sink: LogSink,
+    running: Option<Running>,
+    restarts: u32,
+    restart_at: Option<Instant>,
+}
+
+impl SupervisedChild {
+    /// `env` is added to the supervisor's environment (e.g. `PUSHQ_DOMAIN`).
+    pub fn new(
+        spec: ProcessSpec,
+        env: Vec<(OsString, OsString)>,
+        sink: LogSink,
+    ) -> SupervisedChild {
+        SupervisedChild {
+            spec,
+            env,
+            sink,
+            running: None,
+            restarts: 0,
+            restart_at: None,
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    pub fn spec(&self) -> &ProcessSpec {
+        &self.spec
+    }
+
+    /// Restarts done so far.
+    pub fn restarts(&self) -> u32 {
+        self.restarts
+    }
+
+    pub fn pid(&self) -> Option<u32> {
+        self.running.as_ref().map(|r| r.child.id())
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.running.is_some()
+    }
+
+    /// When a scheduled restart is due.
+    pub fn restart_at(&self) -> Option<Instant> {
+        self.restart_at
+    }
+
+    pub fn cancel_restart(&mut self) {
+        self.restart_at = None;
+    }
+
+    /// Starts the program. The child gets its own process group (so a terminal's Ctrl-C
+    /// reaches only the supervisor, which then stops children in order) and SIGKILL as
+    /// parent-death signal.
+    ///
+    /// Linux sends the parent-death signal when the *thread* that forked exits: call this
+    /// from a thread that lives as long as the supervisor (its main thread).
+    pub fn spawn(&mut self) -> Result<u32, SpawnError> {
+        let spec = &self.spec;
+        let mut cmd = Command::new(&spec.program);
+        cmd.args(&spec.args)
+            .envs(self.env.iter().map(|(k, v)| (k, v)))
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .process_group(0);
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: only async-signal-safe calls between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGKILL as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                ) != 0
+                {
+                    return Err(io::Error::last_os_error());
+                }
+                // The parent may have died before prctl: then nobody would send the signal.
+                if libc::getppid() != parent {
+                    libc::_exit(1);
+                }
+                // The supervisor blocks its termination signals, and a supervisor started in the
+                // background of a script inherits SIGINT ignored: children start with neither.
+                for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT] {
+                    libc::signal(sig, libc::SIG_DFL);
+                }
+                let mut set: libc::sigset_t = std::mem::zeroed();
+                libc::sigemptyset(&mut set);
+                libc::pthread_sigmask(libc::SIG_SETMASK, &set, std::ptr::null_mut());
+                Ok(())
+            });
+        }
+        let mut child = cmd.spawn().map_err(|source| SpawnError {
+            name: spec.name.clone(),
+            program: spec.program.display().to_string(),
+            source,
+        })?;
+        let mut readers = Vec::with_capacity(2);
+        if let Some(out) = child.stdout.take() {
+            readers.push(self.forward(out, Stream::Stdout));
+        }
+        if let Some(err) = child.stderr.take() {
+            readers.push(self.forward(err, Stream::Stderr));
+        }
+        let pid = child.id();
+        info!(
+            "started {} (pid {pid}){}",
+            spec.name,
+            if self.restarts > 0 {
+                format!(" after {} restart(s)", self.restarts)
+            } else {
+                String::new()
+            }
+        );
+        self.running = Some(Running { child, readers });
+        self.restart_at = None;
+        Ok(pid)
+    }
+
+    fn forward(&self, pipe: impl Read + Send + 'static, stream: Stream) -> JoinHandle<()> {
+        let name = self.spec.name.clone();
+        let sink = self.sink.clone();
+        std::thread::Builder::new()
+            .name(format!("log-{name}"))
+            .spawn(move || {
+                let mut reader = BufReader::new(pipe);
+                let mut buf = Vec::new();
+                loop {
+                    buf.clear();
+                    match reader.read_until(b'\n', &mut buf) {
+                        Ok(0) | Err(_) => break,
+                        Ok(_) => {
+                            while matches!(buf.last(), Some(b'\n' | b'\r')) {
+                                buf.pop();
+                            }
+                            sink(&name, stream, &String::from_utf8_lossy(&buf));
+                        }
+                    }
+                }
+            })
+            .expect("cannot start a log forwarding thread")
+    }
+
+    /// Sends `signal` to the child's process group, if it runs.
+    pub fn signal(&self, signal: libc::c_int) {
+        if let Some(pid) = self.pid() {
+            // SAFETY: plain syscall; the group id is the pid of a child not yet reaped.
+            unsafe {
+                libc::kill(-(pid as libc::pid_t), signal);
+            }
+        }
+    }
+
+    /// Reaps the child if it exited, without blocking. Whatever it left in its process
+    /// group is killed first, while the group id cannot be reused.
+    pub fn try_reap(&mut self) -> Option<ExitReport> {
+        let running = self.running.as_mut()?;
+        let pid = running.child.id() as libc::pid_t;
+        // SAFETY: siginfo_t is plain data; WNOWAIT leaves the zombie in place.
+        let exited = unsafe {
+            let mut info: libc::siginfo_t = std::mem::zeroed();
+            let rc = libc::waitid(
+                libc::P_PID,
+                pid as libc::id_t,
+                &mut info,
+                libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
+            );
+            rc == 0 && info.si_pid() == pid
+        };
+        if !exited {
+            return None;
+        }
+        // SAFETY: plain syscall; the leader is a zombie, so its group id is still reserved.
+        unsafe {
+            libc::kill(-pid, libc::SIGKILL);
+        }
+        let status = match running.child.try_wait() {
+            Ok(Some(status)) => status,
+            // Exited per waitid: a blocking wait returns at once.
+            _ => running.child.wait().ok()?,
+        };
+        let Running { readers, .. } = self.running.take()?;
+        join_readers(readers);
+        Some(ExitReport(status))
+    }
+
+    /// Blocks until the child exits (after a SIGKILL) and reaps it.
+    pub fn wait_reap(&mut self) -> Option<ExitReport> {
+        loop {
+            self.running.as_ref()?;
+            if let Some(exit) = self.try_reap() {
+                return Some(exit);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Applies the restart policy to an exit and schedules the restart, if any.
+    pub fn on_exit(&mut self, exit: ExitReport, now: Instant) -> Decision {
+        let spec = &self.spec;
+        let wants_restart = match spec.restart {
+            RestartPolicy::Never => false,
+            RestartPolicy::OnFailure => exit.is_failure(),
+            RestartPolicy::Always => true,
+        };
+        if !wants_restart {
+            let reason = if spec.restart == RestartPolicy::OnFailure {
+                format!(
+                    "restart = {}, nothing failed: stopping the pipeline",
+                    spec.restart
+                )
+            } else {
+                format!("restart = {}: stopping the pipeline", spec.restart)
+            };
+            return Decision::Stop { reason };
+        }
+        if self.restarts >= spec.max_restarts {
+            return Decision::Stop {
+                reason: format!(
+                    "restart = {}, {} of {} restarts used: stopping the pipeline",
+                    spec.restart, self.restarts, spec.max_restarts
+                ),
+            };
+        }
+        let after = spec.backoff.saturating_mul(1u32 << self.restarts.min(20));
+        self.restarts += 1;
+        self.restart_at = Some(now + after);
+        Decision::Restart {
+            attempt: self.restarts,
+            max: spec.max_restarts,
+            after,
+        }
+    }
+}
+
+impl Drop for SupervisedChild {
+    /// A child must never outlive its supervisor object, even on an early return.
+    fn drop(&mut self) {
+        if self.is_running() {
+            warn!("{} still running when dropped: SIGKILL", self.spec.name);
+            self.signal(libc::SIGKILL);
+            self.wait_reap();
+        }
+    }
+}
+
+/// Lets forwarding threads print the last lines; one kept alive by a grandchild holding
+/// the pipe is left behind rather than blocking the supervisor.
+fn join_readers(readers: Vec<JoinHandle<()>>) {
+    let deadline = Instant::now() + Duration::from_millis(500);
+    for reader in readers {
+        while !reader.is_finished() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if reader.is_finished() {
+            let _ = reader.join();
+        }
+    }
+}

@@ -1,0 +1,504 @@
+//! The launch file: a TOML list of processes to start in order, with their readiness
+//! services and restart policy. Parsing resolves every program to an executable and
+//! reports bad input as one line `FILE:LINE:COL: field: what was expected`.
+
+use std::collections::HashMap;
+use std::ffi::OsString;
+use std::fmt;
+use std::ops::Range;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+/// Default readiness timeout of a process that names `ready` services.
+pub const DEFAULT_READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// Default number of restarts a restartable process gets.
+pub const DEFAULT_MAX_RESTARTS: u32 = 3;
+/// Default first restart delay (doubled after each restart).
+pub const DEFAULT_BACKOFF: Duration = Duration::from_millis(500);
+const DEFAULT_STATUS_INTERVAL: Duration = Duration::from_secs(2);
+const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(3);
+/// Longest domain name accepted: it becomes a file-name prefix in `/dev/shm` and `/tmp`.
+pub const MAX_DOMAIN_NAME_LEN: usize = 32;
+
+/// When a process that exited is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Its exit stops the pipeline.
+    #[default]
+    Never,
+    /// Restarted after a non-zero exit or a death by signal; a zero exit stops the pipeline.
+    OnFailure,
+    /// Restarted after any exit.
+    Always,
+}
+
+impl fmt::Display for RestartPolicy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            RestartPolicy::Never => "never",
+            RestartPolicy::OnFailure => "on-failure",
+            RestartPolicy::Always => "always",
+        })
+    }
+}
+
+/// Which iceoryx2 domain the pipeline runs in.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DomainChoice {
+    /// A name unique to this run: `<launch file stem>-<supervisor pid>`.
+    Auto,
+    /// A fixed name, shared by every run of this launch file.
+    Named(String),
+}
+
+/// One process of the pipeline, with its program resolved to an executable file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProcessSpec {
+    pub name: String,
+    pub program: PathBuf,
+    /// Passed as they are: relative paths are relative to the supervisor's working directory.
+    pub args: Vec<String>,
+    /// Services that must exist in the domain before the next process starts.
+    pub ready: Vec<String>,
+    pub ready_timeout: Duration,
+    pub restart: RestartPolicy,
+    pub max_restarts: u32,
+    /// Delay before the first restart, doubled after each restart.
+    pub backoff: Duration,
+}
+
+/// A parsed and checked launch file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaunchFile {
+    pub path: PathBuf,
+    pub domain: DomainChoice,
+    pub status_interval: Duration,
+    pub grace_period: Duration,
+    /// In start order.
+    pub processes: Vec<ProcessSpec>,
+}
+
+impl LaunchFile {
+    /// Reads and checks `path`; bare program names are looked up with `lookup`.
+    pub fn load(path: &Path, lookup: &ProgramLookup) -> Result<LaunchFile, LaunchFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LaunchFileError {
+            file: path.to_path_buf(),
+            location: Location(None),
+            field: "(file)".into(),
+            message: format!("cannot read the launch file: {e}"),
+        })?;
+        Self::parse(&text, path, lookup)
+    }
+
+    /// Checks `text` as the contents of `path` (used for messages and relative programs).
+    pub fn parse(
+        text: &str,
+        path: &Path,
+        lookup: &ProgramLookup,
+    ) -> Result<LaunchFile, LaunchFileError> {
+        let source = Source { text, path };
+        let raw: RawLaunchFile = toml::from_str(text).map_err(|e| source.toml_error(&e))?;
+        source.check(raw, lookup)
+    }
+
+    /// The domain name of this run: fixed, or `<file stem>-<pid>` for `auto`.
+    pub fn resolve_domain(&self, pid: u32) -> String {
+        match &self.domain {
+            DomainChoice::Named(name) => name.clone(),
+            DomainChoice::Auto => {
+                let stem: String = self
+                    .path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+                    .chars()
+                    .map(|c| if is_name_char(c) { c } else { '-' })
+                    .take(MAX_DOMAIN_NAME_LEN - 11)
+                    .collect();
+                let stem = if stem.is_empty() {
+                    "pushq".into()
+                } else {
+                    stem
+                };
+                format!("{stem}-{pid}")
+            }
+        }
+    }
+}
+
+/// Where bare program names are searched: some folders first (the supervisor's own), then `PATH`.
+#[derive(Debug, Clone)]
+pub struct ProgramLookup {
+    first: Vec<PathBuf>,
+    path: Option<OsString>,
+}
+
+impl ProgramLookup {
+    /// The folder of the running executable, then the `PATH` of the environment.
+    pub fn beside_current_exe() -> ProgramLookup {
+        let first = std::env::current_exe()
+            .ok()
+            .and_then(|exe| exe.parent().map(Path::to_path_buf))
+            .into_iter()
+            .collect();
+        ProgramLookup {
+            first,
+            path: std::env::var_os("PATH"),
+        }
+    }
+
+    /// `first` folders, then the folders of `path` (a `PATH`-style list).
+    pub fn new(first: Vec<PathBuf>, path: Option<OsString>) -> ProgramLookup {
+        ProgramLookup { first, path }
+    }
+
+    /// The executable called `name` in the first folder that has one.
+    pub fn find(&self, name: &str) -> Option<PathBuf> {
+        let from_path = self
+            .path
+            .as_deref()
+            .map(|p| std::env::split_paths(p).collect::<Vec<_>>())
+            .unwrap_or_default();
+        self.first
+            .iter()
+            .chain(from_path.iter())
+            .map(|dir| dir.join(name))
+            .find(|candidate| is_executable(candidate))
+    }
+
+    fn describe(&self) -> String {
+        let first: Vec<String> = self.first.iter().map(|p| p.display().to_string()).collect();
+        if first.is_empty() {
+            "in PATH".into()
+        } else {
+            format!("in {} nor in PATH", first.join(", "))
+        }
+    }
+}
+
+fn is_executable(path: &Path) -> bool {
+    std::fs::metadata(path)
+        .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        .unwrap_or(false)
+}
+
+fn is_name_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || c == '-' || c == '_'
+}
+
+/// A rejected launch file: one line naming the file, the position, the field and what was expected.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{}{location}: {field}: {message}", file.display())]
+pub struct LaunchFileError {
+    pub file: PathBuf,
+    pub location: Location,
+    /// Dotted path of the field, e.g. `process[1].restart`.
+    pub field: String,
+    pub message: String,
+}
+
+/// 1-based line and column in the launch file, when known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Location(pub Option<(usize, usize)>);
+
+impl fmt::Display for Location {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some((line, col)) => write!(f, ":{line}:{col}"),
+            None => Ok(()),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLaunchFile {
+    domain: Option<Spanned<String>>,
+    status_interval_s: Option<Spanned<f64>>,
+    grace_period_s: Option<Spanned<f64>>,
+    #[serde(default)]
+    process: Vec<RawProcess>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawProcess {
+    name: Spanned<String>,
+    program: Spanned<String>,
+    #[serde(default)]
+    args: Vec<String>,
+    #[serde(default)]
+    ready: Vec<Spanned<String>>,
+    ready_timeout_s: Option<Spanned<f64>>,
+    #[serde(default)]
+    restart: RestartPolicy,
+    max_restarts: Option<u32>,
+    backoff_ms: Option<u64>,
+}
+
+struct Source<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl Source<'_> {
+    fn error(&self, span: Option<Range<usize>>, field: String, message: String) -> LaunchFileError {
+        LaunchFileError {
+            file: self.path.to_path_buf(),
+            location: Location(span.map(|s| self.line_col(s.start))),
+            field,
+            message: message.replace('\n', "; ").trim().to_string(),
+        }
+    }
+
+    fn line_col(&self, offset: usize) -> (usize, usize) {
+        let before = &self.text[..offset.min(self.text.len())];
+        let line = before.matches('\n').count() + 1;
+        let col = before
+            .rfind('\n')
+            .map_or(before.len(), |nl| before.len() - nl - 1)
+            + 1;
+        (line, col)
+    }
+
+    /// Maps a serde/toml error to its field: serde names missing and unknown fields in
+    /// the message; for the others the key is found from the error's position.
+    fn toml_error(&self, error: &toml::de::Error) -> LaunchFileError {
+        let message = error.message();
+        let span = error.span();
+        let offset = span.as_ref().map_or(0, |s| s.start);
+        let named = ["missing field `", "unknown field `"]
+            .iter()
+            .find_map(|p| message.strip_prefix(p))
+            .and_then(|rest| rest.split('`').next())
+            .map(str::to_string);
+        let key = named.or_else(|| self.key_before(offset));
+        let field = match (self.process_index(offset), key) {
+            (Some(i), Some(k)) if k != "process" => format!("process[{i}].{k}"),
+            (Some(i), _) => format!("process[{i}]"),
+            (None, Some(k)) => k,
+            (None, None) => "(syntax)".into(),
+        };
+        self.error(span, field, message.to_string())
+    }
+
+    /// Index of the `[[process]]` table that contains `offset`, if any.
+    fn process_index(&self, offset: usize) -> Option<usize> {
+        let mut index = None;
+        let mut count = 0;
+        let mut pos = 0;
+        for line in self.text.split_inclusive('\n') {
+            if pos > offset {
+                break;
+            }
+            let t = line.trim();
+            if t.starts_with("[[")
+                && t.trim_start_matches('[')
+                    .trim_start()
+                    .starts_with("process")
+            {
+                index = Some(count);
+                count += 1;
+            } else if t.starts_with('[') && !t.starts_with("[[") {
+                index = None;
+            }
+            pos += line.len();
+        }
+        index
+    }
+
+    /// The key of the `key = value` line at or above `offset` (values may span lines).
+    fn key_before(&self, offset: usize) -> Option<String> {
+        let before = &self.text[..offset.min(self.text.len())];
+        let line_start = before.rfind('\n').map_or(0, |nl| nl + 1);
+        let line_end = self.text[line_start..]
+            .find('\n')
+            .map_or(self.text.len(), |nl| line_start + nl);
+        let current = std::iter::once(&self.text[line_start..line_end]);
+        for line in current.chain(before[..line_start].lines().rev()) {
+            let t = line.trim();
+            if t.starts_with('[') {
+                return None;
+            }
+            if let Some((key, _)) = t.split_once('=') {
+                let key = key.trim().trim_matches('"');
+                if !key.is_empty() && key.chars().all(|c| is_name_char(c) || c == '.') {
+                    return Some(key.to_string());
+                }
+            }
+        }
+        None
+    }
+
+    fn check(
+        &self,
+        raw: RawLaunchFile,
+        lookup: &ProgramLookup,
+    ) -> Result<LaunchFile, LaunchFileError> {
+        let domain = match raw.domain {
+            None => DomainChoice::Auto,
+            Some(d) if d.get_ref() == "auto" => DomainChoice::Auto,
+            Some(d) => {
+                let name = d.get_ref();
+                if name.is_empty()
+                    || name.len() > MAX_DOMAIN_NAME_LEN
+                    || !name.chars().all(is_name_char)
+                {
+                    return Err(self.error(
+                        Some(d.span()),
+                        "domain".into(),
+                        format!(
+                            "expected \"auto\" or a name of 1 to {MAX_DOMAIN_NAME_LEN} letters, digits, '-' or '_', found {name:?}"
+                        ),
+                    ));
+                }
+                DomainChoice::Named(name.clone())
+            }
+        };
+        let status_interval = self.seconds(
+            raw.status_interval_s,
+            "status_interval_s",
+            false,
+            DEFAULT_STATUS_INTERVAL,
+        )?;
+        let grace_period = self.seconds(
+            raw.grace_period_s,
+            "grace_period_s",
+            true,
+            DEFAULT_GRACE_PERIOD,
+        )?;
+        if raw.process.is_empty() {
+            return Err(self.error(
+                Some(0..0),
+                "process".into(),
+                "expected at least one [[process]] table".into(),
+            ));
+        }
+
+        let mut first_seen: HashMap<String, (usize, usize)> = HashMap::new();
+        let mut processes = Vec::with_capacity(raw.process.len());
+        for (i, p) in raw.process.into_iter().enumerate() {
+            let field = |name: &str| format!("process[{i}].{name}");
+            let name = p.name.get_ref();
+            if name.is_empty() || !name.chars().all(is_name_char) {
+                return Err(self.error(
+                    Some(p.name.span()),
+                    field("name"),
+                    format!("expected a name of letters, digits, '-' or '_', found {name:?}"),
+                ));
+            }
+            if let Some((line, _)) = first_seen.get(name) {
+                return Err(self.error(
+                    Some(p.name.span()),
+                    field("name"),
+                    format!("duplicate process name {name:?} (first used on line {line})"),
+                ));
+            }
+            first_seen.insert(name.clone(), self.line_col(p.name.span().start));
+
+            let program = self.program(&p.program, &field("program"), lookup)?;
+            let mut ready = Vec::with_capacity(p.ready.len());
+            for service in &p.ready {
+                if service.get_ref().trim().is_empty() {
+                    return Err(self.error(
+                        Some(service.span()),
+                        field("ready"),
+                        "expected a service name, found an empty string".into(),
+                    ));
+                }
+                ready.push(service.get_ref().clone());
+            }
+            let ready_timeout = self.seconds(
+                p.ready_timeout_s,
+                &field("ready_timeout_s"),
+                false,
+                DEFAULT_READY_TIMEOUT,
+            )?;
+            processes.push(ProcessSpec {
+                name: name.clone(),
+                program,
+                args: p.args,
+                ready,
+                ready_timeout,
+                restart: p.restart,
+                max_restarts: p.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
+                backoff: p.backoff_ms.map_or(DEFAULT_BACKOFF, Duration::from_millis),
+            });
+        }
+        Ok(LaunchFile {
+            path: self.path.to_path_buf(),
+            domain,
+            status_interval,
+            grace_period,
+            processes,
+        })
+    }
+
+    fn seconds(
+        &self,
+        value: Option<Spanned<f64>>,
+        field: &str,
+        zero_ok: bool,
+        default: Duration,
+    ) -> Result<Duration, LaunchFileError> {
+        let Some(value) = value else {
+            return Ok(default);
+        };
+        let s = *value.get_ref();
+        let in_range = s.is_finite() && s < 1e9 && if zero_ok { s >= 0.0 } else { s > 0.0 };
+        if !in_range {
+            let expected = if zero_ok {
+                "zero or more"
+            } else {
+                "more than zero"
+            };
+            return Err(self.error(
+                Some(value.span()),
+                field.into(),
+                format!("expected a number of seconds, {expected}, found {s}"),
+            ));
+        }
+        Ok(Duration::from_secs_f64(s))
+    }
+
+    /// A program with a `/` is a path (relative to the launch file's folder); a bare
+    /// name is searched with `lookup`.
+    fn program(
+        &self,
+        program: &Spanned<String>,
+        field: &str,
+        lookup: &ProgramLookup,
+    ) -> Result<PathBuf, LaunchFileError> {
+        let text = program.get_ref();
+        let fail = |message: String| Err(self.error(Some(program.span()), field.into(), message));
+        if text.trim().is_empty() {
+            return fail("expected a program name or path, found an empty string".into());
+        }
+        if text.contains('/') {
+            let base = self.path.parent().unwrap_or(Path::new(""));
+            let path = base.join(text);
+            if !path.exists() {
+                return fail(format!(
+                    "no such file {} (relative paths start at the launch file's folder)",
+                    path.display()
+                ));
+            }
+            if !is_executable(&path) {
+                return fail(format!(
+                    "expected an executable file, {} is not one",
+                    path.display()
+                ));
+            }
+            return Ok(path.canonicalize().unwrap_or(path));
+        }
+        match lookup.find(text) {
+            Some(path) => Ok(path),
+            None => fail(format!("program {text:?} not found {}", lookup.describe())),
+        }
+    }
+}

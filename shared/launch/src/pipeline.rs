@@ -1,0 +1,295 @@
+//! The pipeline: children started in launch-file order, each waited for until its `ready`
+//! services exist, watched and restarted per policy, and stopped in reverse order
+//! (SIGINT, then SIGKILL after the grace period, or at once on a second termination signal).
+
+use std::ffi::OsString;
+use std::fmt;
+use std::time::{Duration, Instant};
+
+use tracing::{error, info, warn};
+
+use crate::child::{Decision, ExitReport, LogSink, SpawnError, SupervisedChild};
+use crate::file::LaunchFile;
+use crate::signals::{SignalWaiter, Termination, Wake};
+
+/// Environment variable that tells every child its iceoryx2 domain.
+pub const DOMAIN_ENV: &str = "PUSHQ_DOMAIN";
+
+/// Longest sleep between two polls of the children when no SIGCHLD wakes the waiter
+/// (a test thread) and between two readiness checks.
+const POLL: Duration = Duration::from_millis(20);
+
+/// What the pipeline needs from the iceoryx2 domain.
+pub trait DomainHooks {
+    /// Whether a service of that name exists in the domain.
+    fn service_exists(&self, service: &str) -> Result<bool, String>;
+    /// Removes what dead nodes of the domain left behind (before a (re)start, after a stop).
+    fn cleanup_dead_nodes(&self);
+}
+
+/// For pipelines that need no domain: no cleanup, and any readiness check fails.
+pub struct NoDomain;
+
+impl DomainHooks for NoDomain {
+    fn service_exists(&self, service: &str) -> Result<bool, String> {
+        Err(format!(
+            "no iceoryx2 domain to look for service {service:?} in"
+        ))
+    }
+
+    fn cleanup_dead_nodes(&self) {}
+}
+
+/// The pipeline could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    Spawn(#[from] SpawnError),
+    #[error("{name} did not create {missing} within {timeout:?} (ready = {ready:?})", missing = missing.join(", "))]
+    NotReady {
+        name: String,
+        missing: Vec<String>,
+        ready: Vec<String>,
+        timeout: Duration,
+    },
+    #[error("{name} exited with {exit} before it was ready (waiting for {missing})", missing = missing.join(", "))]
+    ExitedBeforeReady {
+        name: String,
+        exit: ExitReport,
+        missing: Vec<String>,
+    },
+    #[error("{name}: cannot check readiness: {message}")]
+    ReadinessCheck { name: String, message: String },
+    #[error("{0} received while starting the pipeline")]
+    Interrupted(Termination),
+}
+
+/// A child exited and its restart policy says the pipeline ends.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ended {
+    pub name: String,
+    /// `None` when the child could not even be restarted.
+    pub exit: Option<ExitReport>,
+    pub reason: String,
+}
+
+impl Ended {
+    /// A failure (non-zero exit, death by signal, failed restart) rather than a finished run.
+    pub fn is_failure(&self) -> bool {
+        self.exit.is_none_or(|e| e.is_failure())
+    }
+}
+
+impl fmt::Display for Ended {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.exit {
+            Some(exit) => write!(f, "{} exited with {exit}; {}", self.name, self.reason),
+            None => write!(f, "{}: {}", self.name, self.reason),
+        }
+    }
+}
+
+/// How [`Pipeline::stop`] went.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct StopReport {
+    /// Children that needed SIGKILL (grace period over or second termination signal).
+    pub killed: Vec<String>,
+    /// Whether a second termination signal cut the grace periods short.
+    pub hurried: bool,
+}
+
+/// All children of one launch file, in start order.
+pub struct Pipeline {
+    children: Vec<SupervisedChild>,
+    grace: Duration,
+}
+
+impl Pipeline {
+    /// Children of `launch`, each with `PUSHQ_DOMAIN=domain`; nothing starts yet.
+    pub fn new(launch: &LaunchFile, domain: &str, sink: LogSink) -> Pipeline {
+        let env = vec![(OsString::from(DOMAIN_ENV), OsString::from(domain))];
+        Pipeline {
+            children: launch
+                .processes
+                .iter()
+                .map(|spec| SupervisedChild::new(spec.clone(), env.clone(), sink.clone()))
+                .collect(),
+            grace: launch.grace_period,
+        }
+    }
+
+    pub fn children(&self) -> &[SupervisedChild] {
+        &self.children
+    }
+
+    /// Starts every child in order; a child with `ready` services must create them all in
+    /// the domain within its timeout before the next one starts. On error the caller stops
+    /// what was started ([`Pipeline::stop`]).
+    pub fn start(
+        &mut self,
+        hooks: &dyn DomainHooks,
+        signals: &SignalWaiter,
+    ) -> Result<(), StartError> {
+        for child in &mut self.children {
+            hooks.cleanup_dead_nodes();
+            child.spawn()?;
+            let spec = child.spec().clone();
+            if spec.ready.is_empty() {
+                continue;
+            }
+            let deadline = Instant::now() + spec.ready_timeout;
+            loop {
+                let mut missing = Vec::new();
+                for service in &spec.ready {
+                    let exists = hooks.service_exists(service).map_err(|message| {
+                        StartError::ReadinessCheck {
+                            name: spec.name.clone(),
+                            message,
+                        }
+                    })?;
+                    if !exists {
+                        missing.push(service.clone());
+                    }
+                }
+                if missing.is_empty() {
+                    info!("{} ready: {}", spec.name, spec.ready.join(", "));
+                    break;
+                }
+                if let Some(exit) = child.try_reap() {
+                    return Err(StartError::ExitedBeforeReady {
+                        name: spec.name,
+                        exit,
+                        missing,
+                    });
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    return Err(StartError::NotReady {
+                        name: spec.name,
+                        missing,
+                        ready: spec.ready,
+                        timeout: spec.ready_timeout,
+                    });
+                }
+                if let Wake::Termination(t) = signals.wait((deadline - now).min(POLL)) {
+                    return Err(StartError::Interrupted(t));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reaps exited children, applies their restart policy and performs due restarts.
+    /// Returns the exit that ends the pipeline, if any.
+    pub fn poll(&mut self, hooks: &dyn DomainHooks) -> Result<(), Ended> {
+        let now = Instant::now();
+        for child in &mut self.children {
+            if let Some(exit) = child.try_reap() {
+                match child.on_exit(exit, now) {
+                    Decision::Restart {
+                        attempt,
+                        max,
+                        after,
+                    } => warn!(
+                        "{} exited with {exit}; restarting in {} ms (restart {attempt} of {max})",
+                        child.name(),
+                        after.as_millis()
+                    ),
+                    Decision::Stop { reason } => {
+                        return Err(Ended {
+                            name: child.name().to_string(),
+                            exit: Some(exit),
+                            reason,
+                        });
+                    }
+                }
+            }
+            if !child.is_running() && child.restart_at().is_some_and(|at| at <= now) {
+                hooks.cleanup_dead_nodes();
+                if let Err(e) = child.spawn() {
+                    child.cancel_restart();
+                    return Err(Ended {
+                        name: child.name().to_string(),
+                        exit: None,
+                        reason: format!("restart failed ({}): stopping the pipeline", e.source),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The earliest scheduled restart, so the main loop can sleep until then.
+    pub fn next_restart(&self) -> Option<Instant> {
+        self.children.iter().filter_map(|c| c.restart_at()).min()
+    }
+
+    /// Stops every running child in reverse start order: SIGINT to its process group, then
+    /// SIGKILL once the grace period is over. A termination signal received meanwhile
+    /// SIGKILLs every remaining child at once. Returns with no child left.
+    pub fn stop(&mut self, signals: &SignalWaiter) -> StopReport {
+        let mut report = StopReport::default();
+        for child in self.children.iter_mut() {
+            child.cancel_restart();
+        }
+        for i in (0..self.children.len()).rev() {
+            if report.hurried {
+                break;
+            }
+            let child = &mut self.children[i];
+            if !child.is_running() {
+                continue;
+            }
+            info!(
+                "stopping {} (pid {}): SIGINT",
+                child.name(),
+                child.pid().unwrap_or(0)
+            );
+            child.signal(libc::SIGINT);
+            let deadline = Instant::now() + self.grace;
+            let mut stopped = false;
+            loop {
+                if let Some(exit) = child.try_reap() {
+                    info!("{} stopped: {exit}", child.name());
+                    stopped = true;
+                    break;
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    warn!(
+                        "{} did not stop within {:.1} s of SIGINT: SIGKILL",
+                        child.name(),
+                        self.grace.as_secs_f64()
+                    );
+                    break;
+                }
+                if let Wake::Termination(t) = signals.wait((deadline - now).min(POLL)) {
+                    warn!("second termination signal ({t}): SIGKILL to every child");
+                    report.hurried = true;
+                    break;
+                }
+            }
+            if !stopped {
+                child.signal(libc::SIGKILL);
+                report.killed.push(child.name().to_string());
+                if let Some(exit) = child.wait_reap() {
+                    info!("{} killed: {exit}", child.name());
+                }
+            }
+        }
+        // After a second signal: everything left at once, then reap.
+        for child in self.children.iter().rev().filter(|c| c.is_running()) {
+            child.signal(libc::SIGKILL);
+        }
+        for child in self.children.iter_mut().rev() {
+            if child.is_running() {
+                report.killed.push(child.name().to_string());
+                match child.wait_reap() {
+                    Some(exit) => info!("{} killed: {exit}", child.name()),
+                    None => error!("{} could not be reaped", child.name()),
+                }
+            }
+        }
+        report
+    }
+}
