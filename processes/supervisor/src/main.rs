@@ -134,7 +134,7 @@ fn supervise(
     }
 }
 
-/// `[supervisor] message`, or `[supervisor] warn: message`, on stderr; `RUST_LOG` filters (default info).
+/// `[supervisor] message`, or `warn [supervisor] message`, on stderr; `RUST_LOG` filters (default info).
 fn init_tracing() {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     tracing_subscriber::fmt()
@@ -158,11 +158,12 @@ where
         event: &tracing::Event<'_>,
     ) -> std::fmt::Result {
         let level = *event.metadata().level();
-        if level == tracing::Level::INFO {
-            write!(writer, "[supervisor] ")?;
-        } else {
-            write!(writer, "[supervisor] {}: ", level.as_str().to_lowercase())?;
+        // The level goes before the tag so that `[supervisor] <message>` reads the same at
+        // every level (and greps the same).
+        if level != tracing::Level::INFO {
+            write!(writer, "{} ", level.as_str().to_lowercase())?;
         }
+        write!(writer, "[supervisor] ")?;
         ctx.field_format().format_fields(writer.by_ref(), event)?;
         writeln!(writer)
     }

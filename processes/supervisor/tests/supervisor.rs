@@ -1,0 +1,250 @@
+//! The supervisor binary with real children (`/bin/sh` scripts): rejections exit 2 with one
+//! line and start nothing, output is prefixed, restarts happen and are counted, a failure
+//! stops the pipeline with a non-zero exit, and no child outlives SIGINT, SIGTERM or SIGKILL.
+
+mod common;
+
+use common::{Supervisor, alive, sh_process, until, write_launch};
+
+#[test]
+fn bad_launch_files_exit_2_with_one_line_and_start_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("started");
+    let first = sh_process("first", &format!("touch {}", marker.display()), "");
+    let cases: &[(&str, String, &str)] = &[
+        (
+            "unknown program",
+            "[[process]]\nname = \"x\"\nprogram = \"pushq-no-such-program\"\n".into(),
+            "process[1].program",
+        ),
+        (
+            "missing field",
+            "[[process]]\nname = \"x\"\n".into(),
+            "process[1].program",
+        ),
+        (
+            "wrong type",
+            "[[process]]\nname = \"x\"\nprogram = \"sh\"\nbackoff_ms = \"fast\"\n".into(),
+            "process[1].backoff_ms",
+        ),
+        (
+            "bad path",
+            "[[process]]\nname = \"x\"\nprogram = \"./no/such/dir/prog\"\n".into(),
+            "process[1].program",
+        ),
+        (
+            "duplicate name",
+            "[[process]]\nname = \"first\"\nprogram = \"sh\"\n".into(),
+            "process[1].name",
+        ),
+        (
+            "restart value",
+            "[[process]]\nname = \"x\"\nprogram = \"sh\"\nrestart = \"sometimes\"\n".into(),
+            "process[1].restart",
+        ),
+    ];
+    for (what, second, field) in cases {
+        let path = write_launch(dir.path(), "bad.toml", &format!("{first}\n{second}"));
+        let out = std::process::Command::new(common::SUPERVISOR)
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{what}: not one line: {stderr}");
+        assert!(
+            stderr.contains(&format!("{}:", path.display())),
+            "{what}: no file: {stderr}"
+        );
+        assert!(
+            stderr.contains(&format!(": {field}: ")),
+            "{what}: no field {field}: {stderr}"
+        );
+        assert!(
+            out.stdout.is_empty(),
+            "{what}: printed {:?}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        assert!(!marker.exists(), "{what}: a process was started");
+    }
+}
+
+#[test]
+fn the_default_launch_file_is_launch_sim_toml() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(common::SUPERVISOR)
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.starts_with("pushq-supervisor: launch/sim.toml: (file): cannot read"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn child_output_is_prefixed_and_children_get_the_domain() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_launch(
+        dir.path(),
+        "demo.toml",
+        &sh_process(
+            "hello",
+            "echo \"hi from $PUSHQ_DOMAIN\"; echo oops >&2; exec sleep 300",
+            "",
+        ),
+    );
+    let sup = Supervisor::start(&path);
+    let domain = format!("demo-{}", sup.pid());
+    sup.wait_for_err(&format!("[supervisor] domain {domain} "));
+    sup.wait_for_out(&format!("[hello] hi from {domain}"));
+    sup.wait_for_err("[hello] oops");
+    let status = sup.terminate(libc::SIGTERM);
+    assert_eq!(status.code(), Some(0));
+}
+
+#[test]
+fn sigint_and_sigterm_stop_every_child_even_one_ignoring_sigint() {
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        let dir = tempfile::tempdir().unwrap();
+        let launch = format!(
+            "grace_period_s = 0.3\n{}\n{}",
+            sh_process("polite", "exec sleep 300", ""),
+            sh_process("stubborn", "trap '' INT; echo trapped; exec sleep 300", "")
+        );
+        let path = write_launch(dir.path(), "stop.toml", &launch);
+        let sup = Supervisor::start(&path);
+        sup.wait_for_err("[supervisor] pipeline started");
+        sup.wait_for_out("[stubborn] trapped");
+        let pids = [sup.child_pid("polite"), sup.child_pid("stubborn")];
+        assert!(pids.iter().all(|&p| alive(p)));
+        let status = sup.terminate(signal);
+        assert_eq!(status.code(), Some(0), "signal {signal}");
+        for pid in pids {
+            assert!(!alive(pid), "child {pid} left after signal {signal}");
+        }
+        let err = sup.stderr();
+        assert!(
+            err.contains("stubborn did not stop within 0.3 s of SIGINT: SIGKILL"),
+            "{err}"
+        );
+        // Reverse start order.
+        let stubborn_at = err.find("stopping stubborn").unwrap();
+        let polite_at = err.find("stopping polite").unwrap();
+        assert!(stubborn_at < polite_at, "{err}");
+    }
+}
+
+#[test]
+fn a_second_sigint_kills_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "grace_period_s = 600\n{}",
+        sh_process("stubborn", "trap '' INT; echo trapped; exec sleep 300", "")
+    );
+    let path = write_launch(dir.path(), "hurry.toml", &launch);
+    let sup = Supervisor::start(&path);
+    sup.wait_for_out("[stubborn] trapped");
+    let pid = sup.child_pid("stubborn");
+    sup.signal(libc::SIGINT);
+    sup.wait_for_err("[supervisor] stopping stubborn");
+    let status = sup.terminate(libc::SIGINT);
+    assert_eq!(status.code(), Some(0));
+    assert!(!alive(pid));
+    assert!(
+        sup.stderr()
+            .contains("second termination signal (SIGINT): SIGKILL to every child")
+    );
+}
+
+#[test]
+fn sigkill_of_the_supervisor_kills_the_children() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "{}\n{}",
+        sh_process("a", "exec sleep 300", ""),
+        sh_process("b", "trap '' INT TERM; exec sleep 300", "")
+    );
+    let path = write_launch(dir.path(), "orphans.toml", &launch);
+    let sup = Supervisor::start(&path);
+    sup.wait_for_err("[supervisor] pipeline started");
+    let pids = [sup.child_pid("a"), sup.child_pid("b")];
+    let status = sup.terminate(libc::SIGKILL);
+    assert_eq!(common::killed_by(&status), Some(libc::SIGKILL));
+    for pid in pids {
+        until(
+            &format!("child {pid} to die of the parent-death signal"),
+            || !alive(pid),
+        );
+    }
+}
+
+#[test]
+fn on_failure_brings_a_killed_child_back_and_counts_restarts() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = sh_process(
+        "worker",
+        "echo up; exec sleep 300",
+        "restart = \"on-failure\"\nmax_restarts = 2\nbackoff_ms = 10\n",
+    );
+    let path = write_launch(dir.path(), "restart.toml", &launch);
+    let sup = Supervisor::start(&path);
+    sup.wait_for_err("[supervisor] pipeline started");
+    let first = sup.child_pid("worker");
+    unsafe { libc::kill(first as i32, libc::SIGKILL) };
+    sup.wait_for_err("worker exited with signal 9 (SIGKILL); restarting in 10 ms (restart 1 of 2)");
+    sup.wait_for_err("[supervisor] started worker (pid ");
+    let second = sup.child_pid_after("worker", "after 1 restart(s)");
+    assert_ne!(first, second);
+    assert!(alive(second));
+    unsafe { libc::kill(second as i32, libc::SIGKILL) };
+    sup.wait_for_err("restarting in 20 ms (restart 2 of 2)");
+    let third = sup.child_pid_after("worker", "after 2 restart(s)");
+    unsafe { libc::kill(third as i32, libc::SIGKILL) };
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(1));
+    assert!(
+        sup.stderr().contains(
+            "[supervisor] worker exited with signal 9 (SIGKILL); restart = on-failure, 2 of 2 restarts used: stopping the pipeline"
+        ),
+        "{}",
+        sup.stderr()
+    );
+}
+
+#[test]
+fn a_never_restart_failure_stops_the_pipeline_with_a_non_zero_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "{}\n{}",
+        sh_process("steady", "exec sleep 300", ""),
+        sh_process("sim", "exit 101", "restart = \"never\"\n")
+    );
+    let path = write_launch(dir.path(), "fail.toml", &launch);
+    let sup = Supervisor::start(&path);
+    sup.wait_for_err("[supervisor] started steady (pid ");
+    let steady = sup.child_pid("steady");
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(1));
+    assert!(
+        sup.stderr().contains(
+            "[supervisor] sim exited with status 101; restart = never: stopping the pipeline"
+        ),
+        "{}",
+        sup.stderr()
+    );
+    assert!(!alive(steady));
+}
+
+#[test]
+fn a_finished_run_exits_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = sh_process("job", "echo done", "");
+    let path = write_launch(dir.path(), "done.toml", &launch);
+    let sup = Supervisor::start(&path);
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(0), "{}", sup.stderr());
+    assert!(sup.stdout().contains("[job] done"));
+}
