@@ -1,0 +1,40 @@
+# Sourced by launch/pushq and launch/test: makes sure the system packages and the Rust
+# toolchain that pushq builds with are present. Installs with apt-get when run as root;
+# otherwise prints the exact command and stops.
+
+# clang + the slim OpenCV set: the opencv crate's bindings (see .cargo/config.toml).
+# fonts-dejavu-core: the font the reproduction's plots are drawn with.
+PUSHQ_APT_PACKAGES=(
+  clang
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
+  libopencv-videoio-dev libopencv-features2d-dev libopencv-highgui-dev
+  fonts-dejavu-core
+)
+
+pushq_ensure_deps() {
+  local missing=()
+  local pkg
+  for pkg in "${PUSHQ_APT_PACKAGES[@]}"; do
+    if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q 'install ok installed'; then
+      missing+=("$pkg")
+    fi
+  done
+  if ((${#missing[@]})); then
+    local cmd="apt-get update && apt-get install -y --no-install-recommends ${missing[*]}"
+    if [[ $(id -u) -eq 0 ]]; then
+      echo "pushq: installing system packages: ${missing[*]}" >&2
+      DEBIAN_FRONTEND=noninteractive apt-get update -qq >&2
+      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+    else
+      echo "pushq: missing system packages; run as root:  sudo sh -c '$cmd'" >&2
+      exit 1
+    fi
+  fi
+  if ! command -v cargo >/dev/null 2>&1 && [[ -x "$HOME/.cargo/bin/cargo" ]]; then
+    export PATH="$HOME/.cargo/bin:$PATH"
+  fi
+  if ! command -v cargo >/dev/null 2>&1; then
+    echo "pushq: no Rust toolchain (cargo) found; install one with rustup (https://rustup.rs), then rerun" >&2
+    exit 1
+  fi
+}
