@@ -169,7 +169,8 @@ impl Agent {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-            let row: *const Row = &self.table.rows[s.get()];
+            let Some(row) = self.table.rows.get(s.get()) else { return };
+            let row: *const Row = row;
             // SAFETY: prefetching is a hint; the address is of a live row.
             unsafe { _mm_prefetch::<_MM_HINT_T0>(row.cast()) };
         }

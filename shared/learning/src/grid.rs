@@ -102,6 +102,21 @@ impl Grid {
         StateIndex(col * (2 * my + 1) as u32 + row)
     }
 
+    /// The row a state most likely moves to when the tool moves by `(dx, dy)` cells
+    /// (the ball's offset shifts the other way); `None` off the grid. A guess for
+    /// prefetching, not a transition.
+    #[inline]
+    pub fn shifted(&self, s: StateIndex, tool_dx: i32, tool_dy: i32) -> Option<StateIndex> {
+        let rows = 2 * self.config.cells_y as i64 - 1;
+        let row = s.0 as i64 - tool_dx as i64 * rows - tool_dy as i64;
+        (0..self.states() as i64).contains(&row).then_some(StateIndex(row as u32))
+    }
+
+    /// Cells of the grid per millimetre along x and y.
+    pub fn cells_per_mm(&self) -> (f64, f64) {
+        (self.inv_cell_w, self.inv_cell_h)
+    }
+
     /// Row of an offset, or `None` if the offset cannot occur on this grid.
     pub fn encode(&self, rel: RelativeCell) -> Option<StateIndex> {
         let mx = self.config.cells_x as i32 - 1;

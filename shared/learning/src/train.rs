@@ -21,6 +21,8 @@ pub struct Trainer {
     window: RewardWindow,
     steps: u64,
     learning: bool,
+    /// One magnet step in grid cells along x and y, rounded.
+    step_cells: (i32, i32),
 }
 
 impl Trainer {
@@ -43,6 +45,11 @@ impl Trainer {
             window: RewardWindow::new(config.training.window),
             steps: 0,
             learning: true,
+            step_cells: {
+                let (cx, cy) = grid.cells_per_mm();
+                let step = config.world.step.0;
+                ((step * cx).round() as i32, (step * cy).round() as i32)
+            },
         };
         trainer.observe();
         trainer
@@ -66,6 +73,16 @@ impl Trainer {
     #[inline]
     pub fn step(&mut self) -> (f64, Option<CurvePoint>) {
         let action: Action = self.agent.act(&self.states, &mut self.rng);
+        // Start fetching the rows the balls will most likely be in after the move, so
+        // the memory latency hides behind the world's step.
+        let (mx, my) = self.step_cells;
+        let dir = action.direction();
+        let (tdx, tdy) = (dir.x as i32 * mx, dir.y as i32 * my);
+        for &s in &self.states {
+            if let Some(guess) = self.grid.shifted(s, tdx, tdy) {
+                self.agent.prefetch(guess);
+            }
+        }
         self.world.step(action, &mut self.rng);
         let tool_cell = self.grid.cell(self.world.tool());
         let report = self.world.report();

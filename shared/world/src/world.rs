@@ -48,6 +48,9 @@ pub struct World {
     tool: Point,
     balls: Vec<Point>,
     report: StepReport,
+    /// A lower bound of the gap between the tool and the nearest ball: while the tool
+    /// has moved less than this since the last contact check, it touches nothing.
+    clearance: f64,
     // Scratch lists for contact resolution, kept to avoid allocating per step.
     moved: Vec<usize>,
     next_moved: Vec<usize>,
@@ -89,6 +92,7 @@ impl World {
             tool,
             balls,
             report: StepReport::default(),
+            clearance: f64::NEG_INFINITY,
             moved: Vec::new(),
             next_moved: Vec::new(),
             flagged: Vec::new(),
@@ -143,13 +147,18 @@ impl World {
         let start = self.magnet;
         let target = self.clamp_to_tool_range(target);
         let travel = (target - start).norm();
-        let substeps = ((travel / (0.5 * self.cfg.ball_radius())).ceil() as usize).max(1);
+        let substeps = ceil_to_count(travel / (0.5 * self.cfg.ball_radius()));
         for k in 1..=substeps {
             self.magnet = start + (target - start) * (k as f64 / substeps as f64);
             // Balls were at rest and apart after the last step: only a moving tool
             // can create a contact.
-            if self.follow_magnet() {
-                self.resolve_contacts();
+            let moved = self.follow_magnet();
+            if moved > 0.0 {
+                // The tool can reach no ball before it has used up its clearance.
+                self.clearance -= moved;
+                if self.clearance <= 0.0 {
+                    self.resolve_contacts();
+                }
             }
         }
         for i in 0..self.balls.len() {
@@ -159,6 +168,7 @@ impl World {
             self.report.replaced[i] = outside;
             if outside {
                 self.balls[i] = self.free_position(rng);
+                self.clearance = f64::NEG_INFINITY;
             }
         }
         &self.report
@@ -166,17 +176,17 @@ impl World {
 
     /// The dead zone: the tool stays until the magnet is further than `dead_zone` from
     /// it, then is dragged along the line towards the magnet, trailing it at that distance.
-    /// Returns whether the tool moved.
-    fn follow_magnet(&mut self) -> bool {
+    /// Returns how far the tool moved.
+    fn follow_magnet(&mut self) -> f64 {
         let lead = self.magnet - self.tool;
         let dz = self.cfg.dead_zone.0;
         let dist2 = lead.norm_squared();
         if dist2 <= dz * dz {
-            return false;
+            return 0.0;
         }
         let dist = dist2.sqrt();
         self.tool += lead * ((dist - dz) / dist);
-        true
+        dist - dz
     }
 
     /// The magnet (and so the tool) stays where the whole tool is on the slide.
@@ -219,6 +229,11 @@ impl World {
             }
             std::mem::swap(&mut self.moved, &mut self.next_moved);
         }
+        self.clearance = self
+            .balls
+            .iter()
+            .map(|b| (b - self.tool).norm() - tool_reach)
+            .fold(f64::INFINITY, f64::min);
     }
 
     fn flag(&mut self, i: usize) {
@@ -275,4 +290,11 @@ fn push_out_of_tool(tool: Point, ball: &mut Point, reach: f64) -> bool {
     let normal = if dist > 0.0 { d / dist } else { Vector::x() };
     *ball = tool + normal * reach;
     true
+}
+
+/// `x.ceil()` as a count of at least 1, without the libm call `f64::ceil` makes on
+/// baseline x86-64 (it showed in training profiles).
+fn ceil_to_count(x: f64) -> usize {
+    let n = x as usize;
+    (if (n as f64) < x { n + 1 } else { n }).max(1)
 }
