@@ -3,11 +3,11 @@
 //!
 //! Cost model: the background and noise come from a pre-generated noise texture copied row by row
 //! from a random offset (a memcpy per frame); only pixels inside a disc's bounding box get per-pixel
-//! work, and only pixels on a disc's edge are supersampled (4×4) for area coverage. That area
-//! coverage is the only blur: each edge ramps over about one pixel, which is what a 1-pixel box
-//! filter applied to the ideal disc gives and close to a sharp lens on a real sensor.
-//! Coverage is exact up to the 4×4 quantisation, so the intensity-weighted centroid of a disc
-//! (relative to the background) sits at `CameraModel::plane_to_pixel(centre)`.
+//! work, and only pixels on a disc's rim get a coverage computed (see `draw_disc`). That coverage
+//! is the only blur: each edge ramps over one pixel, which is what a 1-pixel box filter applied to
+//! the ideal disc gives and close to a sharp lens on a real sensor. The coverage conserves area
+//! and is symmetric, so the intensity-weighted centroid of a disc (relative to the background)
+//! sits at `CameraModel::plane_to_pixel(centre)`.
 
 use crate::model::CameraModel;
 use nalgebra::{Point2, Vector2};
@@ -126,8 +126,6 @@ impl Default for RenderConfig {
 /// How many frames' worth of noise the texture holds; the random offset per frame ranges over all
 /// but one of them, so consecutive frames see shifted, not identical, noise.
 const TEXTURE_FRAMES: usize = 3;
-/// Supersampling grid per edge pixel, per axis.
-const SUBSAMPLES: usize = 4;
 
 /// Seeded, deterministic Grey8 renderer. Allocates only when the frame size grows.
 pub struct Renderer {
@@ -211,6 +209,12 @@ impl Renderer {
 
 /// Composites one disc over what is already in `frame`. The disc's own noise is the texture's
 /// deviation from the background, so noise stays the same per pixel whatever covers it.
+///
+/// Coverage is analytic: the model is linearised at the disc centre (exact for the affine form;
+/// over a disc of a few tens of pixels a homography's curvature is negligible), the signed distance
+/// `d` of a pixel centre to the rim is measured in pixels, and the pixel is covered
+/// `clamp(½ − d, 0, 1)`, which is exact for a straight edge along a pixel row or column, conserves
+/// the disc's area, and is symmetric about the centre, so centroids are unbiased.
 fn draw_disc(
     model: &CameraModel,
     disc: Disc,
@@ -221,64 +225,63 @@ fn draw_disc(
     layout: FrameLayout,
 ) {
     let r = disc.radius.get();
-    if r <= 0.0 {
+    if r.is_nan() || r <= 0.0 {
         return;
     }
-    let c = disc.centre;
-    // Pixel bounding box: the four corners of the mm bounding square (enough for affine maps and
-    // mild perspective), plus a margin for edge pixels.
-    let corners = [(-r, -r), (r, -r), (-r, r), (r, r)]
-        .map(|(dx, dy)| model.plane_to_pixel(c + Vector2::new(dx, dy)));
-    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in corners {
-        u0 = u0.min(p.x);
-        u1 = u1.max(p.x);
-        v0 = v0.min(p.y);
-        v1 = v1.max(p.y);
+    let c = model.plane_to_pixel(disc.centre);
+    // Columns of the pixel -> mm Jacobian at the centre.
+    let du = model.pixel_to_plane(c + Vector2::new(0.5, 0.0))
+        - model.pixel_to_plane(c - Vector2::new(0.5, 0.0));
+    let dv = model.pixel_to_plane(c + Vector2::new(0.0, 0.5))
+        - model.pixel_to_plane(c - Vector2::new(0.0, 0.5));
+    let min_scale = du.norm().min(dv.norm());
+    let max_scale = du.norm().max(dv.norm());
+    if min_scale.is_nan() || min_scale <= 0.0 {
+        return;
     }
+    // Pixels farther than this from the centre (in pixels) are certainly outside, allowing for
+    // skew between the two Jacobian columns.
+    let reach = r / (min_scale * 0.7) + 1.0;
     let (w, h) = (layout.width as f64, layout.height as f64);
-    if !(u1 >= -1.0 && v1 >= -1.0 && u0 <= w && v0 <= h) {
+    if !(c.x + reach >= 0.0
+        && c.y + reach >= 0.0
+        && c.x - reach <= w - 1.0
+        && c.y - reach <= h - 1.0)
+    {
         return;
     }
-    let i0 = (u0 - 1.0).floor().max(0.0) as usize;
-    let i1 = ((u1 + 1.0).ceil().min(w - 1.0)) as usize;
-    let j0 = (v0 - 1.0).floor().max(0.0) as usize;
-    let j1 = ((v1 + 1.0).ceil().min(h - 1.0)) as usize;
-    // A pixel whose centre is farther than half its diagonal from the rim is wholly in or out.
-    let s = model.mm_per_px_at(c);
-    let half_diag = 0.5 * s.norm() * 1.05;
-    let (inner2, outer2) = ((r - half_diag).max(0.0).powi(2), (r + half_diag).powi(2));
-    let r2 = r * r;
+    let i0 = (c.x - reach).floor().max(0.0) as usize;
+    let i1 = (c.x + reach).ceil().min(w - 1.0) as usize;
+    let j0 = (c.y - reach).floor().max(0.0) as usize;
+    let j1 = (c.y + reach).ceil().min(h - 1.0) as usize;
+    // A pixel centre deeper than a pixel's half diagonal inside (or outside) the rim is wholly in
+    // (or out); only the band between needs the distance computed.
+    let half_diag = std::f64::consts::FRAC_1_SQRT_2 * max_scale;
+    let inner2 = (r - half_diag).max(0.0).powi(2);
+    let outer2 = (r + half_diag).powi(2);
     let level = f32::from(level.0);
-    let step = 1.0 / SUBSAMPLES as f64;
-    let first = -0.5 + step / 2.0;
     for j in j0..=j1 {
         let row = j * layout.stride;
         let nrow = j * layout.width;
+        let qy = j as f64 - c.y;
         for i in i0..=i1 {
-            let p = model.pixel_to_plane(Point2::new(i as f64, j as f64));
-            let d2 = (p - c).norm_squared();
+            let qx = i as f64 - c.x;
+            let d = du * qx + dv * qy;
+            let d2 = d.norm_squared();
             let coverage = if d2 >= outer2 {
                 continue;
             } else if d2 <= inner2 {
                 1.0
             } else {
-                let mut hits = 0u32;
-                for sj in 0..SUBSAMPLES {
-                    for si in 0..SUBSAMPLES {
-                        let q = Point2::new(
-                            i as f64 + first + si as f64 * step,
-                            j as f64 + first + sj as f64 * step,
-                        );
-                        if (model.pixel_to_plane(q) - c).norm_squared() < r2 {
-                            hits += 1;
-                        }
-                    }
-                }
-                if hits == 0 {
+                let d_mm = d2.sqrt();
+                let q = (qx * qx + qy * qy).sqrt();
+                // Signed distance to the rim in pixels along this radius.
+                let sd = q * (1.0 - r / d_mm);
+                let cov = (0.5 - sd).clamp(0.0, 1.0) as f32;
+                if cov == 0.0 {
                     continue;
                 }
-                hits as f32 / (SUBSAMPLES * SUBSAMPLES) as f32
+                cov
             };
             let old = f32::from(frame[row + i]);
             let own = level + (f32::from(noise[nrow + i]) - bg);

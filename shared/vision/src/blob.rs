@@ -1,0 +1,336 @@
+//! Sub-pixel measurement of blobs on the grey frame itself: intensity-weighted centroids (more
+//! precise than binary moments, because edge pixels weigh by how much of the object they cover),
+//! local background estimates, and the k-means split of a blob holding several touching balls.
+
+use nalgebra::{Point2, Vector2};
+
+/// A read-only Grey8 image with a row stride.
+#[derive(Clone, Copy)]
+pub(crate) struct GreyView<'a> {
+    pub data: &'a [u8],
+    pub width: usize,
+    pub height: usize,
+    pub stride: usize,
+}
+
+/// Light objects (balls) weigh by how much brighter than the background a pixel is, dark ones
+/// (the tool) by how much darker; the other kind then weighs nothing, which keeps a ball touching
+/// the tool out of the tool's centroid and vice versa.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Polarity {
+    Light,
+    Dark,
+}
+
+/// Axis-aligned pixel window, inclusive bounds, already clipped to the image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Window {
+    pub i0: usize,
+    pub j0: usize,
+    pub i1: usize,
+    pub j1: usize,
+}
+
+impl Window {
+    /// The rectangle `[x, x + w) × [y, y + h)` grown by `margin`, clipped to `view`.
+    pub fn around(view: &GreyView<'_>, x: i64, y: i64, w: i64, h: i64, margin: i64) -> Window {
+        let clip = |v: i64, hi: usize| v.clamp(0, hi as i64 - 1) as usize;
+        Window {
+            i0: clip(x - margin, view.width),
+            j0: clip(y - margin, view.height),
+            i1: clip(x + w - 1 + margin, view.width),
+            j1: clip(y + h - 1 + margin, view.height),
+        }
+    }
+}
+
+impl GreyView<'_> {
+    #[inline]
+    fn row(&self, j: usize) -> &[u8] {
+        &self.data[j * self.stride..j * self.stride + self.width]
+    }
+
+    /// Median grey level of the window's outline: the background next to the blob, robust to a
+    /// neighbour crossing part of the outline.
+    pub fn border_median(&self, w: Window, scratch: &mut Vec<u8>) -> f64 {
+        scratch.clear();
+        scratch.extend_from_slice(&self.row(w.j0)[w.i0..=w.i1]);
+        if w.j1 > w.j0 {
+            scratch.extend_from_slice(&self.row(w.j1)[w.i0..=w.i1]);
+        }
+        for j in w.j0 + 1..w.j1 {
+            let r = self.row(j);
+            scratch.push(r[w.i0]);
+            if w.i1 > w.i0 {
+                scratch.push(r[w.i1]);
+            }
+        }
+        let mid = scratch.len() / 2;
+        *scratch.select_nth_unstable(mid).1 as f64
+    }
+
+    /// Intensity-weighted centroid of the pixels within `radius` of `centre`: weights are the
+    /// contrast to `background` in the object's direction, clipped at zero. Also returns how many
+    /// pixels pass `threshold` (the object's binary area).
+    pub fn disc_centroid(
+        &self,
+        centre: Point2<f64>,
+        radius: f64,
+        background: f64,
+        polarity: Polarity,
+        threshold: u8,
+    ) -> Option<Centroid> {
+        let j0 = (centre.y - radius).ceil().max(0.0) as usize;
+        let j1 = ((centre.y + radius).floor()).min(self.height as f64 - 1.0);
+        let i0f = (centre.x - radius).ceil().max(0.0);
+        let i1f = (centre.x + radius).floor().min(self.width as f64 - 1.0);
+        if j1 < j0 as f64 || i1f < i0f {
+            return None;
+        }
+        let (j1, i0, i1) = (j1 as usize, i0f as usize, i1f as usize);
+        let r2 = radius * radius;
+        // Integer weights: the background is a median grey level, so nothing is lost, and the
+        // inner loop vectorises.
+        let bg = background.round() as i32;
+        let thr = i32::from(threshold);
+        let (mut m0, mut mx, mut my) = (0i64, 0i64, 0i64);
+        let mut area = 0u32;
+        for j in j0..=j1 {
+            let dy = j as f64 - centre.y;
+            let span2 = r2 - dy * dy;
+            if span2 < 0.0 {
+                continue;
+            }
+            let span = span2.sqrt();
+            let a = ((centre.x - span).ceil() as usize).max(i0);
+            let b = ((centre.x + span).floor() as usize).min(i1);
+            if b < a {
+                continue;
+            }
+            let row = &self.row(j)[a..=b];
+            let (mut rs, mut rx, mut n) = (0i32, 0i32, 0u32);
+            match polarity {
+                Polarity::Light => {
+                    for (k, &v) in row.iter().enumerate() {
+                        let c = (i32::from(v) - bg).max(0);
+                        rs += c;
+                        rx += c * k as i32;
+                        n += u32::from(i32::from(v) >= thr);
+                    }
+                }
+                Polarity::Dark => {
+                    for (k, &v) in row.iter().enumerate() {
+                        let c = (bg - i32::from(v)).max(0);
+                        rs += c;
+                        rx += c * k as i32;
+                        n += u32::from(i32::from(v) <= thr);
+                    }
+                }
+            }
+            area += n;
+            m0 += i64::from(rs);
+            mx += i64::from(rx) + i64::from(rs) * a as i64;
+            my += i64::from(rs) * j as i64;
+        }
+        let (m0, mx, my) = (m0 as f64, mx as f64, my as f64);
+        (m0 > 0.0).then(|| Centroid {
+            at: Point2::new(mx / m0, my / m0),
+            mass: m0,
+            area: f64::from(area),
+        })
+    }
+
+    /// Pixels in `w` passing `threshold` in the object's direction.
+    pub fn count(&self, w: Window, polarity: Polarity, threshold: u8) -> usize {
+        (w.j0..=w.j1)
+            .map(|j| {
+                let r = &self.row(j)[w.i0..=w.i1];
+                match polarity {
+                    Polarity::Light => r.iter().filter(|&&v| v >= threshold).count(),
+                    Polarity::Dark => r.iter().filter(|&&v| v <= threshold).count(),
+                }
+            })
+            .sum()
+    }
+
+    /// Splits the light mass in `w` among `centres.len()` balls by weighted k-means (Lloyd). For
+    /// two equal touching discs the partition converges to their common tangent, so each centre
+    /// lands on its disc's centre. `centres` holds the initial guesses and receives the result.
+    pub fn split_light(
+        &self,
+        w: Window,
+        background: f64,
+        centres: &mut [Point2<f64>],
+        iterations: usize,
+    ) {
+        let k = centres.len();
+        if k == 0 {
+            return;
+        }
+        let bg = background as f32;
+        let mut sums = vec![(0.0f64, 0.0f64, 0.0f64); k];
+        for _ in 0..iterations {
+            sums.iter_mut().for_each(|s| *s = (0.0, 0.0, 0.0));
+            for j in w.j0..=w.j1 {
+                let r = &self.row(j)[w.i0..=w.i1];
+                for (i, &v) in (w.i0..).zip(r) {
+                    let c = f64::from((f32::from(v) - bg).max(0.0));
+                    if c == 0.0 {
+                        continue;
+                    }
+                    let p = Point2::new(i as f64, j as f64);
+                    let nearest = (0..k)
+                        .min_by(|&a, &b| {
+                            (centres[a] - p)
+                                .norm_squared()
+                                .total_cmp(&(centres[b] - p).norm_squared())
+                        })
+                        .unwrap_or(0);
+                    let s = &mut sums[nearest];
+                    s.0 += c;
+                    s.1 += c * p.x;
+                    s.2 += c * p.y;
+                }
+            }
+            let mut moved = 0.0f64;
+            for (c, s) in centres.iter_mut().zip(&sums) {
+                if s.0 > 0.0 {
+                    let n = Point2::new(s.1 / s.0, s.2 / s.0);
+                    moved = moved.max((n - *c).norm());
+                    *c = n;
+                }
+            }
+            if moved < 1e-3 {
+                break;
+            }
+        }
+    }
+
+    /// Weighted mean and principal axis (unit vector, standard deviation along it) of the light
+    /// mass in `w`: the initial guess for splitting a blob when no earlier positions fit.
+    pub fn principal_axis(
+        &self,
+        w: Window,
+        background: f64,
+    ) -> Option<(Point2<f64>, Vector2<f64>, f64)> {
+        let bg = background as f32;
+        let (mut m0, mut mx, mut my, mut mxx, mut myy, mut mxy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for j in w.j0..=w.j1 {
+            let r = &self.row(j)[w.i0..=w.i1];
+            for (i, &v) in (w.i0..).zip(r) {
+                let c = f64::from((f32::from(v) - bg).max(0.0));
+                let (x, y) = (i as f64, j as f64);
+                m0 += c;
+                mx += c * x;
+                my += c * y;
+                mxx += c * x * x;
+                myy += c * y * y;
+                mxy += c * x * y;
+            }
+        }
+        if m0 <= 0.0 {
+            return None;
+        }
+        let (cx, cy) = (mx / m0, my / m0);
+        let (sxx, syy, sxy) = (mxx / m0 - cx * cx, myy / m0 - cy * cy, mxy / m0 - cx * cy);
+        // Largest eigenvalue of the 2×2 covariance and its eigenvector.
+        let half_trace = (sxx + syy) / 2.0;
+        let l = half_trace + ((sxx - syy).powi(2) / 4.0 + sxy * sxy).sqrt();
+        let v = if sxy.abs() > 1e-12 {
+            Vector2::new(l - syy, sxy)
+        } else if sxx >= syy {
+            Vector2::new(1.0, 0.0)
+        } else {
+            Vector2::new(0.0, 1.0)
+        };
+        Some((Point2::new(cx, cy), v.normalize(), l.max(0.0).sqrt()))
+    }
+}
+
+/// An intensity-weighted centroid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Centroid {
+    pub at: Point2<f64>,
+    /// Sum of weights (contrast × covered area).
+    pub mass: f64,
+    /// Pixels passing the threshold.
+    pub area: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hard-edged light disc of radius `r` at `c` on background 100 (contrast 100), supersampled.
+    fn disc_image(w: usize, h: usize, discs: &[(Point2<f64>, f64)]) -> Vec<u8> {
+        let mut img = vec![100u8; w * h];
+        for j in 0..h {
+            for i in 0..w {
+                let mut cov = 0.0f64;
+                for s in 0..64 {
+                    let p = Point2::new(
+                        i as f64 - 0.4375 + (s % 8) as f64 / 8.0,
+                        j as f64 - 0.4375 + (s / 8) as f64 / 8.0,
+                    );
+                    if discs.iter().any(|&(c, r)| (p - c).norm() < r) {
+                        cov += 1.0 / 64.0;
+                    }
+                }
+                img[j * w + i] = (100.0 + 100.0 * cov).round() as u8;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn disc_centroid_is_sub_pixel() {
+        let c = Point2::new(20.3, 17.8);
+        let img = disc_image(40, 40, &[(c, 6.0)]);
+        let v = GreyView {
+            data: &img,
+            width: 40,
+            height: 40,
+            stride: 40,
+        };
+        let got = v
+            .disc_centroid(Point2::new(20.0, 18.0), 7.5, 100.0, Polarity::Light, 150)
+            .unwrap();
+        assert!((got.at - c).norm() < 0.02, "{:?}", got.at);
+        assert!(
+            (got.area / (std::f64::consts::PI * 36.0) - 1.0).abs() < 0.05,
+            "{}",
+            got.area
+        );
+        let w = Window {
+            i0: 0,
+            j0: 0,
+            i1: 39,
+            j1: 39,
+        };
+        assert_eq!(v.border_median(w, &mut Vec::new()), 100.0);
+    }
+
+    #[test]
+    fn split_finds_two_touching_discs() {
+        let (a, b) = (Point2::new(15.2, 20.1), Point2::new(27.0, 22.4));
+        let r = (b - a).norm() / 2.0;
+        let img = disc_image(45, 45, &[(a, r), (b, r)]);
+        let v = GreyView {
+            data: &img,
+            width: 45,
+            height: 45,
+            stride: 45,
+        };
+        let w = Window {
+            i0: 0,
+            j0: 0,
+            i1: 44,
+            j1: 44,
+        };
+        let (mean, axis, sd) = v.principal_axis(w, 100.0).unwrap();
+        let mut c = [mean - axis * sd, mean + axis * sd];
+        v.split_light(w, 100.0, &mut c, 30);
+        c.sort_by(|p, q| p.x.total_cmp(&q.x));
+        assert!((c[0] - a).norm() < 0.1 && (c[1] - b).norm() < 0.1, "{c:?}");
+    }
+}
