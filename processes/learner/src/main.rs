@@ -2,6 +2,7 @@
 //! pipeline) learns and acts on tracked state.
 
 mod reproduce;
+mod run;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -20,13 +21,22 @@ enum Command {
     Train(train::TrainArgs),
     /// Rerun the paper's Figs. 8–11 and compare (plots, CSVs, report.md).
     Reproduce(reproduce::ReproduceArgs),
+    /// The pipeline's learner: act on tracked state, publish motor commands.
+    Run(run::RunArgs),
 }
 
 fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .init();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(args) => train::run(args),
         Command::Reproduce(args) => reproduce::run(args),
+        Command::Run(args) => run::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

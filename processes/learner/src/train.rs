@@ -96,19 +96,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let steps = trainer.steps();
     let interrupted = stop.load(Ordering::SeqCst);
 
-    let meta = TableMeta {
-        pushq_version: env!("CARGO_PKG_VERSION").into(),
-        steps: prior_steps + steps,
-        objects: config.world.objects,
-        seed: args.seed,
-        dtype: String::new(),
-        shape: [0, 0],
-        table_sha256: String::new(),
-        grid: config.grid,
-        agent: config.agent,
-        reward: config.reward,
-        world: config.world.clone(),
-    };
+    let meta = TableMeta::for_config(&config, prior_steps + steps, args.seed);
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
     write_atomic(&args.out.join("curve.csv"), curve_csv(&curve).as_bytes())?;
     let meta = table_file::save(&args.out, &trainer.into_table(), &meta)?;

@@ -34,6 +34,26 @@ pub struct TableMeta {
     pub world: WorldConfig,
 }
 
+impl TableMeta {
+    /// The meta of a table trained `steps` steps under `config`; [`save`] fills in the
+    /// dtype, shape and checksum.
+    pub fn for_config(config: &crate::Config, steps: u64, seed: u64) -> TableMeta {
+        TableMeta {
+            pushq_version: env!("CARGO_PKG_VERSION").into(),
+            steps,
+            objects: config.world.objects,
+            seed,
+            dtype: npy::DTYPE.into(),
+            shape: [config.grid.states(), Action::COUNT],
+            table_sha256: String::new(),
+            grid: config.grid,
+            agent: config.agent,
+            reward: config.reward,
+            world: config.world.clone(),
+        }
+    }
+}
+
 /// A table that cannot be saved or loaded; each variant prints as one line naming the file.
 #[derive(Debug, Error)]
 pub enum TableError {

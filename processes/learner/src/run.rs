@@ -1,0 +1,188 @@
+//! `pushq-learner run`: the learner of the pipeline. Each tracked state is one step:
+//! back up what the last command did, choose the next, publish it; stats and atomic
+//! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use pushq_learning::table_file::{self, TableMeta};
+use pushq_learning::{Agent, Config, Grid, OnlineConfig, OnlineLearner, QTable, SeenBall};
+use pushq_messages::iceoryx2::prelude::*;
+use pushq_messages::{
+    CommandSender, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender, TrackedState, monotonic_ns,
+    waitset,
+};
+use pushq_world::Point;
+use std::cell::RefCell;
+use std::path::PathBuf;
+use std::time::Duration;
+use tracing::{info, warn};
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// iceoryx2 domain of the pipeline.
+    #[arg(long, env = "PUSHQ_DOMAIN", default_value = "default")]
+    domain: String,
+    /// Start from a table written by `pushq-learner train` (its folder or q.npy).
+    #[arg(long, value_name = "TABLE")]
+    table: Option<PathBuf>,
+    /// Act on the table without changing it (no checkpoints).
+    #[arg(long)]
+    frozen: bool,
+    /// TOML file with [world], [grid], [agent], [reward], [training] (as for train).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Exploration rate ε (overrides [agent] epsilon).
+    #[arg(long)]
+    epsilon: Option<f64>,
+    /// Folder the table is checkpointed to.
+    #[arg(long, value_name = "DIR", default_value = "runs/learner")]
+    out: PathBuf,
+    /// Seconds between checkpoints.
+    #[arg(long, default_value_t = 5.0)]
+    checkpoint_s: f64,
+    /// Warn when no tracked state arrives for this long.
+    #[arg(long, default_value_t = 1000)]
+    state_timeout_ms: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Steps between two stats messages (the status line reads them).
+const STATS_EVERY: u64 = 25;
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
+    config
+        .validate()
+        .map_err(|(field, message)| anyhow::anyhow!("{field}: {message}"))?;
+    let grid = Grid::new(config.grid, &config.world);
+    let (table, prior_steps) = match &args.table {
+        Some(path) => {
+            let (table, meta) = table_file::load(path, config.grid)?;
+            (table, meta.steps)
+        }
+        None => (QTable::zeros(grid.states()), 0),
+    };
+    let mut learner = OnlineLearner::new(
+        Agent::new(table, config.agent),
+        grid,
+        config.reward,
+        OnlineConfig::default(),
+        config.world.clone(),
+        config.training.window,
+        args.seed,
+    );
+    learner.set_learning(!args.frozen);
+
+    let domain = Domain::from_name(&args.domain)?;
+    let node = domain.node("learner")?;
+    let states = StateReceiver::new(&node)?;
+    let commands = CommandSender::new(&node)?;
+    let stats = StatsSender::new(&node)?;
+    let ws = waitset()?;
+    let state_guard = states.attach_deadline(&ws, Duration::from_millis(args.state_timeout_ms))?;
+    let tick = ws
+        .attach_interval(Duration::from_secs_f64(args.checkpoint_s.max(0.1)))
+        .map_err(|e| anyhow::anyhow!("attach checkpoint interval: {e:?}"))?;
+    info!(domain = domain.name(), frozen = args.frozen, "learner running");
+
+    let learner = RefCell::new(learner);
+    let mut last_saved = prior_steps;
+    let mut command_seq = 0u64;
+    let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
+    let mut failure: Option<anyhow::Error> = None;
+    let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
+        let meta = TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed);
+        table_file::save(&args.out, learner.agent().table(), &meta)?;
+        *checkpoint = CheckpointState { step: learner.steps(), at_ns: monotonic_ns() };
+        Ok(())
+    };
+
+    ws.wait_and_process(|id| {
+        if id.has_event_from(&state_guard) {
+            let mut l = learner.borrow_mut();
+            let drained = states.drain(|s| {
+                let command = step(&mut l, s, &mut command_seq);
+                if let Err(e) = commands.send(command) {
+                    warn!("command for frame {} not delivered: {e}", s.frame_seq);
+                }
+                if l.steps() % STATS_EVERY == 0 {
+                    let _ = stats.send(stats_of(&l, &checkpoint, config.training.window));
+                }
+            });
+            if let Err(e) = drained {
+                failure = Some(e.into());
+                return CallbackProgression::Stop;
+            }
+        } else if id.has_missed_deadline(&state_guard) {
+            warn!("no tracked state for {} ms", args.state_timeout_ms);
+            learner.borrow_mut().interrupt();
+        } else if id.has_event_from(&tick) {
+            let l = learner.borrow();
+            if l.is_learning() && prior_steps + l.steps() != last_saved {
+                if let Err(e) = save(&l, &mut checkpoint) {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
+                last_saved = prior_steps + l.steps();
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("learner wait loop: {e:?}"))?;
+
+    // Stop the motors before anything else, then keep what was learned.
+    let _ = commands.send(MotorCommand::new(0, command_seq + 1, Default::default(), None));
+    let l = learner.into_inner();
+    if l.is_learning() {
+        save(&l, &mut checkpoint).context("final checkpoint")?;
+        info!(steps = l.steps(), out = %args.out.display(), "table saved");
+    }
+    failure.map_or(Ok(()), Err)
+}
+
+struct CheckpointState {
+    step: u64,
+    at_ns: u64,
+}
+
+/// One pipeline step for one tracked frame: learn from it, answer it.
+fn step(learner: &mut OnlineLearner, s: &TrackedState, command_seq: &mut u64) -> MotorCommand {
+    let mut stamps = s.stamps;
+    stamps.learner_received = monotonic_ns();
+    let action = match s.tool() {
+        Some(tool) => {
+            let balls: Vec<SeenBall> = s
+                .balls()
+                .iter()
+                .map(|b| SeenBall { id: b.id, at: Point::new(b.mm[0], b.mm[1]) })
+                .collect();
+            Some(learner.observe(Point::new(tool.mm[0], tool.mm[1]), &balls).0)
+        }
+        None => {
+            // Without the tool there is no state: hold still and start afresh.
+            learner.interrupt();
+            None
+        }
+    };
+    *command_seq += 1;
+    stamps.learner_published = monotonic_ns();
+    MotorCommand::new(s.frame_seq, *command_seq, stamps, action)
+}
+
+fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStats {
+    LearningStats {
+        steps: l.steps(),
+        avg_reward: l.last_point().map_or(0.0, |p| p.avg_reward),
+        window,
+        epsilon: l.agent().params().epsilon,
+        last_checkpoint_step: c.step,
+        last_checkpoint_ns: c.at_ns,
+        frozen: u8::from(!l.is_learning()),
+        reserved: [0; 7],
+    }
+}
