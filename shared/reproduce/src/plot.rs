@@ -101,7 +101,8 @@ pub fn points(path: &Path, p: &PointPlot) -> Result<(), ReproduceError> {
     let (x_min, x_max) = all_x.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
     let all_y = p.ours.iter().flat_map(|o| [o.2, o.3]).chain(p.paper.iter().map(|q| q.1));
     let (y_min, y_max) = all_y.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
-    let (x_lo, x_hi) = if p.log_x { (x_min / 1.5, x_max * 1.5) } else { (x_min - 0.5, x_max + 0.5) };
+    let pad = 0.05 * (x_max - x_min).max(1e-9);
+    let (x_lo, x_hi) = if p.log_x { (x_min / 1.5, x_max * 1.5) } else { (x_min - pad, x_max + pad) };
     let (y_lo, y_hi) = if p.log_y { (y_min / 1.5, y_max * 1.5) } else { (0.0, y_max * 1.15) };
     match (p.log_x, p.log_y) {
         (true, false) => draw_points(path, p, (x_lo..x_hi).log_scale(), y_lo..y_hi),
