@@ -18,7 +18,19 @@ fn train(out: &Path, extra: &[&str]) -> std::process::Output {
 fn train_writes_curve_table_and_meta() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let o = train(&out, &["--steps", "200000", "--objects", "5", "--alpha", "0.2", "--seed", "4"]);
+    let o = train(
+        &out,
+        &[
+            "--steps",
+            "200000",
+            "--objects",
+            "5",
+            "--alpha",
+            "0.2",
+            "--seed",
+            "4",
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("200000 steps"), "{}", stdout(&o));
 
@@ -37,9 +49,24 @@ fn train_writes_curve_table_and_meta() {
 
     let bytes = std::fs::read(out.join("q.npy")).unwrap();
     let meta = std::fs::read_to_string(out.join("meta.toml")).unwrap();
-    let sha: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
-    assert!(meta.contains(&format!("table_sha256 = \"{sha}\"")), "{meta}");
-    for field in ["steps = 200000", "objects = 5", "seed = 4", "alpha = 0.2", "gamma = 0.5", "shape = [", "[world]", "[grid]"] {
+    let sha: String = Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert!(
+        meta.contains(&format!("table_sha256 = \"{sha}\"")),
+        "{meta}"
+    );
+    for field in [
+        "steps = 200000",
+        "objects = 5",
+        "seed = 4",
+        "alpha = 0.2",
+        "gamma = 0.5",
+        "shape = [",
+        "[world]",
+        "[grid]",
+    ] {
         assert!(meta.contains(field), "meta.toml lacks {field}: {meta}");
     }
     let (table, _) = table_file::load(&out, GridConfig::default()).unwrap();
@@ -52,7 +79,10 @@ fn init_continues_from_a_table() {
     let first = dir.path().join("first");
     let second = dir.path().join("second");
     assert!(train(&first, &["--steps", "100000"]).status.success());
-    let o = train(&second, &["--steps", "50000", "--init", first.to_str().unwrap()]);
+    let o = train(
+        &second,
+        &["--steps", "50000", "--init", first.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let meta = std::fs::read_to_string(second.join("meta.toml")).unwrap();
     assert!(meta.contains("steps = 150000"), "{meta}");
@@ -74,7 +104,11 @@ fn ctrl_c_saves_a_whole_table_and_exits() {
     let status = wait_with_limit(&mut child, Duration::from_secs(20));
     assert!(status.success(), "{status}");
     let (_, meta) = table_file::load(&out, GridConfig::default()).expect("a whole, valid table");
-    assert!(meta.steps > 0 && meta.steps < 10_000_000_000, "{}", meta.steps);
+    assert!(
+        meta.steps > 0 && meta.steps < 10_000_000_000,
+        "{}",
+        meta.steps
+    );
     let leftovers: Vec<_> = std::fs::read_dir(&out)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -119,14 +153,28 @@ fn bad_tables_and_arguments_are_refused_with_one_line() {
     let mut f4 = npy.clone();
     let at = f4.windows(3).position(|w| w == b"<f8").unwrap();
     f4[at..at + 3].copy_from_slice(b"<f4");
-    refused(&case("dtype", &f4, &meta), "dtype/q.npy: dtype '<f4', expected '<f8'");
+    refused(
+        &case("dtype", &f4, &meta),
+        "dtype/q.npy: dtype '<f4', expected '<f8'",
+    );
 
-    let other_grid = case("grid", &npy, &meta.replace("cells_y = 144", "cells_y = 100"));
-    refused(&other_grid, "grid/meta.toml: grid 193×100, expected 193×144");
+    let other_grid = case(
+        "grid",
+        &npy,
+        &meta.replace("cells_y = 144", "cells_y = 100"),
+    );
+    refused(
+        &other_grid,
+        "grid/meta.toml: grid 193×100, expected 193×144",
+    );
 
     let o = train(&dir.path().join("x"), &["--alpha", "2"]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("--alpha: expected a value in (0, 1], got 2"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--alpha: expected a value in (0, 1], got 2"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -134,7 +182,8 @@ fn reproduce_quick_writes_report_plots_and_csvs() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("repro");
     let mut cmd = command("pushq-learner");
-    cmd.args(["reproduce", "--quick", "--quiet", "--out"]).arg(&out);
+    cmd.args(["reproduce", "--quick", "--quiet", "--out"])
+        .arg(&out);
     let o = run(&mut cmd);
     assert!(o.status.success(), "{}", stderr(&o));
     for fig in ["fig8", "fig9", "fig10", "fig11"] {
@@ -143,14 +192,31 @@ fn reproduce_quick_writes_report_plots_and_csvs() {
         let csv = std::fs::read_to_string(out.join(format!("{fig}.csv"))).unwrap();
         let mut rows = csv.lines();
         let cols = rows.next().unwrap().split(',').count();
-        assert!(rows.all(|r| r.split(',').count() == cols), "{fig}.csv rectangular");
+        assert!(
+            rows.all(|r| r.split(',').count() == cols),
+            "{fig}.csv rectangular"
+        );
     }
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for heading in ["## Checks", "## Fig. 8", "## Fig. 9", "## Fig. 10", "## Fig. 11"] {
+    for heading in [
+        "## Checks",
+        "## Fig. 8",
+        "## Fig. 9",
+        "## Fig. 10",
+        "## Fig. 11",
+    ] {
         assert!(report.contains(heading), "report lacks {heading}");
     }
     // Even the quick run learns: its Fig. 8 plateau is far above a random walk's.
     let fig8 = std::fs::read_to_string(out.join("fig8.csv")).unwrap();
-    let last: f64 = fig8.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let last: f64 = fig8
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(last > 0.3, "Fig. 8 plateau {last}");
 }

@@ -8,7 +8,10 @@ use std::time::{Duration, Instant};
 /// A pushq binary from the same build as the tests (`cargo build --release --bins`).
 pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(|d| d.parent()).expect("target/<profile>/deps");
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile>/deps");
     let path = dir.join(name);
     assert!(
         path.exists(),

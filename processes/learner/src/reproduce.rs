@@ -29,9 +29,20 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
-    let plan = if args.quick { Plan::quick(base) } else { Plan::full(base) };
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(0) };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {elapsed} elapsed").expect("static template"));
+    let plan = if args.quick {
+        Plan::quick(base)
+    } else {
+        Plan::full(base)
+    };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(0)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {elapsed} elapsed")
+            .expect("static template"),
+    );
     let results = reproduce(&plan, &args.out, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);

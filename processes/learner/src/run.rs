@@ -8,8 +8,8 @@ use pushq_learning::table_file::{self, TableMeta};
 use pushq_learning::{Agent, Config, Grid, OnlineConfig, OnlineLearner, QTable, SeenBall};
 use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::{
-    CommandSender, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender, TrackedState, monotonic_ns,
-    waitset,
+    CommandSender, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender, TrackedState,
+    monotonic_ns, waitset,
 };
 use pushq_world::Point;
 use std::cell::RefCell;
@@ -88,7 +88,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     let tick = ws
         .attach_interval(Duration::from_secs_f64(args.checkpoint_s.max(0.1)))
         .map_err(|e| anyhow::anyhow!("attach checkpoint interval: {e:?}"))?;
-    info!(domain = domain.name(), frozen = args.frozen, "learner running");
+    info!(
+        domain = domain.name(),
+        frozen = args.frozen,
+        "learner running"
+    );
 
     let learner = RefCell::new(learner);
     let mut last_saved = prior_steps;
@@ -98,7 +102,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
         let meta = TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed);
         table_file::save(&args.out, learner.agent().table(), &meta)?;
-        *checkpoint = CheckpointState { step: learner.steps(), at_ns: monotonic_ns() };
+        *checkpoint = CheckpointState {
+            step: learner.steps(),
+            at_ns: monotonic_ns(),
+        };
         Ok(())
     };
 
@@ -136,7 +143,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("learner wait loop: {e:?}"))?;
 
     // Stop the motors before anything else, then keep what was learned.
-    let _ = commands.send(MotorCommand::new(0, command_seq + 1, Default::default(), None));
+    let _ = commands.send(MotorCommand::new(
+        0,
+        command_seq + 1,
+        Default::default(),
+        None,
+    ));
     let l = learner.into_inner();
     if l.is_learning() {
         save(&l, &mut checkpoint).context("final checkpoint")?;
@@ -159,9 +171,16 @@ fn step(learner: &mut OnlineLearner, s: &TrackedState, command_seq: &mut u64) ->
             let balls: Vec<SeenBall> = s
                 .balls()
                 .iter()
-                .map(|b| SeenBall { id: b.id, at: Point::new(b.mm[0], b.mm[1]) })
+                .map(|b| SeenBall {
+                    id: b.id,
+                    at: Point::new(b.mm[0], b.mm[1]),
+                })
                 .collect();
-            Some(learner.observe(Point::new(tool.mm[0], tool.mm[1]), &balls).0)
+            Some(
+                learner
+                    .observe(Point::new(tool.mm[0], tool.mm[1]), &balls)
+                    .0,
+            )
         }
         None => {
             // Without the tool there is no state: hold still and start afresh.

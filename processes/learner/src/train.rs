@@ -56,9 +56,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     config.agent.alpha = args.alpha.unwrap_or(config.agent.alpha);
     config.agent.gamma = args.gamma.unwrap_or(config.agent.gamma);
     config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
-    config
-        .validate()
-        .map_err(|(field, message)| anyhow::anyhow!("--{}: {message}", field.rsplit('.').next().unwrap_or(&field)))?;
+    config.validate().map_err(|(field, message)| {
+        anyhow::anyhow!(
+            "--{}: {message}",
+            field.rsplit('.').next().unwrap_or(&field)
+        )
+    })?;
 
     let (table, prior_steps) = match &args.init {
         Some(path) => {
@@ -70,9 +73,14 @@ pub fn run(args: TrainArgs) -> Result<()> {
 
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
-    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+        .context("installing the Ctrl-C handler")?;
 
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(args.steps)
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  {msg}  eta {eta}")
             .expect("static template"),
@@ -97,7 +105,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let interrupted = stop.load(Ordering::SeqCst);
 
     let meta = TableMeta::for_config(&config, prior_steps + steps, args.seed);
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create", args.out.display()))?;
     write_atomic(&args.out.join("curve.csv"), curve_csv(&curve).as_bytes())?;
     let meta = table_file::save(&args.out, &trainer.into_table(), &meta)?;
     let last = curve.last().map_or(f64::NAN, |p| p.avg_reward);

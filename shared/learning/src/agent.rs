@@ -25,7 +25,9 @@ pub struct QTable {
 impl QTable {
     /// A table of zeros: every action ties until something is learned.
     pub fn zeros(states: usize) -> QTable {
-        QTable { rows: vec![Row::default(); states] }
+        QTable {
+            rows: vec![Row::default(); states],
+        }
     }
 
     pub fn states(&self) -> usize {
@@ -75,7 +77,11 @@ pub struct AgentParams {
 
 impl Default for AgentParams {
     fn default() -> Self {
-        AgentParams { alpha: 0.1, gamma: 0.5, epsilon: 0.1 }
+        AgentParams {
+            alpha: 0.1,
+            gamma: 0.5,
+            epsilon: 0.1,
+        }
     }
 }
 
@@ -83,9 +89,24 @@ impl AgentParams {
     /// The first parameter outside its range, as `(name, value, expected)`.
     pub fn invalid(&self) -> Option<(&'static str, f64, &'static str)> {
         let checks = [
-            ("alpha", self.alpha, self.alpha > 0.0 && self.alpha <= 1.0, "in (0, 1]"),
-            ("gamma", self.gamma, (0.0..1.0).contains(&self.gamma), "in [0, 1)"),
-            ("epsilon", self.epsilon, (0.0..=1.0).contains(&self.epsilon), "in [0, 1]"),
+            (
+                "alpha",
+                self.alpha,
+                self.alpha > 0.0 && self.alpha <= 1.0,
+                "in (0, 1]",
+            ),
+            (
+                "gamma",
+                self.gamma,
+                (0.0..1.0).contains(&self.gamma),
+                "in [0, 1)",
+            ),
+            (
+                "epsilon",
+                self.epsilon,
+                (0.0..=1.0).contains(&self.epsilon),
+                "in [0, 1]",
+            ),
         ];
         checks
             .into_iter()
@@ -140,7 +161,11 @@ impl Agent {
         let q = self.global_values(states);
         let best = row_max(&q);
         let ties = q.iter().filter(|&&v| v == best).count();
-        let mut pick = if ties > 1 { rng.random_range(0..ties) } else { 0 };
+        let mut pick = if ties > 1 {
+            rng.random_range(0..ties)
+        } else {
+            0
+        };
         for (a, &v) in q.iter().enumerate() {
             if v == best {
                 if pick == 0 {
@@ -169,7 +194,9 @@ impl Agent {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-            let Some(row) = self.table.rows.get(s.get()) else { return };
+            let Some(row) = self.table.rows.get(s.get()) else {
+                return;
+            };
             let row: *const Row = row;
             // SAFETY: prefetching is a hint; the address is of a live row.
             unsafe { _mm_prefetch::<_MM_HINT_T0>(row.cast()) };

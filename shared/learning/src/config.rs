@@ -36,18 +36,32 @@ pub struct Config {
 #[derive(Debug, Error)]
 pub enum ConfigFileError {
     #[error("{}: cannot read: {source}", path.display())]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}:{line}:{column}: {message}", path.display())]
-    Parse { path: PathBuf, line: usize, column: usize, message: String },
+    Parse {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
     #[error("{}: {field}: {message}", path.display())]
-    Invalid { path: PathBuf, field: String, message: String },
+    Invalid {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
 }
 
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Config, ConfigFileError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigFileError::Read { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+            path: path.into(),
+            source,
+        })?;
         let config: Config = toml::from_str(&text).map_err(|e| {
             let offset = e.span().map_or(0, |s| s.start);
             let before = &text[..offset.min(text.len())];
@@ -58,21 +72,29 @@ impl Config {
                 message: e.message().replace('\n', " "),
             }
         })?;
-        config.validate().map_err(|(field, message)| ConfigFileError::Invalid {
-            path: path.into(),
-            field,
-            message,
-        })?;
+        config
+            .validate()
+            .map_err(|(field, message)| ConfigFileError::Invalid {
+                path: path.into(),
+                field,
+                message,
+            })?;
         Ok(config)
     }
 
     /// The first field outside its range, as `(dotted.field, what was expected)`.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.world
-            .validate()
-            .map_err(|e| (format!("world.{}", e.field), format!("{}, got {}", e.expected, e.got)))?;
+        self.world.validate().map_err(|e| {
+            (
+                format!("world.{}", e.field),
+                format!("{}, got {}", e.expected, e.got),
+            )
+        })?;
         if let Some((name, v, expected)) = self.agent.invalid() {
-            return Err((format!("agent.{name}"), format!("expected a value {expected}, got {v}")));
+            return Err((
+                format!("agent.{name}"),
+                format!("expected a value {expected}, got {v}"),
+            ));
         }
         if self.grid.cells_x < 1 || self.grid.cells_y < 1 {
             return Err(("grid".into(), "expected at least one cell per axis".into()));

@@ -21,7 +21,13 @@ pub struct RewardWindow {
 impl RewardWindow {
     pub fn new(window: u64) -> RewardWindow {
         assert!(window > 0, "a window holds at least one step");
-        RewardWindow { window, steps: 0, in_window: 0, sum: 0.0, last: None }
+        RewardWindow {
+            window,
+            steps: 0,
+            in_window: 0,
+            sum: 0.0,
+            last: None,
+        }
     }
 
     /// Adds one step's reward; returns the point when it closes a window.
@@ -33,7 +39,10 @@ impl RewardWindow {
         if self.in_window < self.window {
             return None;
         }
-        let point = CurvePoint { step: self.steps, avg_reward: self.sum / self.window as f64 };
+        let point = CurvePoint {
+            step: self.steps,
+            avg_reward: self.sum / self.window as f64,
+        };
         self.in_window = 0;
         self.sum = 0.0;
         self.last = Some(point);

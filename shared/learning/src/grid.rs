@@ -17,7 +17,10 @@ pub struct GridConfig {
 impl Default for GridConfig {
     /// 193 × 144 cells: (2·193 − 1)(2·144 − 1) = 110,495 offsets, as in the paper.
     fn default() -> Self {
-        GridConfig { cells_x: 193, cells_y: 144 }
+        GridConfig {
+            cells_x: 193,
+            cells_y: 144,
+        }
     }
 }
 
@@ -109,7 +112,9 @@ impl Grid {
     pub fn shifted(&self, s: StateIndex, tool_dx: i32, tool_dy: i32) -> Option<StateIndex> {
         let rows = 2 * self.config.cells_y as i64 - 1;
         let row = s.0 as i64 - tool_dx as i64 * rows - tool_dy as i64;
-        (0..self.states() as i64).contains(&row).then_some(StateIndex(row as u32))
+        (0..self.states() as i64)
+            .contains(&row)
+            .then_some(StateIndex(row as u32))
     }
 
     /// Cells of the grid per millimetre along x and y.
@@ -125,7 +130,9 @@ impl Grid {
             return None;
         }
         let rows = (2 * my + 1) as u32;
-        Some(StateIndex((rel.dx + mx) as u32 * rows + (rel.dy + my) as u32))
+        Some(StateIndex(
+            (rel.dx + mx) as u32 * rows + (rel.dy + my) as u32,
+        ))
     }
 
     /// Offset of a row; the inverse of [`Grid::encode`].

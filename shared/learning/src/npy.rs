@@ -27,15 +27,25 @@ pub enum NpyError {
     #[error("shape {0:?}, expected a 2-D array")]
     Rank(Vec<usize>),
     #[error("truncated: {got} bytes of data, expected {expected} for shape ({rows}, {cols})")]
-    Truncated { got: usize, expected: usize, rows: usize, cols: usize },
+    Truncated {
+        got: usize,
+        expected: usize,
+        rows: usize,
+        cols: usize,
+    },
     #[error("{extra} bytes after the data of shape ({rows}, {cols})")]
-    Trailing { extra: usize, rows: usize, cols: usize },
+    Trailing {
+        extra: usize,
+        rows: usize,
+        cols: usize,
+    },
 }
 
 /// A `.npy` file's bytes for a C-order `(rows, cols)` float64 array.
 pub fn encode(rows: usize, cols: usize, values: &[f64]) -> Vec<u8> {
     assert_eq!(values.len(), rows * cols, "values fill the shape");
-    let mut header = format!("{{'descr': '{DTYPE}', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let mut header =
+        format!("{{'descr': '{DTYPE}', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
     let unpadded = MAGIC.len() + 2 + 2 + header.len() + 1;
     header.push_str(&" ".repeat(unpadded.next_multiple_of(ALIGN) - unpadded));
     header.push('\n');
@@ -53,11 +63,13 @@ pub fn encode(rows: usize, cols: usize, values: &[f64]) -> Vec<u8> {
 /// The shape and values of a `.npy` float64 2-D array.
 pub fn decode(bytes: &[u8]) -> Result<(usize, usize, Vec<f64>), NpyError> {
     if bytes.len() < MAGIC.len() + 4 || &bytes[..MAGIC.len()] != MAGIC {
-        return Err(if bytes.len() >= MAGIC.len() && &bytes[..MAGIC.len()] == MAGIC {
-            NpyError::TruncatedHeader
-        } else {
-            NpyError::Magic
-        });
+        return Err(
+            if bytes.len() >= MAGIC.len() && &bytes[..MAGIC.len()] == MAGIC {
+                NpyError::TruncatedHeader
+            } else {
+                NpyError::Magic
+            },
+        );
     }
     let (major, minor) = (bytes[6], bytes[7]);
     if (major, minor) != (1, 0) {
@@ -85,10 +97,19 @@ pub fn decode(bytes: &[u8]) -> Result<(usize, usize, Vec<f64>), NpyError> {
     let data = &bytes[data_start..];
     let expected = rows * cols * 8;
     if data.len() < expected {
-        return Err(NpyError::Truncated { got: data.len(), expected, rows, cols });
+        return Err(NpyError::Truncated {
+            got: data.len(),
+            expected,
+            rows,
+            cols,
+        });
     }
     if data.len() > expected {
-        return Err(NpyError::Trailing { extra: data.len() - expected, rows, cols });
+        return Err(NpyError::Trailing {
+            extra: data.len() - expected,
+            rows,
+            cols,
+        });
     }
     let values = data
         .chunks_exact(8)
@@ -114,12 +135,19 @@ fn parse_shape(header: &str) -> Result<Vec<usize>, NpyError> {
         .find("'shape':")
         .ok_or_else(|| NpyError::Header("no 'shape'".into()))?;
     let rest = &header[start..];
-    let open = rest.find('(').ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
-    let close = rest.find(')').ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
+    let open = rest
+        .find('(')
+        .ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
+    let close = rest
+        .find(')')
+        .ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
     rest[open + 1..close]
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse().map_err(|_| NpyError::Header(format!("shape entry '{s}'"))))
+        .map(|s| {
+            s.parse()
+                .map_err(|_| NpyError::Header(format!("shape entry '{s}'")))
+        })
         .collect()
 }

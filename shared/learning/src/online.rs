@@ -19,7 +19,9 @@ pub struct OnlineConfig {
 
 impl Default for OnlineConfig {
     fn default() -> Self {
-        OnlineConfig { min_motion: Millimetres(0.15) }
+        OnlineConfig {
+            min_motion: Millimetres(0.15),
+        }
     }
 }
 
@@ -89,7 +91,11 @@ impl OnlineLearner {
     pub fn observe(&mut self, tool: Point, balls: &[SeenBall]) -> (Action, Option<CurvePoint>) {
         let tool_cell = self.grid.cell(tool);
         self.states.clear();
-        self.states.extend(balls.iter().map(|b| self.grid.state_from_tool_cell(b.at, tool_cell)));
+        self.states.extend(
+            balls
+                .iter()
+                .map(|b| self.grid.state_from_tool_cell(b.at, tool_cell)),
+        );
 
         let mut point = None;
         if let Some(prev) = self.previous.take() {
@@ -97,7 +103,10 @@ impl OnlineLearner {
             for &(before, s) in &prev.balls {
                 let now = balls.iter().position(|b| b.id == before.id);
                 let (r, next) = match now {
-                    Some(k) => (self.reward_for(balls[k].at - before.at), Some(self.states[k])),
+                    Some(k) => (
+                        self.reward_for(balls[k].at - before.at),
+                        Some(self.states[k]),
+                    ),
                     // Gone: pushed over an edge (its episode ends there), or lost by the
                     // tracker mid-plane (then nothing is known: no backup).
                     None => match self.left_over_edge(before.at) {
@@ -117,7 +126,11 @@ impl OnlineLearner {
         let action = self.agent.act(&self.states, &mut self.rng);
         self.previous = Some(Previous {
             action,
-            balls: balls.iter().copied().zip(self.states.iter().copied()).collect(),
+            balls: balls
+                .iter()
+                .copied()
+                .zip(self.states.iter().copied())
+                .collect(),
         });
         (action, point)
     }
@@ -129,7 +142,11 @@ impl OnlineLearner {
     }
 
     fn reward_for(&self, d: Vector) -> f64 {
-        if d.norm() < self.config.min_motion.0 { 0.0 } else { self.reward.reward(d) }
+        if d.norm() < self.config.min_motion.0 {
+            0.0
+        } else {
+            self.reward.reward(d)
+        }
     }
 
     /// `Some(true)` for a ball last seen close to the right edge, `Some(false)` near

@@ -58,7 +58,10 @@ impl TableMeta {
 #[derive(Debug, Error)]
 pub enum TableError {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}: missing; a table is loaded with the meta.toml written beside it", path.display())]
     MissingMeta { path: PathBuf },
     #[error("{}: {message}", path.display())]
@@ -66,18 +69,40 @@ pub enum TableError {
     #[error("{}: {source}", path.display())]
     Npy { path: PathBuf, source: NpyError },
     #[error("{}: shape ({}, {}), expected ({}, {}) for a {}×{} grid", path.display(), got.0, got.1, expected.0, expected.1, grid.cells_x, grid.cells_y)]
-    Shape { path: PathBuf, got: (usize, usize), expected: (usize, usize), grid: GridConfig },
+    Shape {
+        path: PathBuf,
+        got: (usize, usize),
+        expected: (usize, usize),
+        grid: GridConfig,
+    },
     #[error("{}: grid {}×{}, expected {}×{}", path.display(), got.cells_x, got.cells_y, expected.cells_x, expected.cells_y)]
-    Grid { path: PathBuf, got: GridConfig, expected: GridConfig },
+    Grid {
+        path: PathBuf,
+        got: GridConfig,
+        expected: GridConfig,
+    },
     #[error("{}: sha256 {got} does not match table_sha256 {expected} in meta.toml (file changed or torn)", path.display())]
-    Checksum { path: PathBuf, got: String, expected: String },
+    Checksum {
+        path: PathBuf,
+        got: String,
+        expected: String,
+    },
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
-    let io = |source| TableError::Io { path: path.into(), source };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let io = |source| TableError::Io {
+        path: path.into(),
+        source,
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -94,14 +119,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
 }
 
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// Saves `table` as `dir/q.npy` and `meta` (its checksum and shape filled in) as
 /// `dir/meta.toml`. The table lands first: a crash between the two renames leaves a
 /// checksum mismatch that loading reports, never a torn table.
 pub fn save(dir: &Path, table: &QTable, meta: &TableMeta) -> Result<TableMeta, TableError> {
-    std::fs::create_dir_all(dir).map_err(|source| TableError::Io { path: dir.into(), source })?;
+    std::fs::create_dir_all(dir).map_err(|source| TableError::Io {
+        path: dir.into(),
+        source,
+    })?;
     let bytes = npy::encode(table.states(), Action::COUNT, table.values());
     let mut meta = meta.clone();
     meta.dtype = npy::DTYPE.into();
@@ -119,35 +150,58 @@ pub fn save(dir: &Path, table: &QTable, meta: &TableMeta) -> Result<TableMeta, T
 /// Loads a table saved by [`save`] from its folder or its `q.npy` path, and checks it
 /// against the grid it will be used with.
 pub fn load(path: &Path, grid: GridConfig) -> Result<(QTable, TableMeta), TableError> {
-    let table_path = if path.is_dir() { path.join(TABLE_FILE) } else { path.to_path_buf() };
+    let table_path = if path.is_dir() {
+        path.join(TABLE_FILE)
+    } else {
+        path.to_path_buf()
+    };
     let meta_path = table_path
         .parent()
         .unwrap_or(Path::new("."))
         .join(META_FILE);
-    let bytes = std::fs::read(&table_path)
-        .map_err(|source| TableError::Io { path: table_path.clone(), source })?;
+    let bytes = std::fs::read(&table_path).map_err(|source| TableError::Io {
+        path: table_path.clone(),
+        source,
+    })?;
     if !meta_path.exists() {
         return Err(TableError::MissingMeta { path: meta_path });
     }
-    let meta_text = std::fs::read_to_string(&meta_path)
-        .map_err(|source| TableError::Io { path: meta_path.clone(), source })?;
+    let meta_text = std::fs::read_to_string(&meta_path).map_err(|source| TableError::Io {
+        path: meta_path.clone(),
+        source,
+    })?;
     let meta: TableMeta = toml::from_str(&meta_text).map_err(|e| TableError::Meta {
         path: meta_path.clone(),
         message: e.message().replace('\n', " "),
     })?;
 
-    let (rows, cols, values) =
-        npy::decode(&bytes).map_err(|source| TableError::Npy { path: table_path.clone(), source })?;
+    let (rows, cols, values) = npy::decode(&bytes).map_err(|source| TableError::Npy {
+        path: table_path.clone(),
+        source,
+    })?;
     let expected = (grid.states(), Action::COUNT);
     if (rows, cols) != expected {
-        return Err(TableError::Shape { path: table_path, got: (rows, cols), expected, grid });
+        return Err(TableError::Shape {
+            path: table_path,
+            got: (rows, cols),
+            expected,
+            grid,
+        });
     }
     if meta.grid != grid {
-        return Err(TableError::Grid { path: meta_path, got: meta.grid, expected: grid });
+        return Err(TableError::Grid {
+            path: meta_path,
+            got: meta.grid,
+            expected: grid,
+        });
     }
     let got = sha256_hex(&bytes);
     if got != meta.table_sha256 {
-        return Err(TableError::Checksum { path: table_path, got, expected: meta.table_sha256 });
+        return Err(TableError::Checksum {
+            path: table_path,
+            got,
+            expected: meta.table_sha256,
+        });
     }
     let table = QTable::from_values(&values).expect("shape checked: whole rows");
     Ok((table, meta))

@@ -11,7 +11,11 @@ fn one_backup_computed_by_hand() {
     table.set(StateIndex(1), Action::East, 0.40);
     table.set(StateIndex(2), Action::North, 0.80);
     table.set(StateIndex(2), Action::West, 0.30);
-    let params = AgentParams { alpha: 0.1, gamma: 0.5, epsilon: 0.1 };
+    let params = AgentParams {
+        alpha: 0.1,
+        gamma: 0.5,
+        epsilon: 0.1,
+    };
     let mut agent = Agent::new(table, params);
     agent.backup(StateIndex(1), Action::East, 1.0, Some(StateIndex(2)));
     // 0.40 + 0.1 × (1 + 0.5 × max(0.80, 0.30, 0…) − 0.40) = 0.40 + 0.1 × 1.0 = 0.50
@@ -36,7 +40,10 @@ fn global_value_is_the_max_over_balls() {
     assert_eq!(q[Action::South.index()], 0.9);
     assert_eq!(q[Action::West.index()], 0.0);
     let mut rng = Pcg64Mcg::seed_from_u64(5);
-    assert_eq!(agent.greedy(&[StateIndex(0), StateIndex(1)], &mut rng), Action::South);
+    assert_eq!(
+        agent.greedy(&[StateIndex(0), StateIndex(1)], &mut rng),
+        Action::South
+    );
 }
 
 #[test]
@@ -44,16 +51,36 @@ fn ties_are_broken_uniformly_and_epsilon_explores() {
     let mut table = QTable::zeros(2);
     table.set(StateIndex(0), Action::East, 0.5);
     table.set(StateIndex(0), Action::West, 0.5);
-    let greedy = Agent::new(table.clone(), AgentParams { epsilon: 0.0, ..AgentParams::default() });
+    let greedy = Agent::new(
+        table.clone(),
+        AgentParams {
+            epsilon: 0.0,
+            ..AgentParams::default()
+        },
+    );
     let mut rng = Pcg64Mcg::seed_from_u64(9);
     let mut counts = [0u32; 8];
     for _ in 0..10_000 {
         counts[greedy.greedy(&[StateIndex(0)], &mut rng).index()] += 1;
     }
-    assert_eq!(counts.iter().sum::<u32>(), counts[0] + counts[4], "only the tied best actions");
-    assert!((4_500..5_500).contains(&counts[0]), "east {} of 10,000", counts[0]);
+    assert_eq!(
+        counts.iter().sum::<u32>(),
+        counts[0] + counts[4],
+        "only the tied best actions"
+    );
+    assert!(
+        (4_500..5_500).contains(&counts[0]),
+        "east {} of 10,000",
+        counts[0]
+    );
 
-    let explorer = Agent::new(table, AgentParams { epsilon: 0.2, ..AgentParams::default() });
+    let explorer = Agent::new(
+        table,
+        AgentParams {
+            epsilon: 0.2,
+            ..AgentParams::default()
+        },
+    );
     let mut other = 0;
     for _ in 0..20_000 {
         let a = explorer.act(&[StateIndex(0)], &mut rng);

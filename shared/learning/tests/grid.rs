@@ -41,9 +41,15 @@ fn a_balls_state_is_its_cell_offset_from_the_tool() {
     let s = grid.state(ball, tool);
     assert_eq!(grid.decode(s), Some(RelativeCell { dx: 3, dy: -2 }));
     // Corners of the plane give the extreme offsets.
-    let far = grid.state(Point2::new(world.width.0 - 1e-6, world.height.0 - 1e-6), Point2::new(0.0, 0.0));
+    let far = grid.state(
+        Point2::new(world.width.0 - 1e-6, world.height.0 - 1e-6),
+        Point2::new(0.0, 0.0),
+    );
     assert_eq!(grid.decode(far), Some(RelativeCell { dx: 192, dy: 143 }));
     // A ball just off the plane counts in the edge cell.
-    let off = grid.state(Point2::new(world.width.0 + 0.3, -0.2), Point2::new(0.0, world.height.0 - 1e-6));
+    let off = grid.state(
+        Point2::new(world.width.0 + 0.3, -0.2),
+        Point2::new(0.0, world.height.0 - 1e-6),
+    );
     assert_eq!(grid.decode(off), Some(RelativeCell { dx: 192, dy: -143 }));
 }

@@ -26,7 +26,10 @@ fn trained_agent_beats_random_policy() {
     random.set_learning(false);
     let random_reward = mean_reward(&mut random, 200_000);
 
-    assert!(random_reward < 0.05, "a random walk rarely pushes: {random_reward}");
+    assert!(
+        random_reward < 0.05,
+        "a random walk rarely pushes: {random_reward}"
+    );
     assert!(
         trained_reward > 0.3 && trained_reward > 10.0 * random_reward,
         "trained {trained_reward} vs random {random_reward}"
@@ -39,7 +42,10 @@ fn config_file_errors_name_the_file_and_field() {
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, "[agent]\nalpha = 1.5\n").unwrap();
     let e = Config::load(&path).unwrap_err().to_string();
-    assert!(e.ends_with("bad.toml: agent.alpha: expected a value in (0, 1], got 1.5"), "{e}");
+    assert!(
+        e.ends_with("bad.toml: agent.alpha: expected a value in (0, 1], got 1.5"),
+        "{e}"
+    );
     std::fs::write(&path, "[world]\nstep = \"big\"\n").unwrap();
     let e = Config::load(&path).unwrap_err().to_string();
     assert!(e.contains("bad.toml:2:") && !e.contains('\n'), "{e}");

@@ -46,9 +46,16 @@ fn save_then_load_gives_the_same_table_and_meta() {
     let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
     assert_eq!((10 + header_len) % 64, 0);
     assert_eq!(bytes.len(), 10 + header_len + 110_495 * 8 * 8);
-    assert!(std::str::from_utf8(&bytes[10..10 + header_len]).unwrap().contains("'shape': (110495, 8)"));
+    assert!(
+        std::str::from_utf8(&bytes[10..10 + header_len])
+            .unwrap()
+            .contains("'shape': (110495, 8)")
+    );
     // No temporary file is left behind.
-    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(names.len(), 2, "{names:?}");
 }
 
@@ -63,16 +70,25 @@ fn load_err(dir: &Path) -> String {
 fn a_table_for_another_grid_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     saved_table(dir.path());
-    let other = GridConfig { cells_x: 100, cells_y: 80 };
+    let other = GridConfig {
+        cells_x: 100,
+        cells_y: 80,
+    };
     let e = table_file::load(dir.path(), other).unwrap_err().to_string();
-    assert!(e.contains("q.npy: shape (110495, 8), expected (31641, 8) for a 100×80 grid"), "{e}");
+    assert!(
+        e.contains("q.npy: shape (110495, 8), expected (31641, 8) for a 100×80 grid"),
+        "{e}"
+    );
 
     // Same shape, but meta.toml says another grid (e.g. 144×193 swapped).
     let meta_path = dir.path().join(META_FILE);
     let text = std::fs::read_to_string(&meta_path).unwrap();
     std::fs::write(&meta_path, text.replace("cells_x = 193", "cells_x = 194")).unwrap();
     let e = load_err(dir.path());
-    assert!(e.contains("meta.toml: grid 194×144, expected 193×144"), "{e}");
+    assert!(
+        e.contains("meta.toml: grid 194×144, expected 193×144"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -96,7 +112,10 @@ fn a_truncated_table_is_refused() {
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() - 1000]).unwrap();
     let e = load_err(dir.path());
-    assert!(e.contains("q.npy: truncated: 7070680 bytes of data, expected 7071680"), "{e}");
+    assert!(
+        e.contains("q.npy: truncated: 7070680 bytes of data, expected 7071680"),
+        "{e}"
+    );
     std::fs::write(&path, &bytes[..5]).unwrap();
     assert!(load_err(dir.path()).contains("not a .npy file"));
 }
@@ -111,7 +130,10 @@ fn a_changed_table_fails_its_checksum() {
     bytes[last] ^= 0x40;
     std::fs::write(&path, bytes).unwrap();
     let e = load_err(dir.path());
-    assert!(e.contains("q.npy: sha256") && e.contains("does not match table_sha256"), "{e}");
+    assert!(
+        e.contains("q.npy: sha256") && e.contains("does not match table_sha256"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -121,5 +143,8 @@ fn a_table_without_its_meta_or_a_missing_file_is_refused() {
     std::fs::remove_file(dir.path().join(META_FILE)).unwrap();
     assert!(load_err(dir.path()).contains("meta.toml: missing"));
     let e = load_err(&dir.path().join("nothing-here"));
-    assert!(e.contains("nothing-here") && e.contains("No such file"), "{e}");
+    assert!(
+        e.contains("nothing-here") && e.contains("No such file"),
+        "{e}"
+    );
 }

@@ -65,7 +65,9 @@ mod tests {
     #[test]
     fn a_step_curve_converges_where_it_rises() {
         // 0 for 1 M steps, then 0.5, in windows of 2,000 steps over 4 M steps.
-        let curve: Vec<f64> = (0..2_000).map(|i| if i < 500 { 0.0 } else { 0.5 }).collect();
+        let curve: Vec<f64> = (0..2_000)
+            .map(|i| if i < 500 { 0.0 } else { 0.5 })
+            .collect();
         assert!((plateau(&curve) - 0.5).abs() < 1e-12);
         // The 100 k moving average reaches 0.45 when 90 % of its 50 windows are past the rise.
         assert_eq!(convergence_step(&curve, 2_000), Some((500 + 45) * 2_000));

@@ -60,21 +60,45 @@ impl Plan {
     fn jobs(&self) -> Vec<Job> {
         let mut jobs = Vec::new();
         for &seed in &self.seeds {
-            jobs.push(Job { figure: Figure::Fig8, x: 10.0, seed, steps: self.fig8_steps, config: self.base.clone() });
+            jobs.push(Job {
+                figure: Figure::Fig8,
+                x: 10.0,
+                seed,
+                steps: self.fig8_steps,
+                config: self.base.clone(),
+            });
             for &alpha in &self.fig9_alphas {
                 let mut config = self.base.clone();
                 config.agent.alpha = alpha;
-                jobs.push(Job { figure: Figure::Fig9, x: alpha, seed, steps: self.sweep_steps, config });
+                jobs.push(Job {
+                    figure: Figure::Fig9,
+                    x: alpha,
+                    seed,
+                    steps: self.sweep_steps,
+                    config,
+                });
             }
             for &gamma in &self.fig10_gammas {
                 let mut config = self.base.clone();
                 config.agent.gamma = gamma;
-                jobs.push(Job { figure: Figure::Fig10, x: gamma, seed, steps: self.sweep_steps, config });
+                jobs.push(Job {
+                    figure: Figure::Fig10,
+                    x: gamma,
+                    seed,
+                    steps: self.sweep_steps,
+                    config,
+                });
             }
             for &n in &self.fig11_objects {
                 let mut config = self.base.clone();
                 config.world.objects = n;
-                jobs.push(Job { figure: Figure::Fig11, x: n as f64, seed, steps: self.fig11_steps(n), config });
+                jobs.push(Job {
+                    figure: Figure::Fig11,
+                    x: n as f64,
+                    seed,
+                    steps: self.fig11_steps(n),
+                    config,
+                });
             }
         }
         jobs
@@ -192,5 +216,8 @@ pub fn run_plan(plan: &Plan, progress: impl Fn(usize, usize) + Sync) -> Results 
             }
         })
         .collect();
-    Results { runs, seconds: started.elapsed().as_secs_f64() }
+    Results {
+        runs,
+        seconds: started.elapsed().as_secs_f64(),
+    }
 }

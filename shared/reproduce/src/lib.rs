@@ -15,11 +15,17 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ReproduceError {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}: plotting failed: {message}", path.display())]
     Plot { path: PathBuf, message: String },
     #[error("{}: cannot read the plot font ({source}); install it with `apt-get install fonts-dejavu-core`", path.display())]
-    Font { path: PathBuf, source: std::io::Error },
+    Font {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Runs the plan and writes every figure and the report into `out`.
@@ -28,7 +34,10 @@ pub fn reproduce(
     out: &Path,
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Results, ReproduceError> {
-    std::fs::create_dir_all(out).map_err(|source| ReproduceError::Io { path: out.into(), source })?;
+    std::fs::create_dir_all(out).map_err(|source| ReproduceError::Io {
+        path: out.into(),
+        source,
+    })?;
     let results = run_plan(plan, progress);
     plot::load_font()?;
     report::write_all(plan, &results, out)?;

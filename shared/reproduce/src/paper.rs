@@ -13,11 +13,25 @@ pub const FIG8: [(f64, f64, f64); 7] = [
 ];
 
 /// Fig. 9: plateau average reward vs α (γ = 0.5, N = 10); the maximum is near 0.06.
-pub const FIG9: [(f64, f64); 6] = [(0.06, 0.429), (0.1, 0.417), (0.2, 0.416), (0.5, 0.388), (0.8, 0.307), (1.0, 0.215)];
+pub const FIG9: [(f64, f64); 6] = [
+    (0.06, 0.429),
+    (0.1, 0.417),
+    (0.2, 0.416),
+    (0.5, 0.388),
+    (0.8, 0.307),
+    (1.0, 0.215),
+];
 
 /// Fig. 10: plateau average reward vs γ (α = 0.1, N = 10); the maximum is near 0.23.
-pub const FIG10: [(f64, f64); 7] =
-    [(0.1, 0.346), (0.23, 0.432), (0.3, 0.426), (0.5, 0.420), (0.7, 0.422), (0.9, 0.400), (0.99, 0.341)];
+pub const FIG10: [(f64, f64); 7] = [
+    (0.1, 0.346),
+    (0.23, 0.432),
+    (0.3, 0.426),
+    (0.5, 0.420),
+    (0.7, 0.422),
+    (0.9, 0.400),
+    (0.99, 0.341),
+];
 
 /// Fig. 11: steps to converge (millions) vs number of objects (α = 0.1, γ = 0.5).
 pub const FIG11: [(usize, f64); 10] = [
@@ -35,5 +49,8 @@ pub const FIG11: [(usize, f64); 10] = [
 
 /// The paper's value at `x`, if it reports one within 1 % of it.
 pub fn at(points: &[(f64, f64)], x: f64) -> Option<f64> {
-    points.iter().find(|(px, _)| (px - x).abs() <= 0.01 * x.abs().max(1e-9)).map(|p| p.1)
+    points
+        .iter()
+        .find(|(px, _)| (px - x).abs() <= 0.01 * x.abs().max(1e-9))
+        .map(|p| p.1)
 }

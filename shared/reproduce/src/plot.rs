@@ -14,8 +14,12 @@ pub fn load_font() -> Result<(), ReproduceError> {
     static LOADED: OnceLock<Result<(), String>> = OnceLock::new();
     let result = LOADED.get_or_init(|| {
         let bytes = std::fs::read(FONT).map_err(|e| e.to_string())?;
-        plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-            .map_err(|_| "not a TrueType font".to_string())
+        plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            Box::leak(bytes.into_boxed_slice()),
+        )
+        .map_err(|_| "not a TrueType font".to_string())
     });
     result.clone().map_err(|e| ReproduceError::Font {
         path: FONT.into(),
@@ -47,7 +51,10 @@ pub struct PointPlot<'a> {
 }
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReproduceError {
-    ReproduceError::Plot { path: PathBuf::from(path), message: e.to_string() }
+    ReproduceError::Plot {
+        path: PathBuf::from(path),
+        message: e.to_string(),
+    }
 }
 
 const SIZE: (u32, u32) = (960, 640);
@@ -67,21 +74,35 @@ pub fn curve(path: &Path, p: &CurvePlot) -> Result<(), ReproduceError> {
         .y_label_area_size(64)
         .build_cartesian_2d(0.0..x_max, 0.0..y_max)
         .map_err(e)?;
-    chart.configure_mesh().x_desc(p.x_label).y_desc(p.y_label).draw().map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(p.x_label)
+        .y_desc(p.y_label)
+        .draw()
+        .map_err(e)?;
     let band: Vec<(f64, f64)> = p
         .ours
         .iter()
         .map(|o| (o.0, o.3))
         .chain(p.ours.iter().rev().map(|o| (o.0, o.2)))
         .collect();
-    chart.draw_series(std::iter::once(Polygon::new(band, OURS.mix(0.2).filled()))).map_err(e)?;
     chart
-        .draw_series(LineSeries::new(p.ours.iter().map(|o| (o.0, o.1)), OURS.stroke_width(2)))
+        .draw_series(std::iter::once(Polygon::new(band, OURS.mix(0.2).filled())))
+        .map_err(e)?;
+    chart
+        .draw_series(LineSeries::new(
+            p.ours.iter().map(|o| (o.0, o.1)),
+            OURS.stroke_width(2),
+        ))
         .map_err(e)?
         .label("pushq: mean over seeds (band: min–max)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], OURS.stroke_width(2)));
     chart
-        .draw_series(p.paper.iter().map(|&(a, b, v)| PathElement::new(vec![(a, v), (b, v)], PAPER.stroke_width(4))))
+        .draw_series(
+            p.paper
+                .iter()
+                .map(|&(a, b, v)| PathElement::new(vec![(a, v), (b, v)], PAPER.stroke_width(4))),
+        )
         .map_err(e)?
         .label("Laurent & Piat, Fig. 8")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], PAPER.stroke_width(4)));
@@ -97,13 +118,33 @@ pub fn curve(path: &Path, p: &CurvePlot) -> Result<(), ReproduceError> {
 }
 
 pub fn points(path: &Path, p: &PointPlot) -> Result<(), ReproduceError> {
-    let all_x = p.ours.iter().map(|o| o.0).chain(p.paper.iter().map(|q| q.0));
-    let (x_min, x_max) = all_x.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-    let all_y = p.ours.iter().flat_map(|o| [o.2, o.3]).chain(p.paper.iter().map(|q| q.1));
-    let (y_min, y_max) = all_y.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+    let all_x = p
+        .ours
+        .iter()
+        .map(|o| o.0)
+        .chain(p.paper.iter().map(|q| q.0));
+    let (x_min, x_max) = all_x.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    let all_y = p
+        .ours
+        .iter()
+        .flat_map(|o| [o.2, o.3])
+        .chain(p.paper.iter().map(|q| q.1));
+    let (y_min, y_max) = all_y.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
     let pad = 0.05 * (x_max - x_min).max(1e-9);
-    let (x_lo, x_hi) = if p.log_x { (x_min / 1.5, x_max * 1.5) } else { (x_min - pad, x_max + pad) };
-    let (y_lo, y_hi) = if p.log_y { (y_min / 1.5, y_max * 1.5) } else { (0.0, y_max * 1.15) };
+    let (x_lo, x_hi) = if p.log_x {
+        (x_min / 1.5, x_max * 1.5)
+    } else {
+        (x_min - pad, x_max + pad)
+    };
+    let (y_lo, y_hi) = if p.log_y {
+        (y_min / 1.5, y_max * 1.5)
+    } else {
+        (0.0, y_max * 1.15)
+    };
     match (p.log_x, p.log_y) {
         (true, false) => draw_points(path, p, (x_lo..x_hi).log_scale(), y_lo..y_hi),
         (false, true) => draw_points(path, p, x_lo..x_hi, (y_lo..y_hi).log_scale()),
@@ -129,23 +170,46 @@ where
         .y_label_area_size(72)
         .build_cartesian_2d(x, y)
         .map_err(e)?;
-    chart.configure_mesh().x_desc(p.x_label).y_desc(p.y_label).draw().map_err(e)?;
     chart
-        .draw_series(p.ours.iter().map(|&(x, _, lo, hi)| PathElement::new(vec![(x, lo), (x, hi)], OURS.stroke_width(2))))
+        .configure_mesh()
+        .x_desc(p.x_label)
+        .y_desc(p.y_label)
+        .draw()
         .map_err(e)?;
     chart
-        .draw_series(LineSeries::new(p.ours.iter().map(|o| (o.0, o.1)), OURS.stroke_width(2)))
+        .draw_series(
+            p.ours.iter().map(|&(x, _, lo, hi)| {
+                PathElement::new(vec![(x, lo), (x, hi)], OURS.stroke_width(2))
+            }),
+        )
+        .map_err(e)?;
+    chart
+        .draw_series(LineSeries::new(
+            p.ours.iter().map(|o| (o.0, o.1)),
+            OURS.stroke_width(2),
+        ))
         .map_err(e)?
         .label("pushq: mean over seeds (bars: min–max)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], OURS.stroke_width(2)));
     chart
-        .draw_series(p.ours.iter().map(|&(x, m, _, _)| Circle::new((x, m), 4, OURS.filled())))
+        .draw_series(
+            p.ours
+                .iter()
+                .map(|&(x, m, _, _)| Circle::new((x, m), 4, OURS.filled())),
+        )
         .map_err(e)?;
     chart
-        .draw_series(LineSeries::new(p.paper.iter().copied(), PAPER.stroke_width(1)))
+        .draw_series(LineSeries::new(
+            p.paper.iter().copied(),
+            PAPER.stroke_width(1),
+        ))
         .map_err(e)?;
     chart
-        .draw_series(p.paper.iter().map(|&(x, v)| Cross::new((x, v), 7, PAPER.stroke_width(3))))
+        .draw_series(
+            p.paper
+                .iter()
+                .map(|&(x, v)| Cross::new((x, v), 7, PAPER.stroke_width(3))),
+        )
         .map_err(e)?
         .label("Laurent & Piat")
         .legend(|(x, y)| Cross::new((x + 12, y), 7, PAPER.stroke_width(3)));

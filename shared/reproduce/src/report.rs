@@ -12,20 +12,27 @@ use std::path::Path;
 const FIG8_BIN: u64 = 20_000;
 
 fn write(path: &Path, text: &str) -> Result<(), ReproduceError> {
-    std::fs::write(path, text).map_err(|source| ReproduceError::Io { path: path.into(), source })
+    std::fs::write(path, text).map_err(|source| ReproduceError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 /// Fig. 8 over seeds, binned: (steps in M, mean, min, max, per-seed values).
 fn fig8_bins(results: &Results) -> Vec<(f64, f64, f64, f64, Vec<f64>)> {
     let runs: Vec<_> = results.of(Figure::Fig8).collect();
-    let Some(first) = runs.first() else { return Vec::new() };
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
     let per_bin = (FIG8_BIN / first.window).max(1) as usize;
     let bins = runs.iter().map(|r| r.curve.len()).min().unwrap_or(0) / per_bin;
     (0..bins)
         .map(|b| {
             let seeds: Vec<f64> = runs
                 .iter()
-                .map(|r| r.curve[b * per_bin..(b + 1) * per_bin].iter().sum::<f64>() / per_bin as f64)
+                .map(|r| {
+                    r.curve[b * per_bin..(b + 1) * per_bin].iter().sum::<f64>() / per_bin as f64
+                })
                 .collect();
             let s = Spread::of(&seeds);
             let end = ((b + 1) * per_bin) as f64 * first.window as f64 / 1e6;
@@ -52,15 +59,28 @@ fn seeds_csv(results: &Results, figure: Figure, x_name: &str) -> String {
     let mut runs: Vec<_> = results.of(figure).collect();
     runs.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.seed.cmp(&b.seed)));
     for r in runs {
-        let conv = r.convergence_step().map_or(String::new(), |s| s.to_string());
+        let conv = r
+            .convergence_step()
+            .map_or(String::new(), |s| s.to_string());
         let steps = r.curve.len() as u64 * r.window;
-        let _ = writeln!(out, "{},{},{:.6},{},{}", r.x, r.seed, r.plateau(), conv, steps);
+        let _ = writeln!(
+            out,
+            "{},{},{:.6},{},{}",
+            r.x,
+            r.seed,
+            r.plateau(),
+            conv,
+            steps
+        );
     }
     out
 }
 
 fn plateau_series(points: &[Point]) -> Vec<(f64, f64, f64, f64)> {
-    points.iter().map(|p| (p.x, p.plateau.mean, p.plateau.min, p.plateau.max)).collect()
+    points
+        .iter()
+        .map(|p| (p.x, p.plateau.mean, p.plateau.min, p.plateau.max))
+        .collect()
 }
 
 fn convergence_spread(p: &Point) -> Option<Spread> {
@@ -77,7 +97,11 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
     }
     csv.push('\n');
     for (x, mean, min, max, seeds) in &bins {
-        let _ = write!(csv, "{},{mean:.6},{min:.6},{max:.6}", (x * 1e6).round() as u64);
+        let _ = write!(
+            csv,
+            "{},{mean:.6},{min:.6},{max:.6}",
+            (x * 1e6).round() as u64
+        );
         for v in seeds {
             let _ = write!(csv, ",{v:.6}");
         }
@@ -99,8 +123,14 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
     // Figs. 9 and 10
     let p9 = results.points(Figure::Fig9);
     let p10 = results.points(Figure::Fig10);
-    write(&out.join("fig9.csv"), &seeds_csv(results, Figure::Fig9, "alpha"))?;
-    write(&out.join("fig10.csv"), &seeds_csv(results, Figure::Fig10, "gamma"))?;
+    write(
+        &out.join("fig9.csv"),
+        &seeds_csv(results, Figure::Fig9, "alpha"),
+    )?;
+    write(
+        &out.join("fig10.csv"),
+        &seeds_csv(results, Figure::Fig10, "gamma"),
+    )?;
     plot::points(
         &out.join("fig9.png"),
         &PointPlot {
@@ -128,10 +158,15 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
 
     // Fig. 11
     let p11 = results.points(Figure::Fig11);
-    write(&out.join("fig11.csv"), &seeds_csv(results, Figure::Fig11, "objects"))?;
+    write(
+        &out.join("fig11.csv"),
+        &seeds_csv(results, Figure::Fig11, "objects"),
+    )?;
     let ours11: Vec<_> = p11
         .iter()
-        .filter_map(|p| convergence_spread(p).map(|s| (p.x, s.mean / 1e6, s.min / 1e6, s.max / 1e6)))
+        .filter_map(|p| {
+            convergence_spread(p).map(|s| (p.x, s.mean / 1e6, s.min / 1e6, s.max / 1e6))
+        })
         .collect();
     let paper11: Vec<(f64, f64)> = paper::FIG11
         .iter()
@@ -151,11 +186,20 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
         },
     )?;
 
-    write(&out.join("report.md"), &report_text(plan, results, &p9, &p10, &p11))
+    write(
+        &out.join("report.md"),
+        &report_text(plan, results, &p9, &p10, &p11),
+    )
 }
 
 fn spread_text(s: Spread, scale: f64, digits: usize) -> String {
-    format!("{:.d$} ({:.d$}–{:.d$})", s.mean / scale, s.min / scale, s.max / scale, d = digits)
+    format!(
+        "{:.d$} ({:.d$}–{:.d$})",
+        s.mean / scale,
+        s.min / scale,
+        s.max / scale,
+        d = digits
+    )
 }
 
 /// The checks of the reproduction, each `(what, ours, passed)`.
@@ -176,12 +220,23 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
     ));
     let p11 = results.points(Figure::Fig11);
     let conv = |n: f64| p11.iter().find(|p| p.x == n).and_then(convergence_spread);
-    let all_converged = |n: f64| p11.iter().find(|p| p.x == n).is_some_and(|p| p.convergence.len() == p.seeds);
+    let all_converged = |n: f64| {
+        p11.iter()
+            .find(|p| p.x == n)
+            .is_some_and(|p| p.convergence.len() == p.seeds)
+    };
     if let (Some(c1), Some(c10)) = (conv(1.0), conv(10.0)) {
         let ratio = c1.mean / c10.mean;
         checks.push((
             "Fig. 11: N = 1 takes ≥ 10× the steps of N = 10".into(),
-            format!("{ratio:.1}×{}", if all_converged(1.0) { "" } else { " (not every N = 1 seed converged)" }),
+            format!(
+                "{ratio:.1}×{}",
+                if all_converged(1.0) {
+                    ""
+                } else {
+                    " (not every N = 1 seed converged)"
+                }
+            ),
             ratio >= 10.0 && all_converged(1.0),
         ));
         checks.push((
@@ -190,10 +245,18 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
             all_converged(10.0) && c10.max <= 2.4e6,
         ));
     } else {
-        checks.push(("Fig. 11: N = 1 and N = 10 converge".into(), "not within the run".into(), false));
+        checks.push((
+            "Fig. 11: N = 1 and N = 10 converge".into(),
+            "not within the run".into(),
+            false,
+        ));
     }
     let p9 = results.points(Figure::Fig9);
-    if let Some((i, best)) = p9.iter().enumerate().max_by(|a, b| a.1.plateau.mean.total_cmp(&b.1.plateau.mean)) {
+    if let Some((i, best)) = p9
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.plateau.mean.total_cmp(&b.1.plateau.mean))
+    {
         checks.push((
             "Fig. 9: the best α is interior (not the smallest or largest tried)".into(),
             format!("best α = {} ({:.3})", best.x, best.plateau.mean),
@@ -203,7 +266,13 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
     checks
 }
 
-fn report_text(plan: &Plan, results: &Results, p9: &[Point], p10: &[Point], p11: &[Point]) -> String {
+fn report_text(
+    plan: &Plan,
+    results: &Results,
+    p9: &[Point],
+    p10: &[Point],
+    p11: &[Point],
+) -> String {
     let mut r = String::new();
     let w = &plan.base.world;
     let _ = writeln!(r, "# pushq reproduction of Laurent & Piat, Figs. 8–11\n");
@@ -220,20 +289,37 @@ fn report_text(plan: &Plan, results: &Results, p9: &[Point], p10: &[Point], p11:
     let _ = writeln!(
         r,
         "World: {:.1} × {:.1} mm, tool {} mm, balls {} mm, step {:.3} mm, dead zone {:.3} mm; grid {}×{} ({} states); ε = {}.\n",
-        w.width.0, w.height.0, w.tool_diameter.0, w.ball_diameter.0, w.step.0, w.dead_zone.0,
-        plan.base.grid.cells_x, plan.base.grid.cells_y, plan.base.grid.states(), plan.base.agent.epsilon
+        w.width.0,
+        w.height.0,
+        w.tool_diameter.0,
+        w.ball_diameter.0,
+        w.step.0,
+        w.dead_zone.0,
+        plan.base.grid.cells_x,
+        plan.base.grid.cells_y,
+        plan.base.grid.states(),
+        plan.base.agent.epsilon
     );
     let _ = writeln!(
         r,
         "Plateau = mean step reward over the last {:.0} % of a run. Convergence = the first step at which the {} k-step moving average reaches {:.0} % of the run's plateau (a run that gets there only inside its plateau tail has not converged). Spreads are min–max over seeds.\n",
-        PLATEAU_TAIL * 100.0, SMOOTHING_STEPS / 1000, CONVERGED_FRACTION * 100.0
+        PLATEAU_TAIL * 100.0,
+        SMOOTHING_STEPS / 1000,
+        CONVERGED_FRACTION * 100.0
     );
     let _ = writeln!(r, "## Checks\n\n| check | pushq | |\n|---|---|---|");
     for (what, ours, ok) in checks(results) {
-        let _ = writeln!(r, "| {what} | {ours} | {} |", if ok { "pass" } else { "**fail**" });
+        let _ = writeln!(
+            r,
+            "| {what} | {ours} | {} |",
+            if ok { "pass" } else { "**fail**" }
+        );
     }
 
-    let _ = writeln!(r, "\n## Fig. 8: average reward vs steps (N = 10)\n\n![](fig8.png)\n\n| steps (M) | paper | pushq |\n|---|---|---|");
+    let _ = writeln!(
+        r,
+        "\n## Fig. 8: average reward vs steps (N = 10)\n\n![](fig8.png)\n\n| steps (M) | paper | pushq |\n|---|---|---|"
+    );
     for (a, b, v) in paper::FIG8 {
         let s = fig8_range(results, a, b);
         let _ = writeln!(r, "| {a}–{b} | {v:.3} | {} |", spread_text(s, 1.0, 3));
@@ -241,29 +327,61 @@ fn report_text(plan: &Plan, results: &Results, p9: &[Point], p10: &[Point], p11:
     let steps8 = plan.fig8_steps as f64 / 1e6;
     if steps8 > 2.0 {
         let s = fig8_range(results, steps8 * (1.0 - PLATEAU_TAIL), steps8);
-        let _ = writeln!(r, "| {:.1}–{:.1} | – | {} |", steps8 * (1.0 - PLATEAU_TAIL), steps8, spread_text(s, 1.0, 3));
+        let _ = writeln!(
+            r,
+            "| {:.1}–{:.1} | – | {} |",
+            steps8 * (1.0 - PLATEAU_TAIL),
+            steps8,
+            spread_text(s, 1.0, 3)
+        );
     }
 
     for (title, points, reference, name) in [
-        ("Fig. 9: plateau vs α (γ = 0.5, N = 10)", p9, &paper::FIG9[..], "α"),
-        ("Fig. 10: plateau vs γ (α = 0.1, N = 10)", p10, &paper::FIG10[..], "γ"),
+        (
+            "Fig. 9: plateau vs α (γ = 0.5, N = 10)",
+            p9,
+            &paper::FIG9[..],
+            "α",
+        ),
+        (
+            "Fig. 10: plateau vs γ (α = 0.1, N = 10)",
+            p10,
+            &paper::FIG10[..],
+            "γ",
+        ),
     ] {
-        let png = if name == "α" { "fig9.png" } else { "fig10.png" };
-        let _ = writeln!(r, "\n## {title}\n\n![]({png})\n\n| {name} | paper | pushq |\n|---|---|---|");
+        let png = if name == "α" {
+            "fig9.png"
+        } else {
+            "fig10.png"
+        };
+        let _ = writeln!(
+            r,
+            "\n## {title}\n\n![]({png})\n\n| {name} | paper | pushq |\n|---|---|---|"
+        );
         for p in points {
             let pv = paper::at(reference, p.x).map_or("–".into(), |v| format!("{v:.3}"));
             let _ = writeln!(r, "| {} | {pv} | {} |", p.x, spread_text(p.plateau, 1.0, 3));
         }
     }
 
-    let _ = writeln!(r, "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | plateau |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        r,
+        "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | plateau |\n|---|---|---|---|---|"
+    );
     for p in p11 {
-        let pv = paper::FIG11.iter().find(|(n, _)| *n as f64 == p.x).map_or("–".into(), |(_, m)| format!("{m:.2}"));
+        let pv = paper::FIG11
+            .iter()
+            .find(|(n, _)| *n as f64 == p.x)
+            .map_or("–".into(), |(_, m)| format!("{m:.2}"));
         let ours = convergence_spread(p).map_or("–".into(), |s| spread_text(s, 1e6, 2));
         let _ = writeln!(
             r,
             "| {} | {pv} | {ours} | {}/{} | {} |",
-            p.x, p.convergence.len(), p.seeds, spread_text(p.plateau, 1.0, 3)
+            p.x,
+            p.convergence.len(),
+            p.seeds,
+            spread_text(p.plateau, 1.0, 3)
         );
     }
     r

@@ -164,7 +164,8 @@ impl World {
         for i in 0..self.balls.len() {
             let p = self.balls[i];
             self.report.displacement[i] = p.coords - self.report.displacement[i];
-            let outside = p.x < 0.0 || p.y < 0.0 || p.x >= self.cfg.width.0 || p.y >= self.cfg.height.0;
+            let outside =
+                p.x < 0.0 || p.y < 0.0 || p.x >= self.cfg.width.0 || p.y >= self.cfg.height.0;
             self.report.replaced[i] = outside;
             if outside {
                 self.balls[i] = self.free_position(rng);

@@ -23,7 +23,10 @@ fn max_overlap(w: &World) -> f64 {
 #[test]
 fn nothing_overlaps_after_any_step() {
     // A crowded slide makes ball–ball chains common.
-    let cfg = WorldConfig { objects: 40, ..WorldConfig::default() };
+    let cfg = WorldConfig {
+        objects: 40,
+        ..WorldConfig::default()
+    };
     let mut r = rng(7);
     let mut w = World::new(cfg, &mut r).unwrap();
     let mut contacts = 0;
@@ -35,7 +38,10 @@ fn nothing_overlaps_after_any_step() {
         }
         assert!(max_overlap(&w) < 1e-6, "overlap {}", max_overlap(&w));
     }
-    assert!(contacts > 1_000, "the walk should push balls often, pushed {contacts} times");
+    assert!(
+        contacts > 1_000,
+        "the walk should push balls often, pushed {contacts} times"
+    );
 }
 
 #[test]
@@ -50,22 +56,39 @@ fn dead_zone_holds_the_tool_until_the_magnet_leaves_it() {
     let mut w = World::from_parts(cfg, start, start, far).unwrap();
     let mut r = rng(1);
     w.step(Action::East, &mut r);
-    assert_eq!(w.tool(), start, "1 mm inside a 1.5 mm dead zone: the tool stays");
+    assert_eq!(
+        w.tool(),
+        start,
+        "1 mm inside a 1.5 mm dead zone: the tool stays"
+    );
     w.step(Action::East, &mut r);
-    assert!((w.tool().x - 50.5).abs() < 1e-12, "dragged to trail by 1.5 mm: {}", w.tool());
+    assert!(
+        (w.tool().x - 50.5).abs() < 1e-12,
+        "dragged to trail by 1.5 mm: {}",
+        w.tool()
+    );
     assert!((w.magnet().x - w.tool().x - 1.5).abs() < 1e-12);
     // Reversal: the magnet crosses back over the tool before the tool moves again.
     w.step(Action::West, &mut r);
     w.step(Action::West, &mut r);
-    assert!((w.tool().x - 50.5).abs() < 1e-12, "still inside after two reversal steps");
+    assert!(
+        (w.tool().x - 50.5).abs() < 1e-12,
+        "still inside after two reversal steps"
+    );
     w.step(Action::West, &mut r);
     w.step(Action::West, &mut r);
-    assert!(w.tool().x < 50.5, "dragged west once the magnet passed 1.5 mm beyond it");
+    assert!(
+        w.tool().x < 50.5,
+        "dragged west once the magnet passed 1.5 mm beyond it"
+    );
 }
 
 #[test]
 fn tool_pushes_a_ball_and_the_ball_pushes_the_next() {
-    let cfg = WorldConfig { dead_zone: Millimetres(0.0), ..WorldConfig::default() };
+    let cfg = WorldConfig {
+        dead_zone: Millimetres(0.0),
+        ..WorldConfig::default()
+    };
     let reach = cfg.tool_radius() + cfg.ball_radius();
     let d = 2.0 * cfg.ball_radius();
     let tool = Point::new(30.0, 50.0);
@@ -78,15 +101,27 @@ fn tool_pushes_a_ball_and_the_ball_pushes_the_next() {
     }
     let moved = 5.0 * cfg.step.0;
     assert!((w.tool().x - (30.0 + moved)).abs() < 1e-9);
-    assert!((w.balls()[0].x - (w.tool().x + reach)).abs() < 1e-6, "first ball in contact ahead of the tool");
-    assert!((w.balls()[1].x - (w.balls()[0].x + d)).abs() < 1e-6, "second ball pushed by the first");
+    assert!(
+        (w.balls()[0].x - (w.tool().x + reach)).abs() < 1e-6,
+        "first ball in contact ahead of the tool"
+    );
+    assert!(
+        (w.balls()[1].x - (w.balls()[0].x + d)).abs() < 1e-6,
+        "second ball pushed by the first"
+    );
     assert!(w.report().displacement(1).x > 0.0);
-    assert!((w.balls()[1].y - 50.0).abs() < 1e-9, "a head-on push stays on the line");
+    assert!(
+        (w.balls()[1].y - 50.0).abs() < 1e-9,
+        "a head-on push stays on the line"
+    );
 }
 
 #[test]
 fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
-    let cfg = WorldConfig { dead_zone: Millimetres(0.0), ..WorldConfig::default() };
+    let cfg = WorldConfig {
+        dead_zone: Millimetres(0.0),
+        ..WorldConfig::default()
+    };
     let reach = cfg.tool_radius() + cfg.ball_radius();
     let width = cfg.width.0;
     let tool = Point::new(width - cfg.tool_radius() - 3.0 * cfg.step.0, 40.0);
@@ -98,7 +133,10 @@ fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
     for k in 0..10 {
         let rep = w.step(Action::East, &mut r);
         if rep.was_replaced(0) {
-            assert!(rep.displacement(0).x > 0.0, "displacement is measured before re-placement");
+            assert!(
+                rep.displacement(0).x > 0.0,
+                "displacement is measured before re-placement"
+            );
             replaced_at = Some(k);
             break;
         }
@@ -106,7 +144,9 @@ fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
     assert!(replaced_at.is_some(), "the ball left across the right edge");
     let b = w.balls()[0];
     let r_ball = cfg.ball_radius();
-    assert!(b.x >= r_ball && b.x <= width - r_ball && b.y >= r_ball && b.y <= cfg.height.0 - r_ball);
+    assert!(
+        b.x >= r_ball && b.x <= width - r_ball && b.y >= r_ball && b.y <= cfg.height.0 - r_ball
+    );
     assert!(max_overlap(&w) <= 0.0, "re-placed where it touches nothing");
 }
 
@@ -119,9 +159,18 @@ fn the_tool_never_leaves_the_plane() {
         w.step(Action::NorthWest, &mut r);
     }
     let (t, m, r_tool) = (w.tool(), w.magnet(), cfg.tool_radius());
-    assert!((m.x - r_tool).abs() < 1e-9 && (m.y - r_tool).abs() < 1e-9, "magnet in the corner: {m}");
-    assert!(t.x >= r_tool && t.y >= r_tool, "the whole tool stays on the slide: {t}");
-    assert!((t - m).norm() <= cfg.dead_zone.0 + 1e-9, "the tool trails within the dead zone");
+    assert!(
+        (m.x - r_tool).abs() < 1e-9 && (m.y - r_tool).abs() < 1e-9,
+        "magnet in the corner: {m}"
+    );
+    assert!(
+        t.x >= r_tool && t.y >= r_tool,
+        "the whole tool stays on the slide: {t}"
+    );
+    assert!(
+        (t - m).norm() <= cfg.dead_zone.0 + 1e-9,
+        "the tool trails within the dead zone"
+    );
 }
 
 #[test]
@@ -141,10 +190,23 @@ fn same_seed_same_world() {
 
 #[test]
 fn impossible_worlds_are_rejected_naming_the_field() {
-    let bad = WorldConfig { ball_diameter: Millimetres(-1.0), ..WorldConfig::default() };
+    let bad = WorldConfig {
+        ball_diameter: Millimetres(-1.0),
+        ..WorldConfig::default()
+    };
     let e = World::new(bad, &mut rng(0)).unwrap_err();
     assert_eq!(e.field, "ball_diameter");
-    assert!(e.to_string().starts_with("world.ball_diameter: a positive length"), "{e}");
-    let crowded = WorldConfig { objects: 5_000, ..WorldConfig::default() };
-    assert_eq!(World::new(crowded, &mut rng(0)).unwrap_err().field, "objects");
+    assert!(
+        e.to_string()
+            .starts_with("world.ball_diameter: a positive length"),
+        "{e}"
+    );
+    let crowded = WorldConfig {
+        objects: 5_000,
+        ..WorldConfig::default()
+    };
+    assert_eq!(
+        World::new(crowded, &mut rng(0)).unwrap_err().field,
+        "objects"
+    );
 }
