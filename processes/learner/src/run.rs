@@ -117,7 +117,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 if let Err(e) = commands.send(command) {
                     warn!("command for frame {} not delivered: {e}", s.frame_seq);
                 }
-                if l.steps() % STATS_EVERY == 0 {
+                if l.steps().is_multiple_of(STATS_EVERY) {
                     let _ = stats.send(stats_of(&l, &checkpoint, config.training.window));
                 }
             });

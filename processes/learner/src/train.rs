@@ -92,7 +92,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         args.steps,
         |p| {
             curve.push(p);
-            if curve.len() % 16 == 0 {
+            if curve.len().is_multiple_of(16) {
                 bar.set_position(p.step);
                 bar.set_message(format!("avg reward {:.3}", p.avg_reward));
             }

@@ -55,7 +55,7 @@ impl QTable {
 
     /// A table from row-major values; `None` unless the length is a whole number of rows.
     pub fn from_values(values: &[QValue]) -> Option<QTable> {
-        if values.len() % Action::COUNT != 0 {
+        if !values.len().is_multiple_of(Action::COUNT) {
             return None;
         }
         let rows = values

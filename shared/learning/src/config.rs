@@ -102,13 +102,13 @@ impl Config {
         if self.training.window == 0 {
             return Err(("training.window".into(), "expected at least 1 step".into()));
         }
-        if let RewardRule::Cone { half_angle_deg } = self.reward {
-            if !(half_angle_deg > 0.0 && half_angle_deg < 90.0) {
-                return Err((
-                    "reward.half_angle_deg".into(),
-                    format!("expected an angle in (0, 90) degrees, got {half_angle_deg}"),
-                ));
-            }
+        if let RewardRule::Cone { half_angle_deg } = self.reward
+            && !(half_angle_deg > 0.0 && half_angle_deg < 90.0)
+        {
+            return Err((
+                "reward.half_angle_deg".into(),
+                format!("expected an angle in (0, 90) degrees, got {half_angle_deg}"),
+            ));
         }
         Ok(())
     }

@@ -6,19 +6,14 @@ use serde::{Deserialize, Serialize};
 
 /// Reward of one ball for one step, from its displacement measured before re-placement
 /// (measuring after would pay for pushing balls off the left edge).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum RewardRule {
     /// 1 for any motion with a positive x component (the default: the paper's words).
+    #[default]
     Rightward,
     /// 1 for motion within `half_angle_deg` of +x: pays only straight pushes.
     Cone { half_angle_deg: f64 },
-}
-
-impl Default for RewardRule {
-    fn default() -> Self {
-        RewardRule::Rightward
-    }
 }
 
 /// Motion shorter than this is contact jitter, not a push.
