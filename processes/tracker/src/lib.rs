@@ -1,0 +1,317 @@
+//! The tracker process's work, under a thin `main`: calibration loading, conversion of a
+//! `pushq_vision::TrackResult` into a `TrackedState`, and the frame loop over iceoryx2.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use pushq_camera::CameraModel;
+use pushq_messages::iceoryx2::prelude::*;
+use pushq_messages::{
+    Domain, FrameHeader, FrameReceiver, MAX_BALLS, PixelFormat, StateSender, TrackedBall,
+    TrackedPoint, TrackedState, monotonic_ns, waitset,
+};
+use pushq_vision::{TrackResult, Tracker, TrackerConfig};
+use serde::Deserialize;
+use tracing::{debug, info, warn};
+
+/// Where pixels are on the plane.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Calibration {
+    /// A measured `[camera]` table.
+    Camera(CameraModel),
+    /// The sim's geometry: a plane of this many millimetres fitted exactly into each frame.
+    Plane { width_mm: f64, height_mm: f64 },
+}
+
+impl Calibration {
+    /// The model for frames of `width × height` pixels.
+    pub fn model(&self, width: usize, height: usize) -> CameraModel {
+        match self {
+            Calibration::Camera(m) => *m,
+            Calibration::Plane {
+                width_mm,
+                height_mm,
+            } => CameraModel::for_plane(*width_mm, *height_mm, width, height),
+        }
+    }
+}
+
+/// Parses `--plane-mm WIDTHxHEIGHT` (millimetres).
+pub fn parse_plane(text: &str) -> Result<(f64, f64), String> {
+    let bad = || {
+        format!("--plane-mm: expected WIDTHxHEIGHT in millimetres, e.g. 141.34x106.0, got {text:?}")
+    };
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (f64, f64) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if w.is_finite() && h.is_finite() && w > 0.0 && h > 0.0 {
+        Ok((w, h))
+    } else {
+        Err(bad())
+    }
+}
+
+/// A calibration file: a `[camera]` table and optionally a `[tracker]` table overriding
+/// `TrackerConfig` fields. Other tables (an experiment file's) are ignored.
+#[derive(Debug, Deserialize)]
+struct CalibrationFile {
+    camera: CameraModel,
+    #[serde(default)]
+    tracker: Option<TrackerConfig>,
+}
+
+/// Reads `path`: the camera model and, when present, tracker settings.
+pub fn load_calibration(path: &Path) -> anyhow::Result<(CameraModel, Option<TrackerConfig>)> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+    let file: CalibrationFile = toml::from_str(&text).map_err(|e| {
+        // One line: file, line number, the offending line and what was wrong with it.
+        let at = e.span().map(|s| s.start).unwrap_or(0).min(text.len());
+        let line = text[..at].matches('\n').count() + 1;
+        let source = text.lines().nth(line - 1).unwrap_or("").trim();
+        anyhow::anyhow!("{}:{line}: {} (in `{source}`)", path.display(), e.message())
+    })?;
+    Ok((file.camera, file.tracker))
+}
+
+/// `result` as the message published for the frame with `header`; `received` is when the
+/// tracker got the frame. `tracker_published` is left for the caller to stamp at sending.
+/// Balls beyond `MAX_BALLS` are dropped (returns how many).
+pub fn to_state(
+    result: &TrackResult,
+    header: &FrameHeader,
+    received: u64,
+    state: &mut TrackedState,
+) -> usize {
+    let mut stamps = header.stamps;
+    stamps.tracker_received = received;
+    *state = TrackedState::empty(header.seq, stamps);
+    // The frame bits share their values with TrackedState's (checked in tests).
+    state.flags = result.flags.bits() & (TrackedState::BALLS_MERGED | TrackedState::BALL_LOST);
+    if let Some(tool) = result.tool {
+        state.set_tool(TrackedPoint {
+            px: [tool.px.x, tool.px.y],
+            mm: [tool.mm.x, tool.mm.y],
+        });
+    }
+    let mut dropped = 0;
+    for b in &result.balls {
+        let ball = TrackedBall {
+            id: b.id.0,
+            flags: b.flags.bits(),
+            px: [b.px.x, b.px.y],
+            mm: [b.mm.x, b.mm.y],
+        };
+        if state.push_ball(ball).is_err() {
+            dropped += 1;
+        }
+    }
+    dropped
+}
+
+/// What the loop needs besides the domain.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub calibration: Calibration,
+    pub tracker: TrackerConfig,
+    /// Warn when no frame came for this long.
+    pub deadline: Duration,
+    /// Stop after this many frames (tests); `None`: until SIGINT / SIGTERM.
+    pub frames: Option<u64>,
+    /// Node name (`iox2 node list`).
+    pub node_name: String,
+}
+
+impl Default for RunOptions {
+    fn default() -> RunOptions {
+        RunOptions {
+            calibration: Calibration::Plane {
+                width_mm: 141.34,
+                height_mm: 106.0,
+            },
+            tracker: TrackerConfig::default(),
+            deadline: Duration::from_secs(1),
+            frames: None,
+            node_name: "tracker".into(),
+        }
+    }
+}
+
+/// Frames tracked and states published by one `run`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    pub frames: u64,
+    pub skipped: u64,
+}
+
+/// Subscribes to `pushq/frames` in `domain`, tracks every frame in place and publishes a
+/// `TrackedState` on `pushq/state`, until SIGINT / SIGTERM or `options.frames`.
+pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> {
+    let node = domain.node(&options.node_name)?;
+    let frames = FrameReceiver::new(&node)?;
+    let states = StateSender::new(&node)?;
+    let ws = waitset()?;
+    let guard = frames.attach_deadline(&ws, options.deadline)?;
+    info!(
+        domain = domain.name(),
+        "tracker: waiting for frames on pushq/frames"
+    );
+
+    let mut tracker: Option<(Tracker, u32, u32)> = None;
+    let mut state = TrackedState::empty(0, Default::default());
+    let mut summary = RunSummary::default();
+    let mut stalled = false;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut on_frame = |summary: &mut RunSummary| -> anyhow::Result<()> {
+        let Some(frame) = frames.latest()? else {
+            return Ok(());
+        };
+        let received = monotonic_ns();
+        let h = *frame.header();
+        if h.format != PixelFormat::GREY8 {
+            warn!(
+                seq = h.seq,
+                format = h.format.0,
+                "frame is not Grey8; skipped"
+            );
+            summary.skipped += 1;
+            return Ok(());
+        }
+        let (w, hgt) = (h.width, h.height);
+        if tracker.as_ref().is_none_or(|t| (t.1, t.2) != (w, hgt)) {
+            let model = options.calibration.model(w as usize, hgt as usize);
+            info!(
+                width = w,
+                height = hgt,
+                "tracker: frame size {w}×{hgt}, camera model {:?}",
+                model.projection()
+            );
+            tracker = Some((Tracker::new(options.tracker, model), w, hgt));
+        }
+        let (t, _, _) = tracker.as_mut().expect("set above");
+        let result = t.track(frame.pixels(), w as usize, hgt as usize, h.stride as usize)?;
+        let dropped = to_state(result, &h, received, &mut state);
+        if dropped > 0 {
+            warn!(
+                seq = h.seq,
+                dropped, "more than {MAX_BALLS} balls; extra ones not published"
+            );
+        }
+        drop(frame);
+        state.stamps.tracker_published = monotonic_ns();
+        states.send(state)?;
+        summary.frames += 1;
+        debug!(
+            seq = h.seq,
+            balls = state.ball_count,
+            flags = state.flags,
+            track_us = (state.stamps.tracker_published - received) / 1000,
+            "state published"
+        );
+        Ok(())
+    };
+    ws.wait_and_process(|id| {
+        if id.has_event_from(&guard) {
+            if stalled {
+                info!("tracker: frames are back");
+                stalled = false;
+            }
+            if let Err(e) = on_frame(&mut summary) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            if options.frames.is_some_and(|n| summary.frames >= n) {
+                return CallbackProgression::Stop;
+            }
+        } else if id.has_missed_deadline(&guard) {
+            // Consume any stray wake-up so the WaitSet does not spin.
+            if let Err(e) = on_frame(&mut summary) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            if !stalled {
+                warn!(
+                    deadline_ms = options.deadline.as_millis() as u64,
+                    "tracker: no frame within the deadline"
+                );
+                stalled = true;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    info!(
+        frames = summary.frames,
+        skipped = summary.skipped,
+        "tracker: stopped"
+    );
+    Ok(summary)
+}
+
+/// For `main`: the default calibration file path is none; kept here so `main` stays thin.
+pub fn calibration_from_args(
+    file: Option<PathBuf>,
+    plane: (f64, f64),
+) -> anyhow::Result<(Calibration, Option<TrackerConfig>)> {
+    match file {
+        Some(path) => {
+            let (model, tracker) = load_calibration(&path)?;
+            Ok((Calibration::Camera(model), tracker))
+        }
+        None => Ok((
+            Calibration::Plane {
+                width_mm: plane.0,
+                height_mm: plane.1,
+            },
+            None,
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushq_vision::Flags;
+
+    #[test]
+    fn frame_flag_bits_match_the_message() {
+        assert_eq!(Flags::TOOL_FOUND.bits(), TrackedState::TOOL_FOUND);
+        assert_eq!(Flags::BALLS_MERGED.bits(), TrackedState::BALLS_MERGED);
+        assert_eq!(Flags::BALL_LOST.bits(), TrackedState::BALL_LOST);
+    }
+
+    #[test]
+    fn plane_argument() {
+        assert_eq!(parse_plane("141.34x106.0"), Ok((141.34, 106.0)));
+        assert!(parse_plane("141.34").is_err());
+        assert!(parse_plane("-1x2").is_err());
+    }
+
+    #[test]
+    fn calibration_file_with_and_without_tracker_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cal.toml");
+        std::fs::write(
+            &p,
+            "[camera]\nmm_per_px = 0.2\n\n[tracker]\nball_threshold = 200\n",
+        )
+        .unwrap();
+        let (m, t) = load_calibration(&p).unwrap();
+        assert_eq!(
+            m.pixel_to_plane(nalgebra::Point2::new(0.0, 0.0)),
+            nalgebra::Point2::new(0.1, 0.1)
+        );
+        assert_eq!(t.unwrap().ball_threshold, 200);
+        std::fs::write(&p, "[camera]\nhomography = [[1.0, 0.0], [0.0, 1.0]]\n").unwrap();
+        let err = load_calibration(&p).unwrap_err().to_string();
+        assert!(
+            err.contains("cal.toml") && err.contains("homography"),
+            "{err}"
+        );
+    }
+}
