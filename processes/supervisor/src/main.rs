@@ -1,22 +1,26 @@
 //! pushq-supervisor: runs the processes of a launch file in one iceoryx2 domain, in order,
 //! restarts them per policy, prints a status line, and stops them all on Ctrl-C or SIGTERM.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use anyhow::Context;
 use clap::Parser;
 use pushq_launch::{
-    DOMAIN_ENV, LaunchFile, NoDomain, Pipeline, ProgramLookup, SignalWaiter, StartError, Wake,
-    print_sink,
+    DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SignalWaiter, StartError,
+    StatusMonitor, Wake, finish_domain, print_sink,
 };
-use tracing::{error, info};
+use pushq_messages::Domain;
+use pushq_messages::iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
+use tracing::{error, info, warn};
 use tracing_subscriber::EnvFilter;
 use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields, format};
 use tracing_subscriber::registry::LookupSpan;
 
-/// Longest sleep of the main loop, so that status samples are drained often enough.
-const TICK: Duration = Duration::from_millis(20);
+/// Longest sleep of the main loop; SIGCHLD and messages wake it earlier.
+const SAFETY_TICK: Duration = Duration::from_millis(200);
 
 #[derive(Parser)]
 #[command(
@@ -68,14 +72,18 @@ fn main() -> ExitCode {
 }
 
 fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
-    let domain = launch.resolve_domain(std::process::id());
+    let name = launch.resolve_domain(std::process::id());
+    let domain = Domain::from_name(&name).with_context(|| launch.path.display().to_string())?;
     info!(
-        "domain {domain} ({DOMAIN_ENV}={domain}), launch file {}",
+        "domain {name} ({DOMAIN_ENV}={name}), launch file {}",
         launch.path.display()
     );
-    let hooks = NoDomain;
-    let mut pipeline = Pipeline::new(launch, &domain, print_sink());
-    let outcome = match pipeline.start(&hooks, signals) {
+    let mut pipeline = Pipeline::new(launch, &name, print_sink());
+    if !std::io::stderr().is_terminal() {
+        // Children log through pipes; escape codes only belong on a terminal.
+        pipeline.set_env("NO_COLOR", "1");
+    }
+    let outcome = match pipeline.start(&domain, signals) {
         Err(StartError::Interrupted(t)) => {
             info!("{t} received while starting: stopping the pipeline");
             Outcome::Terminated
@@ -89,56 +97,97 @@ fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
                 "pipeline started: {} process(es)",
                 pipeline.children().len()
             );
-            supervise(launch, &mut pipeline, &hooks, signals)
+            supervise(launch, &mut pipeline, &domain, signals)
         }
     };
     let report = pipeline.stop(signals);
     if !report.killed.is_empty() {
         info!("killed: {}", report.killed.join(", "));
     }
-    info!("pipeline stopped");
+    let leftovers = finish_domain(&domain, launch.domain == DomainChoice::Auto);
+    if !leftovers.is_empty() {
+        let list: Vec<String> = leftovers.iter().map(|p| p.display().to_string()).collect();
+        error!(
+            "domain {name} left {} file(s) behind: {}",
+            list.len(),
+            list.join(" ")
+        );
+        return Ok(Outcome::Failed);
+    }
+    info!("pipeline stopped, domain {name} clean");
     Ok(outcome)
 }
 
-/// The one loop: sleeps in `sigtimedwait` until a child exits, a restart or status line is
-/// due, or a termination signal arrives.
+/// The one loop: sleeps until a child exits, a command arrives, a restart or status line
+/// is due, or a termination signal arrives.
 fn supervise(
     launch: &LaunchFile,
     pipeline: &mut Pipeline,
-    hooks: &NoDomain,
+    domain: &Domain,
     signals: &SignalWaiter,
 ) -> Outcome {
+    // After start: opening a service creates it, which would have fooled readiness checks.
+    let mut monitor = match StatusMonitor::open(domain) {
+        Ok(monitor) => {
+            info!(
+                "status every {:.1} s from pushq/state, pushq/stats, pushq/command",
+                launch.status_interval.as_secs_f64()
+            );
+            Some(monitor)
+        }
+        Err(e) => {
+            warn!("no status line: {e}");
+            None
+        }
+    };
     let mut next_status = Instant::now() + launch.status_interval;
-    loop {
-        if let Err(ended) = pipeline.poll(hooks) {
-            return if ended.is_failure() {
+    let outcome = loop {
+        if let Err(ended) = pipeline.poll(domain) {
+            if ended.is_failure() {
                 error!("{ended}");
-                Outcome::Failed
-            } else {
-                info!("{ended}");
-                Outcome::Finished
-            };
+                break Outcome::Failed;
+            }
+            info!("{ended}");
+            break Outcome::Finished;
         }
         let now = Instant::now();
         if now >= next_status {
+            if let Some(monitor) = monitor.as_mut() {
+                info!("status: {}", monitor.finish());
+            }
             next_status = now + launch.status_interval;
         }
         let wake_at = pipeline
             .next_restart()
             .map_or(next_status, |r| r.min(next_status));
-        let timeout = wake_at.saturating_duration_since(now).min(TICK);
-        if let Wake::Termination(t) = signals.wait(timeout) {
+        let timeout = wake_at.saturating_duration_since(now).min(SAFETY_TICK);
+        let fds = monitor
+            .as_ref()
+            .map(StatusMonitor::wake_fds)
+            .unwrap_or_default();
+        if let Wake::Termination(t) = signals.wait_or_readable(&fds, timeout) {
             info!("{t} received: stopping the pipeline");
-            return Outcome::Terminated;
+            break Outcome::Terminated;
         }
-    }
+        if let Some(monitor) = monitor.as_mut() {
+            monitor.drain();
+        }
+    };
+    // Before the children stop: an undrained command subscriber would fail the learner's sends.
+    drop(monitor);
+    outcome
 }
 
 /// `[supervisor] message`, or `warn [supervisor] message`, on stderr; `RUST_LOG` filters (default info).
+/// iceoryx2's own log goes to stderr too, filtered by `IOX2_LOG_LEVEL` (default error).
 fn init_tracing() {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // iceoryx2 logs its warnings with multi-kilobyte config dumps, e.g. each time it reaps a
+    // dead child's ports by itself: only its errors by default (IOX2_LOG_LEVEL overrides).
+    set_log_level_from_env_or(LogLevel::Error);
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .event_format(SupervisorFormat)
         .init();

@@ -169,7 +169,8 @@ fn sigkill_of_the_supervisor_kills_the_children() {
     );
     let path = write_launch(dir.path(), "orphans.toml", &launch);
     let sup = Supervisor::start(&path);
-    sup.wait_for_err("[supervisor] pipeline started");
+    // Its status node fully created: a node killed half-way is not even "dead" to iceoryx2.
+    sup.wait_for_err("[supervisor] status every ");
     let pids = [sup.child_pid("a"), sup.child_pid("b")];
     let status = sup.terminate(libc::SIGKILL);
     assert_eq!(common::killed_by(&status), Some(libc::SIGKILL));
@@ -179,6 +180,11 @@ fn sigkill_of_the_supervisor_kills_the_children() {
             || !alive(pid),
         );
     }
+    // The killed supervisor's own status node is dead; what it left can be cleaned up.
+    let domain = pushq_messages::Domain::from_name(&format!("orphans-{}", sup.pid())).unwrap();
+    domain.cleanup_dead_nodes().unwrap();
+    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
+    domain.remove_marker().unwrap();
 }
 
 #[test]

@@ -137,6 +137,11 @@ impl SupervisedChild {
         }
     }
 
+    /// Adds `key=value` to the child's environment from its next start on.
+    pub fn set_env(&mut self, key: impl Into<OsString>, value: impl Into<OsString>) {
+        self.env.push((key.into(), value.into()));
+    }
+
     pub fn name(&self) -> &str {
         &self.spec.name
     }

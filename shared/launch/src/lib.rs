@@ -1,15 +1,19 @@
 //! pushq's process supervision: the launch-file model (`file`), one supervised child
-//! (`child`), the ordered pipeline with readiness and restarts (`pipeline`) and the
-//! signal-driven wake-ups of the supervisor's one loop (`signals`).
+//! (`child`), the ordered pipeline with readiness and restarts (`pipeline`), the wake-ups of
+//! the supervisor's one loop (`signals`), its iceoryx2 domain (`domain`) and status line (`status`).
 
 pub mod child;
+pub mod domain;
 pub mod file;
 pub mod pipeline;
 pub mod signals;
+pub mod status;
 
 pub use child::{Decision, ExitReport, LogSink, SpawnError, Stream, SupervisedChild, print_sink};
+pub use domain::finish_domain;
 pub use file::{
     DomainChoice, LaunchFile, LaunchFileError, Location, ProcessSpec, ProgramLookup, RestartPolicy,
 };
 pub use pipeline::{DOMAIN_ENV, DomainHooks, Ended, NoDomain, Pipeline, StartError, StopReport};
 pub use signals::{SignalWaiter, Termination, Wake};
+pub use status::{SUPERVISOR_NODE, Status, StatusMonitor, StatusWindow};

@@ -45,7 +45,7 @@ impl DomainHooks for NoDomain {
 pub enum StartError {
     #[error(transparent)]
     Spawn(#[from] SpawnError),
-    #[error("{name} did not create {missing} within {timeout:?} (ready = {ready:?})", missing = missing.join(", "))]
+    #[error("{name} did not create {missing} within {secs:.1} s (ready = {ready:?})", missing = missing.join(", "), secs = timeout.as_secs_f64())]
     NotReady {
         name: String,
         missing: Vec<String>,
@@ -115,6 +115,13 @@ impl Pipeline {
                 .map(|spec| SupervisedChild::new(spec.clone(), env.clone(), sink.clone()))
                 .collect(),
             grace: launch.grace_period,
+        }
+    }
+
+    /// Adds `key=value` to every child's environment (before [`Pipeline::start`]).
+    pub fn set_env(&mut self, key: &str, value: &str) {
+        for child in &mut self.children {
+            child.set_env(key, value);
         }
     }
 

@@ -271,3 +271,22 @@ fn syntax_errors_are_one_line_with_a_position() {
     let (err, path) = reject("[[process]]\nname = \"sim\nprogram = \"sh\"\n");
     assert!(err.starts_with(&format!("{}:2:", path.display())), "{err}");
 }
+
+#[test]
+fn the_shipped_launch_files_parse() {
+    // Stand-ins for the pipeline's binaries, which this crate's tests do not build.
+    let bin = tempfile::tempdir().unwrap();
+    for name in ["pushq-sim", "pushq-tracker", "pushq-learner"] {
+        let path = write(bin.path(), name, "#!/bin/sh\n");
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let lookup = ProgramLookup::new(vec![bin.path().to_path_buf()], None);
+    let launch_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch");
+    for file in ["sim.toml", "sim-fast.toml"] {
+        let launch = LaunchFile::load(&launch_dir.join(file), &lookup).unwrap();
+        let names: Vec<&str> = launch.processes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["sim", "tracker", "learner"], "{file}");
+        assert_eq!(launch.domain, DomainChoice::Auto);
+        assert_eq!(launch.processes[2].args, ["run"]);
+    }
+}

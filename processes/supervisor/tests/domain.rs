@@ -1,0 +1,195 @@
+//! The supervisor with iceoryx2 children: readiness waits for services, the status line reads
+//! state, stats and commands, a killed child's node is cleaned up before its restart, and
+//! after a stop the domain has nothing left. The child is this test binary in helper mode.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{Supervisor, alive, sh_process, toml_str, until, write_launch};
+use pushq_messages::{
+    CommandSender, Domain, LearningStats, MotorCommand, StateSender, StatsSender, Timestamps,
+    TrackedBall, TrackedState, monotonic_ns,
+};
+
+/// Latency between `captured` and `learner_published` in the helper's commands.
+const HELPER_LATENCY: Duration = Duration::from_millis(2);
+
+/// Helper mode, run by the supervisor as a child (`PUSHQ_DOMAIN` set): after a pause, so
+/// readiness has something to wait for, publishes states (3 balls), stats and commands
+/// every 10 ms until SIGINT / SIGTERM.
+#[test]
+#[ignore = "helper child started by the other tests of this file"]
+fn helper_publisher() {
+    let Ok(name) = std::env::var("PUSHQ_DOMAIN") else {
+        return;
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let domain = Domain::from_name(&name).unwrap();
+    let node = domain.node("pushq-test-helper").unwrap();
+    let states = StateSender::new(&node).unwrap();
+    let stats = StatsSender::new(&node).unwrap();
+    let commands = CommandSender::new(&node).unwrap();
+    // On its own line: libtest has printed "test helper_publisher ... " without a newline.
+    println!("\nhelper ready");
+    let mut seq = 0u64;
+    while node.wait(Duration::from_millis(10)).is_ok() {
+        seq += 1;
+        let now = monotonic_ns();
+        let stamps = Timestamps {
+            learner_published: now,
+            ..Timestamps::captured_at(now - HELPER_LATENCY.as_nanos() as u64)
+        };
+        let mut state = TrackedState::empty(seq, stamps);
+        for id in 0..3 {
+            state
+                .push_ball(TrackedBall {
+                    id,
+                    ..Default::default()
+                })
+                .unwrap();
+        }
+        states.send(state).unwrap();
+        stats
+            .send(LearningStats {
+                steps: seq,
+                avg_reward: 0.5,
+                window: 100,
+                ..Default::default()
+            })
+            .unwrap();
+        // A full queue of a slow subscriber is not this test's concern.
+        let _ = commands.send(MotorCommand::new(seq, seq, stamps, None));
+    }
+    println!("helper stopping");
+}
+
+fn helper_process(name: &str, extra: &str) -> String {
+    let exe = std::env::current_exe().unwrap();
+    format!(
+        "[[process]]\nname = \"{name}\"\nprogram = {}\nargs = [\"helper_publisher\", \"--exact\", \"--include-ignored\", \"--nocapture\", \"--test-threads=1\"]\n{extra}",
+        toml_str(&exe.display().to_string())
+    )
+}
+
+fn assert_domain_clean(name: &str) {
+    let domain = Domain::from_name(name).unwrap();
+    assert_eq!(domain.leftovers(), Vec::<std::path::PathBuf>::new());
+    assert_eq!(
+        domain.marker(),
+        None,
+        "an auto domain's marker is removed too"
+    );
+}
+
+#[test]
+fn readiness_waits_for_services_and_the_status_line_reads_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "status_interval_s = 0.3\n{}\n{}",
+        helper_process(
+            "pub",
+            "ready = [\"pushq/state\", \"pushq/stats\", \"pushq/command\"]\n"
+        ),
+        sh_process("after", "echo after; exec sleep 300", "")
+    );
+    let path = write_launch(dir.path(), "ready.toml", &launch);
+    let sup = Supervisor::start(&path);
+    let domain = format!("ready-{}", sup.pid());
+    sup.wait_for_err("[supervisor] started after (pid ");
+    let err = sup.stderr();
+    let ready_at = err
+        .find("[supervisor] pub ready: pushq/state, pushq/stats, pushq/command")
+        .expect(&err);
+    assert!(ready_at < err.find("started after").unwrap(), "{err}");
+    sup.wait_for_err(
+        "3 balls tracked, avg reward 0.500 (window 100), frame->command p50 2.00 ms p99 2.00 ms",
+    );
+    let helper = sup.child_pid("pub");
+    let status = sup.terminate(libc::SIGINT);
+    assert_eq!(status.code(), Some(0), "{}", sup.stderr());
+    assert!(!alive(helper));
+    assert!(
+        sup.stdout().contains("[pub] helper stopping"),
+        "stopped by SIGINT, cleanly"
+    );
+    assert!(sup.stderr().contains(&format!("domain {domain} clean")));
+    assert_domain_clean(&domain);
+}
+
+#[test]
+fn a_readiness_timeout_stops_what_was_started() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("third-started");
+    let launch = format!(
+        "{}\n{}\n{}",
+        sh_process("first", "exec sleep 300", ""),
+        sh_process(
+            "waiter",
+            "exec sleep 300",
+            "ready = [\"pushq/frames\"]\nready_timeout_s = 0.3\n"
+        ),
+        sh_process("third", &format!("touch {}", marker.display()), "")
+    );
+    let path = write_launch(dir.path(), "timeout.toml", &launch);
+    let sup = Supervisor::start(&path);
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(1));
+    let err = sup.stderr();
+    assert!(
+        err.contains("[supervisor] waiter did not create pushq/frames within 0.3 s"),
+        "{err}"
+    );
+    assert!(!alive(sup.child_pid("first")) && !alive(sup.child_pid("waiter")));
+    assert!(
+        !marker.exists(),
+        "the process after the unready one must not start"
+    );
+}
+
+#[test]
+fn a_killed_child_is_cleaned_up_and_restarted_and_the_domain_ends_clean() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = helper_process(
+        "pub",
+        "ready = [\"pushq/state\"]\nrestart = \"on-failure\"\nmax_restarts = 1\nbackoff_ms = 10\n",
+    );
+    let path = write_launch(dir.path(), "crash.toml", &launch);
+    let sup = Supervisor::start(&path);
+    let domain = format!("crash-{}", sup.pid());
+    sup.wait_for_err("[supervisor] pipeline started");
+    let first = sup.child_pid("pub");
+    unsafe { libc::kill(first as i32, libc::SIGKILL) };
+    let second = sup.child_pid_after("pub", "after 1 restart(s)");
+    // The dead helper's ports are reaped before the restart, by the supervisor's cleanup or
+    // by iceoryx2 itself when the supervisor's subscribers notice the dead publisher.
+    // The new helper could take the single state publisher slot of the dead one.
+    until("the second helper to be ready", || {
+        sup.stdout().matches("helper ready").count() == 2
+    });
+    let status = sup.terminate(libc::SIGTERM);
+    assert_eq!(status.code(), Some(0), "{}", sup.stderr());
+    assert!(!alive(second));
+    assert_domain_clean(&domain);
+}
+
+#[test]
+fn a_fixed_domain_keeps_its_marker_and_ends_clean() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = format!("fixed-{}", std::process::id());
+    let launch = format!(
+        "domain = \"{name}\"\n{}",
+        helper_process("pub", "ready = [\"pushq/command\"]\n")
+    );
+    let path = write_launch(dir.path(), "fixed.toml", &launch);
+    let sup = Supervisor::start(&path);
+    sup.wait_for_err(&format!("[supervisor] domain {name} (PUSHQ_DOMAIN={name})"));
+    sup.wait_for_err("[supervisor] pipeline started");
+    let status = sup.terminate(libc::SIGINT);
+    assert_eq!(status.code(), Some(0), "{}", sup.stderr());
+    let domain = Domain::from_name(&name).unwrap();
+    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
+    // A fixed domain may be shared by later runs: the supervisor leaves its marker alone.
+    assert!(domain.marker().is_some());
+    assert!(domain.remove_marker().unwrap());
+}

@@ -1,0 +1,184 @@
+//! The supervisor's status line: frames/s, balls tracked, the learner's windowed average
+//! reward and frame -> command latency percentiles, read from the pipeline's own services
+//! (`pushq/state`, `pushq/stats`, `pushq/command`) through pushq-messages' receivers.
+
+use std::fmt;
+use std::os::fd::RawFd;
+use std::time::{Duration, Instant};
+
+use pushq_messages::iceoryx2::prelude::{FileDescriptorBased, Node, ipc};
+use pushq_messages::{
+    CommandReceiver, Domain, LearningStats, MotorCommand, StateReceiver, StatsReceiver, Timestamps,
+    TrackedState,
+};
+use tracing::warn;
+
+/// iceoryx2 node name of the supervisor (`iox2 node list` shows it).
+pub const SUPERVISOR_NODE: &str = "pushq-supervisor";
+
+/// One status interval's figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Status {
+    /// Frames produced per second (from the tracker's `frame_seq`), if two states were seen.
+    pub frames_per_s: Option<f64>,
+    /// Balls in the newest state.
+    pub balls: Option<u32>,
+    /// The newest learning stats: `(avg_reward, window)`.
+    pub reward: Option<(f64, u64)>,
+    /// Captured -> learner published, over the interval's commands.
+    pub latency_p50: Option<Duration>,
+    pub latency_p99: Option<Duration>,
+    pub commands: usize,
+}
+
+impl fmt::Display for Status {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.frames_per_s {
+            Some(fps) => write!(f, "{fps:.1} frames/s")?,
+            None => write!(f, "- frames/s")?,
+        }
+        match self.balls {
+            Some(n) => write!(f, ", {n} balls tracked")?,
+            None => write!(f, ", no state")?,
+        }
+        match self.reward {
+            Some((r, w)) => write!(f, ", avg reward {r:.3} (window {w})")?,
+            None => write!(f, ", no stats")?,
+        }
+        match (self.latency_p50, self.latency_p99) {
+            (Some(p50), Some(p99)) => write!(
+                f,
+                ", frame->command p50 {:.2} ms p99 {:.2} ms ({} commands)",
+                p50.as_secs_f64() * 1e3,
+                p99.as_secs_f64() * 1e3,
+                self.commands
+            ),
+            _ => write!(
+                f,
+                ", no frame->command latency ({} commands)",
+                self.commands
+            ),
+        }
+    }
+}
+
+/// Accumulates one status interval; pure, so it is tested without iceoryx2.
+#[derive(Debug, Clone, Default)]
+pub struct StatusWindow {
+    /// `(frame_seq, when)` the frame rate is measured from.
+    baseline: Option<(u64, Instant)>,
+    newest: Option<(u64, Instant)>,
+    balls: Option<u32>,
+    reward: Option<(f64, u64)>,
+    latencies: Vec<Duration>,
+    commands: usize,
+}
+
+impl StatusWindow {
+    pub fn on_state(&mut self, state: &TrackedState, now: Instant) {
+        // A restarted tracker or source counts frames from the start again.
+        let restarted = self.newest.is_some_and(|(seq, _)| state.frame_seq < seq);
+        if self.baseline.is_none() || restarted {
+            self.baseline = Some((state.frame_seq, now));
+        }
+        self.newest = Some((state.frame_seq, now));
+        self.balls = Some(state.ball_count);
+    }
+
+    pub fn on_stats(&mut self, stats: &LearningStats) {
+        self.reward = Some((stats.avg_reward, stats.window));
+    }
+
+    pub fn on_command(&mut self, command: &MotorCommand) {
+        self.commands += 1;
+        let s = &command.stamps;
+        if let Some(ns) = Timestamps::span(s.captured, s.learner_published) {
+            self.latencies.push(Duration::from_nanos(ns));
+        }
+    }
+
+    /// The interval's figures; the next interval measures frames from the newest state
+    /// and keeps the last known balls and reward.
+    pub fn finish(&mut self) -> Status {
+        let frames_per_s = match (self.baseline, self.newest) {
+            (Some((seq0, t0)), Some((seq1, t1))) if t1 > t0 && seq1 >= seq0 => {
+                Some((seq1 - seq0) as f64 / (t1 - t0).as_secs_f64())
+            }
+            _ => None,
+        };
+        self.latencies.sort_unstable();
+        let status = Status {
+            frames_per_s,
+            balls: self.balls,
+            reward: self.reward,
+            latency_p50: percentile(&self.latencies, 0.50),
+            latency_p99: percentile(&self.latencies, 0.99),
+            commands: self.commands,
+        };
+        self.baseline = self.newest;
+        self.latencies.clear();
+        self.commands = 0;
+        status
+    }
+}
+
+/// Nearest-rank percentile of sorted values.
+fn percentile(sorted: &[Duration], p: f64) -> Option<Duration> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let rank = (p * sorted.len() as f64).ceil() as usize;
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
+}
+
+/// The supervisor's subscribers. Open them only once the pipeline is up: opening a service
+/// creates it when absent, which would fool a readiness check for it.
+pub struct StatusMonitor {
+    // Ports before the node: fields drop in order.
+    states: StateReceiver,
+    stats: StatsReceiver,
+    commands: CommandReceiver,
+    window: StatusWindow,
+    _node: Node<ipc::Service>,
+}
+
+impl StatusMonitor {
+    pub fn open(domain: &Domain) -> Result<StatusMonitor, String> {
+        let node = domain.node(SUPERVISOR_NODE).map_err(|e| e.to_string())?;
+        Ok(StatusMonitor {
+            states: StateReceiver::new(&node).map_err(|e| e.to_string())?,
+            stats: StatsReceiver::new(&node).map_err(|e| e.to_string())?,
+            commands: CommandReceiver::new(&node).map_err(|e| e.to_string())?,
+            window: StatusWindow::default(),
+            _node: node,
+        })
+    }
+
+    /// Descriptors that become readable when a command arrives. `pushq/command` never
+    /// overwrites: a subscriber that is not drained in time makes the learner's sends
+    /// fail, so the supervisor wakes on every command (states and stats overwrite).
+    pub fn wake_fds(&self) -> Vec<RawFd> {
+        // SAFETY: the descriptor stays owned by the listener, which outlives its use in poll.
+        vec![unsafe { self.commands.file_descriptor().native_handle() }]
+    }
+
+    /// Takes every queued message into the current interval.
+    pub fn drain(&mut self) {
+        let now = Instant::now();
+        let window = &mut self.window;
+        let results = [
+            self.states.drain(|s| window.on_state(s, now)).err(),
+            self.commands.drain(|c| window.on_command(c)).err(),
+        ];
+        let stats = self.stats.drain(|s| window.on_stats(s)).err();
+        for e in results.into_iter().chain([stats]).flatten() {
+            warn!("status: {e}");
+        }
+    }
+
+    /// Ends the interval and returns its figures.
+    pub fn finish(&mut self) -> Status {
+        self.drain();
+        self.window.finish()
+    }
+}
