@@ -208,6 +208,40 @@ impl Domain {
         }
     }
 
+    /// Last resort after crashes: when no node of the domain is alive, reaps the dead
+    /// ones and then deletes whatever files of the domain remain (both under
+    /// `/dev/shm` and iceoryx2's root, plus the marker). iceoryx2 cannot remove a node
+    /// killed in the middle of creating a service (its details are gone, its monitor
+    /// stays): this can. Returns how many files were deleted; refuses (`Ok(0)`, nothing
+    /// touched) while a node is alive. Like [`Domain::remove_marker`], only for a
+    /// domain in which no process is starting right now.
+    pub fn purge_if_idle(&self) -> Result<usize, DomainError> {
+        if self.node_counts()?.alive > 0 {
+            return Ok(0);
+        }
+        self.cleanup_dead_nodes()?;
+        if self.node_counts()?.alive > 0 {
+            return Ok(0);
+        }
+        let mut files = self.leftovers();
+        files.extend(self.marker());
+        let node_dir = PathBuf::from(self.config.global.node_dir().to_string());
+        let mut removed = 0;
+        for f in &files {
+            if std::fs::remove_file(f).is_ok() {
+                removed += 1;
+            }
+            // A node's own directory (`nodes/<node id>/`) goes once it is empty;
+            // remove_dir refuses non-empty ones.
+            if let Some(dir) = f.parent()
+                && dir.parent() == Some(node_dir.as_path())
+            {
+                let _ = std::fs::remove_dir(dir);
+            }
+        }
+        Ok(removed)
+    }
+
     /// Whether [`Domain::leftovers`] is non-empty.
     pub fn has_leftovers(&self) -> bool {
         !self.leftovers().is_empty()

@@ -457,3 +457,25 @@ fn dead_node_is_cleaned_up() {
     }
     assert_clean(&domain);
 }
+
+#[test]
+fn purge_refuses_while_a_node_is_alive_and_removes_debris_otherwise() {
+    let domain = unique_domain("purge");
+    {
+        let node = domain.node("alive").unwrap();
+        let _tx = StateSender::new(&node).unwrap();
+        assert_eq!(domain.purge_if_idle().unwrap(), 0);
+        assert!(domain.has_leftovers());
+    }
+    // Debris such as a crash in the middle of a service creation leaves behind.
+    let stray = std::path::Path::new("/dev/shm").join(format!("{}stray.dynamic", domain.prefix()));
+    std::fs::write(&stray, b"x").unwrap();
+    assert!(domain.has_leftovers());
+    assert!(
+        domain.purge_if_idle().unwrap() >= 2,
+        "stray file and marker"
+    );
+    assert!(!stray.exists());
+    assert!(domain.marker().is_none());
+    assert!(!domain.has_leftovers());
+}

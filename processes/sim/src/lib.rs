@@ -1,0 +1,9 @@
+//! `pushq-sim`: the physical world as a process. It steps a `pushq_world::World`,
+//! renders each frame straight into shared memory for `pushq/frames`, publishes the
+//! ground truth on `pushq/truth`, and plays the motor by applying `pushq/command`.
+
+mod run;
+mod sim;
+
+pub use run::{Pace, RunOptions, RunSummary, StopReason, run};
+pub use sim::{SimError, SimSettings, Simulator};

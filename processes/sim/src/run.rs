@@ -1,0 +1,326 @@
+//! The sim's event loop: publish a frame and its truth, sleep on a WaitSet until the
+//! commands (lock-step) or the next frame time (real time) come, apply the moves.
+//! Returns on `--frames`, SIGINT or SIGTERM with every port dropped.
+
+use std::time::{Duration, Instant};
+
+use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
+use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
+use pushq_messages::{
+    CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, TruthSender,
+    monotonic_ns, waitset,
+};
+
+use crate::sim::{SimError, Simulator};
+
+/// How frames are paced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pace {
+    /// Frame k+1 is rendered once the command for frame k arrived (or `timeout`
+    /// passed: then the unchanged world is published again as frame k+1).
+    Lockstep { timeout: Duration },
+    /// One frame every `1/fps`, applying whatever commands arrived meanwhile.
+    Realtime { fps: f64 },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunOptions {
+    pub pace: Pace,
+    /// Stop after this many frames (0 = run until a signal). In lock-step the last
+    /// frame's command (or timeout) is awaited first.
+    pub frames: u64,
+}
+
+/// Why [`run`] returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    FrameLimit,
+    Interrupt,
+    Terminate,
+}
+
+/// What a run did, for the exit log and tests.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunSummary {
+    pub frames: u64,
+    pub commands_applied: u64,
+    /// Lock-step commands for a frame other than the one awaited (late answers).
+    pub stale_commands: u64,
+    pub invalid_commands: u64,
+    pub timeouts: u64,
+    /// Mean and worst time from a frame's capture to its command reaching the sim.
+    pub mean_loop_ns: u64,
+    pub max_loop_ns: u64,
+    pub stop: StopReason,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error(transparent)]
+    Messages(#[from] MessagesError),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error("lock-step command timeout must be positive")]
+    ZeroTimeout,
+    #[error("--fps: expected a positive finite rate, got {0}")]
+    BadFps(f64),
+}
+
+/// The sim's state across WaitSet callbacks.
+struct Loop<'a> {
+    sim: Simulator,
+    frames: &'a FrameSender,
+    truth: &'a TruthSender,
+    /// Seq of the last published frame.
+    seq: u64,
+    published: u64,
+    published_at: Instant,
+    limit: u64,
+    applied: u64,
+    stale: u64,
+    invalid: u64,
+    timeouts: u64,
+    loop_ns_sum: u64,
+    loop_ns_max: u64,
+}
+
+impl Loop<'_> {
+    fn publish(&mut self) -> Result<(), RunError> {
+        let seq = self.published;
+        let mut loan = self.frames.loan_frame(self.sim.header(seq))?;
+        self.sim.render(loan.pixels_mut())?;
+        // The image is complete now: that is when a camera's exposure would end.
+        let stamps = pushq_messages::Timestamps::captured_at(monotonic_ns());
+        loan.header_mut().stamps = stamps;
+        loan.send()?;
+        self.truth.send(self.sim.truth(seq, stamps))?;
+        tracing::debug!(seq, "frame published");
+        self.seq = seq;
+        self.published += 1;
+        self.published_at = Instant::now();
+        Ok(())
+    }
+
+    fn limit_reached(&self) -> bool {
+        self.limit != 0 && self.published >= self.limit
+    }
+
+    /// Plays the motor for one command: stamps it and moves the magnet.
+    fn apply(&mut self, cmd: &MotorCommand) {
+        let mut stamps = cmd.stamps;
+        stamps.motor_received = monotonic_ns();
+        match cmd.action() {
+            Ok(action) => {
+                self.sim.apply(action);
+                // The simulated motor moves instantly: written and acknowledged at once.
+                stamps.serial_written = stamps.motor_received;
+                stamps.acknowledged = stamps.motor_received;
+                self.applied += 1;
+                if let Some(ns) =
+                    pushq_messages::Timestamps::span(stamps.captured, stamps.motor_received)
+                {
+                    self.loop_ns_sum += ns;
+                    self.loop_ns_max = self.loop_ns_max.max(ns);
+                }
+                tracing::debug!(
+                    frame_seq = cmd.frame_seq,
+                    command_seq = cmd.command_seq,
+                    ?action,
+                    "command applied"
+                );
+            }
+            Err(e) => {
+                self.invalid += 1;
+                tracing::warn!(frame_seq = cmd.frame_seq, "ignored: {e}");
+            }
+        }
+    }
+
+    /// Lock-step: applies the first command answering the current frame; returns
+    /// whether it came.
+    fn take_answer(&mut self, commands: &CommandReceiver) -> Result<bool, RunError> {
+        let mut answer = None;
+        let mut stale = 0;
+        commands.drain(|c| {
+            if answer.is_none() && c.frame_seq == self.seq {
+                answer = Some(*c);
+            } else {
+                stale += 1;
+            }
+        })?;
+        self.stale += stale;
+        if stale > 0 {
+            tracing::debug!(
+                stale,
+                awaiting = self.seq,
+                "commands for other frames ignored"
+            );
+        }
+        match answer {
+            Some(c) => {
+                self.apply(&c);
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    fn on_timeout(&mut self, timeout: Duration) {
+        if self.timeouts == 0 {
+            tracing::warn!(
+                frame = self.seq,
+                ?timeout,
+                "no command for the frame in time; republishing the unchanged world \
+                 (further timeouts are logged at debug)"
+            );
+        } else {
+            tracing::debug!(frame = self.seq, "command timeout");
+        }
+        self.timeouts += 1;
+    }
+
+    fn summary(&self, stop: StopReason) -> RunSummary {
+        RunSummary {
+            frames: self.published,
+            commands_applied: self.applied,
+            stale_commands: self.stale,
+            invalid_commands: self.invalid,
+            timeouts: self.timeouts,
+            mean_loop_ns: self.loop_ns_sum.checked_div(self.applied).unwrap_or(0),
+            max_loop_ns: self.loop_ns_max,
+            stop,
+        }
+    }
+}
+
+/// Turns a step's outcome into the WaitSet's answer, keeping the first error.
+fn progression(r: Result<bool, RunError>, error: &mut Option<RunError>) -> CallbackProgression {
+    match r {
+        Ok(true) => CallbackProgression::Continue,
+        Ok(false) => CallbackProgression::Stop,
+        Err(e) => {
+            *error = Some(e);
+            CallbackProgression::Stop
+        }
+    }
+}
+
+/// iceoryx2 installs its SIGINT/SIGTERM handlers on the first wait: waiting once
+/// without blocking, before the first frame, makes a signal sent as soon as frames
+/// flow stop the sim cleanly instead of killing it. Events seen here stay pending.
+fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
+    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
+        Ok(WaitSetRunResult::Interrupt) => Some(StopReason::Interrupt),
+        Ok(WaitSetRunResult::TerminationRequest) => Some(StopReason::Terminate),
+        _ => None,
+    }
+}
+
+/// Runs the sim in `domain` until the frame limit or a termination signal.
+/// Fails at once (before publishing) when another frame publisher runs in the domain.
+pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSummary, RunError> {
+    match opts.pace {
+        Pace::Lockstep { timeout } if timeout.is_zero() => return Err(RunError::ZeroTimeout),
+        Pace::Realtime { fps } if !(fps.is_finite() && fps > 0.0) => {
+            return Err(RunError::BadFps(fps));
+        }
+        _ => {}
+    }
+    let node = domain.node("pushq-sim")?;
+    let frames = FrameSender::new(&node, sim.frame_bytes())?;
+    let truth = TruthSender::new(&node)?;
+    let commands = CommandReceiver::new(&node)?;
+    let ws = waitset()?;
+    let mut lp = Loop {
+        sim,
+        frames: &frames,
+        truth: &truth,
+        seq: 0,
+        published: 0,
+        published_at: Instant::now(),
+        limit: opts.frames,
+        applied: 0,
+        stale: 0,
+        invalid: 0,
+        timeouts: 0,
+        loop_ns_sum: 0,
+        loop_ns_max: 0,
+    };
+    let mut error = None;
+
+    let result = match opts.pace {
+        Pace::Lockstep { timeout } => {
+            let guard = commands.attach_deadline(&ws, timeout)?;
+            if let Some(stop) = early_stop(&ws) {
+                return Ok(lp.summary(stop));
+            }
+            lp.publish()?;
+            ws.wait_and_process(|id| {
+                let mut step = || -> Result<bool, RunError> {
+                    let answered = if id.has_event_from(&guard) {
+                        lp.take_answer(&commands)?
+                    } else {
+                        false
+                    };
+                    if !answered {
+                        // A deadline, or only stale commands: has the frame timed out?
+                        if lp.published_at.elapsed() < timeout {
+                            return Ok(true);
+                        }
+                        lp.on_timeout(timeout);
+                    }
+                    if lp.limit_reached() {
+                        return Ok(false);
+                    }
+                    lp.publish()?;
+                    Ok(true)
+                };
+                progression(step(), &mut error)
+            })
+        }
+        Pace::Realtime { fps } => {
+            let period = Duration::from_secs_f64(1.0 / fps);
+            let cmd_guard = commands.attach(&ws)?;
+            let tick = ws
+                .attach_interval(period)
+                .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
+            if let Some(stop) = early_stop(&ws) {
+                return Ok(lp.summary(stop));
+            }
+            lp.publish()?;
+            ws.wait_and_process(|id| {
+                let mut step = || -> Result<bool, RunError> {
+                    if id.has_event_from(&cmd_guard) {
+                        let mut queued = Vec::new();
+                        commands.drain(|c| queued.push(*c))?;
+                        for c in &queued {
+                            lp.apply(c);
+                        }
+                    } else if id.has_event_from(&tick) {
+                        if lp.limit_reached() {
+                            return Ok(false);
+                        }
+                        lp.publish()?;
+                        if lp.limit_reached() {
+                            return Ok(false);
+                        }
+                    }
+                    Ok(true)
+                };
+                progression(step(), &mut error)
+            })
+        }
+    };
+    if let Some(e) = error {
+        return Err(e);
+    }
+    let stop = match result {
+        Ok(WaitSetRunResult::Interrupt) => StopReason::Interrupt,
+        Ok(WaitSetRunResult::TerminationRequest) => StopReason::Terminate,
+        Ok(_) => StopReason::FrameLimit,
+        Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
+    };
+    Ok(lp.summary(stop))
+}

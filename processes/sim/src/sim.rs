@@ -1,0 +1,225 @@
+//! The simulated rig without any transport: world + camera + renderer, producing the
+//! frame header, pixels and ground truth of the current state, and applying moves.
+
+use nalgebra::Point2;
+use pushq_camera::{CameraModel, Disc, FrameLayout, RenderConfig, Renderer, Scene};
+use pushq_messages::{FrameHeader, GroundTruth, MAX_BALLS, Timestamps};
+use pushq_world::{Action, ConfigError, Millimetres, World, WorldConfig};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+/// Everything that defines a simulated rig.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimSettings {
+    pub world: WorldConfig,
+    pub seed: u64,
+    /// Image size in pixels; the plane fills the image exactly.
+    pub width: u32,
+    pub height: u32,
+}
+
+/// A rig that cannot be simulated.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{0}")]
+    World(#[from] ConfigError),
+    #[error("world.objects: expected at most {MAX_BALLS} (MAX_BALLS of pushq/truth), got {0}")]
+    TooManyObjects(usize),
+    #[error("image size: expected width and height of 1 to 16384 pixels, got {0}x{1}")]
+    ImageSize(u32, u32),
+    #[error("render: {0}")]
+    Render(#[from] pushq_camera::RenderError),
+}
+
+/// Largest image side accepted (keeps `stride * height` far from overflow and the
+/// shared-memory reservation sane).
+const MAX_SIDE: u32 = 16_384;
+
+pub struct Simulator {
+    world: World,
+    rng: Pcg64Mcg,
+    camera: CameraModel,
+    renderer: Renderer,
+    layout: FrameLayout,
+    /// Balls re-placed by the last applied move, one bit per ball.
+    replaced: u64,
+}
+
+impl Simulator {
+    pub fn new(settings: &SimSettings) -> Result<Simulator, SimError> {
+        if settings.world.objects > MAX_BALLS {
+            return Err(SimError::TooManyObjects(settings.world.objects));
+        }
+        let (w, h) = (settings.width, settings.height);
+        if !(1..=MAX_SIDE).contains(&w) || !(1..=MAX_SIDE).contains(&h) {
+            return Err(SimError::ImageSize(w, h));
+        }
+        let mut rng = Pcg64Mcg::seed_from_u64(settings.seed);
+        let world = World::new(settings.world.clone(), &mut rng)?;
+        let camera = CameraModel::for_plane(
+            settings.world.width.get(),
+            settings.world.height.get(),
+            w as usize,
+            h as usize,
+        );
+        let renderer = Renderer::new(RenderConfig {
+            // Different stream from the world's, still reproducible from one seed.
+            seed: settings.seed ^ 0x5eed_0fc0_ffee,
+            ..RenderConfig::default()
+        });
+        Ok(Simulator {
+            world,
+            rng,
+            camera,
+            renderer,
+            layout: FrameLayout::packed(w as usize, h as usize),
+            replaced: 0,
+        })
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// Bytes of one frame (`stride * height`).
+    pub fn frame_bytes(&self) -> usize {
+        self.layout.stride * self.layout.height
+    }
+
+    /// The Grey8 header of frame `seq`; `captured` is filled in by the caller.
+    pub fn header(&self, seq: u64) -> FrameHeader {
+        FrameHeader::grey8(
+            seq,
+            Timestamps::NONE,
+            self.layout.width as u32,
+            self.layout.height as u32,
+        )
+    }
+
+    /// Draws the current world into `pixels` (`frame_bytes()` long, e.g. a loaned
+    /// shared-memory slice): dark tool, light balls, noisy grey background.
+    pub fn render(&mut self, pixels: &mut [u8]) -> Result<(), SimError> {
+        let cfg = self.world.config();
+        let scene = Scene {
+            tool: Some(Disc {
+                centre: self.world.tool(),
+                radius: Millimetres(cfg.tool_radius()),
+            }),
+            balls: self.world.balls(),
+            ball_radius: Millimetres(cfg.ball_radius()),
+        };
+        self.renderer
+            .render(&self.camera, &scene, pixels, self.layout)?;
+        Ok(())
+    }
+
+    /// Ground truth of the current world for frame `seq`.
+    pub fn truth(&self, seq: u64, stamps: Timestamps) -> GroundTruth {
+        let mut t = GroundTruth::empty(seq, stamps);
+        let xy = |p: Point2<f64>| [p.x, p.y];
+        t.magnet_mm = xy(self.world.magnet());
+        t.tool_mm = xy(self.world.tool());
+        t.tool_px = xy(self.camera.plane_to_pixel(self.world.tool()));
+        let balls = self.world.balls();
+        // `new` refused more than MAX_BALLS balls.
+        t.ball_count = balls.len() as u32;
+        for (i, b) in balls.iter().enumerate() {
+            t.balls_mm[i] = xy(*b);
+            t.balls_px[i] = xy(self.camera.plane_to_pixel(*b));
+        }
+        t.replaced = self.replaced;
+        t
+    }
+
+    /// Moves the magnet by `action` (`None` = STOP: nothing moves, nothing re-placed).
+    pub fn apply(&mut self, action: Option<Action>) {
+        self.replaced = 0;
+        let Some(action) = action else {
+            return;
+        };
+        let n = self.world.balls().len();
+        let report = self.world.step(action, &mut self.rng);
+        for i in 0..n {
+            if report.was_replaced(i) {
+                self.replaced |= 1 << i;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(objects: usize) -> SimSettings {
+        SimSettings {
+            world: WorldConfig {
+                objects,
+                ..WorldConfig::default()
+            },
+            seed: 7,
+            width: 192,
+            height: 144,
+        }
+    }
+
+    #[test]
+    fn refuses_more_balls_than_truth_can_carry() {
+        assert!(matches!(
+            Simulator::new(&settings(MAX_BALLS + 1)),
+            Err(SimError::TooManyObjects(65))
+        ));
+        assert!(matches!(
+            Simulator::new(&SimSettings {
+                width: 0,
+                ..settings(1)
+            }),
+            Err(SimError::ImageSize(0, 144))
+        ));
+    }
+
+    #[test]
+    fn truth_matches_world_and_tool_is_dark_in_the_render() {
+        let mut sim = Simulator::new(&settings(5)).unwrap();
+        let mut pixels = vec![0u8; sim.frame_bytes()];
+        sim.render(&mut pixels).unwrap();
+        let t = sim.truth(3, Timestamps::captured_at(1));
+        assert_eq!(t.frame_seq, 3);
+        assert_eq!(t.ball_count, 5);
+        assert_eq!(t.tool_mm, [sim.world().tool().x, sim.world().tool().y]);
+        let (u, v) = (t.tool_px[0].round() as usize, t.tool_px[1].round() as usize);
+        let tool_pixel = pixels[v * 192 + u];
+        let mean = pixels.iter().map(|p| *p as f64).sum::<f64>() / pixels.len() as f64;
+        assert!(
+            (tool_pixel as f64) < mean - 50.0,
+            "tool {tool_pixel} vs mean {mean}"
+        );
+        for b in t.balls_px() {
+            let p = pixels[b[1].round() as usize * 192 + b[0].round() as usize];
+            assert!((p as f64) > mean + 50.0, "ball {p} vs mean {mean}");
+        }
+    }
+
+    #[test]
+    fn stop_moves_nothing_and_a_move_moves_the_magnet_one_step() {
+        let mut sim = Simulator::new(&settings(3)).unwrap();
+        let before = sim.truth(0, Timestamps::NONE);
+        sim.apply(None);
+        assert_eq!(sim.truth(0, Timestamps::NONE), before);
+        let action = if before.magnet_mm[0] < 70.0 {
+            Action::East
+        } else {
+            Action::West
+        };
+        sim.apply(Some(action));
+        let after = sim.truth(1, Timestamps::NONE);
+        let step = WorldConfig::default().step.get();
+        let dx = (after.magnet_mm[0] - before.magnet_mm[0]).abs();
+        assert!((dx - step).abs() < 1e-9, "magnet moved {dx}, step {step}");
+        assert_eq!(after.magnet_mm[1], before.magnet_mm[1]);
+    }
+}

@@ -1,0 +1,308 @@
+//! Runs the real `pushq-sim` binary in unique domains and plays tracker + learner
+//! from the test: frames and truth flow, commands move the tool, signals end it
+//! cleanly, a second sim is refused.
+
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use pushq_messages::iceoryx2::prelude::*;
+use pushq_messages::*;
+use pushq_world::{Action, WorldConfig};
+
+const SIM: &str = env!("CARGO_BIN_EXE_pushq-sim");
+const WIDTH: u32 = 192;
+const HEIGHT: u32 = 144;
+/// Only guards against hanging forever; no assertion depends on it.
+const PATIENCE: Duration = Duration::from_secs(60);
+
+fn unique_domain(tag: &str) -> Domain {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    Domain::from_name(&format!("sim{}-{n}-{tag}", std::process::id())).unwrap()
+}
+
+fn spawn_sim(domain: &Domain, extra: &[&str]) -> Child {
+    Command::new(SIM)
+        .args([
+            "--domain",
+            domain.name(),
+            "--width",
+            "192",
+            "--height",
+            "144",
+        ])
+        .args(["--objects", "3", "--seed", "11"])
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: plain kill(2) on a child we spawned and have not reaped yet.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, sig) }, 0);
+}
+
+fn wait_exit(mut child: Child) -> (std::process::ExitStatus, String) {
+    let out = std::mem::take(&mut child.stderr);
+    let status = child.wait().unwrap();
+    let mut text = String::new();
+    if let Some(mut e) = out {
+        use std::io::Read;
+        e.read_to_string(&mut text).unwrap();
+    }
+    (status, text)
+}
+
+fn assert_clean(domain: &Domain) {
+    assert_eq!(domain.leftovers(), Vec::<std::path::PathBuf>::new());
+    domain.remove_marker().unwrap();
+}
+
+/// The test's side of the pipeline: reads frames and truth, answers with commands.
+struct Driver {
+    frames: FrameReceiver,
+    truth: TruthReceiver,
+    commands: CommandSender,
+    ws: WaitSet<ipc::Service>,
+    command_seq: u64,
+}
+
+/// What the driver saw of one frame.
+struct Seen {
+    seq: u64,
+    truth: GroundTruth,
+    tool_pixel: u8,
+    mean: f64,
+}
+
+impl Driver {
+    fn new(node: &Node<ipc::Service>) -> Driver {
+        Driver {
+            frames: FrameReceiver::new(node).unwrap(),
+            truth: TruthReceiver::new(node).unwrap(),
+            commands: CommandSender::new(node).unwrap(),
+            ws: waitset().unwrap(),
+            command_seq: 0,
+        }
+    }
+
+    /// Waits for the next frame and the truth with the same seq.
+    fn next(&self) -> Seen {
+        let start = Instant::now();
+        let guard = self.frames.attach(&self.ws).unwrap();
+        let truth_guard = self.truth.attach(&self.ws).unwrap();
+        let mut frame: Option<(u64, Vec<u8>)> = None;
+        let mut truths = Vec::new();
+        loop {
+            assert!(start.elapsed() < PATIENCE, "no frame from pushq-sim");
+            self.ws
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard)
+                            && let Some(f) = self.frames.latest().unwrap()
+                        {
+                            assert_eq!(f.header().width, WIDTH);
+                            assert_eq!(f.header().height, HEIGHT);
+                            assert_ne!(f.header().stamps.captured, 0);
+                            frame = Some((f.header().seq, f.pixels().to_vec()));
+                        }
+                        if id.has_event_from(&truth_guard) {
+                            self.truth.drain(|t| truths.push(*t)).unwrap();
+                        }
+                        CallbackProgression::Continue
+                    },
+                    Duration::from_secs(1),
+                )
+                .unwrap();
+            if let Some((seq, pixels)) = &frame
+                && let Some(t) = truths.iter().find(|t| t.frame_seq == *seq)
+            {
+                let (u, v) = (t.tool_px[0].round() as usize, t.tool_px[1].round() as usize);
+                let mean = pixels.iter().map(|p| *p as f64).sum::<f64>() / pixels.len() as f64;
+                return Seen {
+                    seq: *seq,
+                    truth: *t,
+                    tool_pixel: pixels[v * WIDTH as usize + u],
+                    mean,
+                };
+            }
+        }
+    }
+
+    fn answer(&mut self, seen: &Seen, action: Action) {
+        let cmd = MotorCommand::new(seen.seq, self.command_seq, seen.truth.stamps, Some(action));
+        self.command_seq += 1;
+        self.commands.send(cmd).unwrap();
+    }
+}
+
+#[test]
+fn lockstep_frames_flow_commands_move_the_tool_and_sigint_exits_cleanly() {
+    let domain = unique_domain("lock");
+    let step = WorldConfig::default().step.get();
+    // Subscribers first, so frame 0 is not missed; a long timeout so that no frame is
+    // republished while the test answers (only a hang would make it matter).
+    let node = domain.node("test-driver").unwrap();
+    let mut driver = Driver::new(&node);
+    let sim = spawn_sim(
+        &domain,
+        &["--pace", "lockstep", "--command-timeout-ms", "20000"],
+    );
+
+    let first = driver.next();
+    assert_eq!(first.seq, 0);
+    // Head for the far side so no wall stops the tool.
+    let (action, dir) = if first.truth.tool_mm[0] < WorldConfig::default().width.get() / 2.0 {
+        (Action::East, 1.0)
+    } else {
+        (Action::West, -1.0)
+    };
+    let mut seen = vec![first];
+    for k in 0..12u64 {
+        driver.answer(seen.last().unwrap(), action);
+        let next = driver.next();
+        assert_eq!(next.seq, k + 1, "lock-step: one frame per command");
+        seen.push(next);
+    }
+    for s in &seen {
+        assert!(s.mean > 120.0, "background around 150, got mean {}", s.mean);
+        assert!(
+            (s.tool_pixel as f64) < s.mean - 60.0,
+            "frame {}: tool pixel {} not darker than mean {}",
+            s.seq,
+            s.tool_pixel,
+            s.mean
+        );
+        assert_eq!(s.truth.ball_count, 3);
+    }
+    // The first move only takes up the dead zone; after it every command drags the
+    // tool by exactly one step.
+    let x: Vec<f64> = seen.iter().map(|s| s.truth.tool_mm[0]).collect();
+    assert!(dir * (x[1] - x[0]) > 0.0);
+    for k in 2..x.len() {
+        let dx = x[k] - x[k - 1];
+        assert!(
+            (dx - dir * step).abs() < 1e-6,
+            "frame {k}: tool moved {dx}, step {step}"
+        );
+        assert_eq!(seen[k].truth.tool_mm[1], seen[0].truth.tool_mm[1]);
+    }
+
+    signal(&sim, libc::SIGINT);
+    let (status, stderr) = wait_exit(sim);
+    assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+    drop(driver);
+    drop(node);
+    assert_clean(&domain);
+}
+
+#[test]
+fn frames_limit_stops_lockstep_after_the_last_answer_and_realtime_by_itself() {
+    let domain = unique_domain("limit");
+    {
+        let node = domain.node("test-driver").unwrap();
+        let mut driver = Driver::new(&node);
+        let sim = spawn_sim(
+            &domain,
+            &[
+                "--pace",
+                "lockstep",
+                "--command-timeout-ms",
+                "20000",
+                "--frames",
+                "4",
+            ],
+        );
+        for k in 0..4 {
+            let s = driver.next();
+            assert_eq!(s.seq, k);
+            driver.answer(&s, Action::South);
+        }
+        let (status, stderr) = wait_exit(sim);
+        assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+        assert!(
+            driver.frames.latest().unwrap().is_none(),
+            "no frame after the 4th"
+        );
+    }
+    assert_clean(&domain);
+
+    // Real time needs nobody listening.
+    let sim = spawn_sim(
+        &domain,
+        &["--pace", "realtime", "--fps", "50", "--frames", "3"],
+    );
+    let (status, stderr) = wait_exit(sim);
+    assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+    assert_clean(&domain);
+}
+
+#[test]
+fn a_second_sim_in_the_same_domain_fails_with_one_line_and_sigterm_exits_cleanly() {
+    let domain = unique_domain("twice");
+    let node = domain.node("test-driver").unwrap();
+    let driver = Driver::new(&node);
+    let first = spawn_sim(&domain, &["--pace", "realtime", "--fps", "25"]);
+    // A frame means the sim is in its loop, with its signal handlers installed.
+    driver.next();
+
+    let second = Command::new(SIM)
+        .args([
+            "--domain",
+            domain.name(),
+            "--width",
+            "192",
+            "--height",
+            "144",
+        ])
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert!(!second.status.success());
+    let stderr = String::from_utf8(second.stderr).unwrap();
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line expected, got: {stderr}");
+    assert!(
+        lines[0].contains("pushq/frames") && lines[0].contains("publisher"),
+        "{stderr}"
+    );
+
+    signal(&first, libc::SIGTERM);
+    let (status, stderr) = wait_exit(first);
+    drop(driver);
+    drop(node);
+    assert!(
+        status.success(),
+        "first pushq-sim exit {status:?}: {stderr}"
+    );
+    assert_clean(&domain);
+}
+
+#[test]
+fn bad_arguments_fail_with_one_line() {
+    let out = Command::new(SIM)
+        .args(["--domain", "no.dots", "--frames", "1"])
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("no.dots"), "{stderr}");
+
+    let out = Command::new(SIM)
+        .args(["--domain", "x", "--objects", "65", "--frames", "1"])
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        stderr.contains("world.objects") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
+}
