@@ -20,11 +20,15 @@ use tracing::{info, warn};
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// iceoryx2 domain of the pipeline.
-    #[arg(long, env = "PUSHQ_DOMAIN", default_value = "default")]
+    #[arg(long, env = "PUSHQ_DOMAIN", default_value = "pushq")]
     domain: String,
     /// Start from a table written by `pushq-learner train` (its folder or q.npy).
+    /// Without it, the learner continues from the table in --out if there is one.
     #[arg(long, value_name = "TABLE")]
     table: Option<PathBuf>,
+    /// Start from an empty table even if --out holds one.
+    #[arg(long, conflicts_with = "table")]
+    fresh: bool,
     /// Act on the table without changing it (no checkpoints).
     #[arg(long)]
     frozen: bool,
@@ -60,12 +64,23 @@ pub fn run(args: RunArgs) -> Result<()> {
         .validate()
         .map_err(|(field, message)| anyhow::anyhow!("{field}: {message}"))?;
     let grid = Grid::new(config.grid, &config.world);
-    let (table, prior_steps) = match &args.table {
+    let start_from = match &args.table {
+        Some(path) => Some(path.clone()),
+        None if !args.fresh && args.out.join(table_file::TABLE_FILE).exists() => {
+            Some(args.out.clone())
+        }
+        None => None,
+    };
+    let (table, prior_steps) = match &start_from {
         Some(path) => {
             let (table, meta) = table_file::load(path, config.grid)?;
+            info!(table = %path.display(), steps = meta.steps, "starting from a trained table");
             (table, meta.steps)
         }
-        None => (QTable::zeros(grid.states()), 0),
+        None => {
+            info!("starting from an empty table");
+            (QTable::zeros(grid.states()), 0)
+        }
     };
     let mut learner = OnlineLearner::new(
         Agent::new(table, config.agent),

@@ -1,0 +1,400 @@
+//! The closed sim loop as a user starts it: `pushq-supervisor` with a launch file runs
+//! the real sim, tracker and learner processes over iceoryx2 in a domain of its own.
+
+use pushq_e2e::{bin, command, eventually, pids_in_domain, signal, unique_domain, wait_with_limit};
+use pushq_messages::{Domain, GroundTruth, LearningStats, Receiver, StateReceiver, TrackedState};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+struct Pipeline {
+    domain: String,
+    child: Child,
+    log: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+/// Writes a launch file for sim (lock-step) + tracker + learner and starts the supervisor.
+fn start(tag: &str, learner_args: &[&str], tracker_restart: &str) -> Pipeline {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = unique_domain(tag);
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        "--out".into(),
+        dir.path().join("learner").display().to_string(),
+    ];
+    args.extend(learner_args.iter().map(|s| s.to_string()));
+    let quoted: Vec<String> = args.iter().map(|a| format!("{a:?}")).collect();
+    let launch = format!(
+        r#"domain = "{domain}"
+status_interval_s = 1.0
+grace_period_s = 3.0
+
+[[process]]
+name = "sim"
+program = "pushq-sim"
+args = ["--pace", "lockstep"]
+ready = ["pushq/frames"]
+
+[[process]]
+name = "tracker"
+program = "pushq-tracker"
+args = []
+ready = ["pushq/state"]
+restart = "{tracker_restart}"
+max_restarts = 3
+backoff_ms = 200
+
+[[process]]
+name = "learner"
+program = "pushq-learner"
+args = [{}]
+"#,
+        quoted.join(", ")
+    );
+    let file = dir.path().join("launch.toml");
+    std::fs::write(&file, launch).unwrap();
+    let log = dir.path().join("supervisor.log");
+    let out = std::fs::File::create(&log).unwrap();
+    let child = command("pushq-supervisor")
+        .arg(&file)
+        .env("RUST_LOG", "info")
+        .stdout(out.try_clone().unwrap())
+        .stderr(out)
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    Pipeline {
+        domain,
+        child,
+        log,
+        _dir: dir,
+    }
+}
+
+impl Pipeline {
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn domain(&self) -> Domain {
+        Domain::from_name(&self.domain).unwrap()
+    }
+
+    /// Stops with `sig` and checks that nothing of the pipeline is left.
+    fn stop(mut self, sig: libc::c_int) {
+        signal(&self.child, sig);
+        let status = wait_with_limit(&mut self.child, Duration::from_secs(20));
+        assert!(
+            status.success(),
+            "supervisor exit {status}; log:\n{}",
+            self.log()
+        );
+        assert!(
+            eventually(Duration::from_secs(2), || pids_in_domain(&self.domain)
+                .is_empty()),
+            "processes left: {:?}",
+            pids_in_domain(&self.domain)
+        );
+        let left = self.domain().leftovers();
+        assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
+    }
+}
+
+impl Drop for Pipeline {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Collects tracked states (and, if asked, ground truth) until `enough` says so.
+fn watch(
+    p: &Pipeline,
+    limit: Duration,
+    with_truth: bool,
+    mut enough: impl FnMut(&[TrackedState], &HashMap<u64, GroundTruth>) -> bool,
+) -> (Vec<TrackedState>, HashMap<u64, GroundTruth>) {
+    let domain = p.domain();
+    let node = domain.node("e2e-test").unwrap();
+    let states = StateReceiver::new(&node).unwrap();
+    let truth = with_truth.then(|| Receiver::<GroundTruth>::new(&node).unwrap());
+    let (mut seen, mut truths) = (Vec::new(), HashMap::new());
+    let start = Instant::now();
+    while start.elapsed() < limit && !enough(&seen, &truths) {
+        while let Some(s) = states.receive().unwrap() {
+            seen.push(*s);
+        }
+        if let Some(t) = &truth {
+            while let Some(g) = t.receive().unwrap() {
+                truths.insert(g.frame_seq, *g);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    (seen, truths)
+}
+
+#[test]
+fn frames_flow_tracking_matches_truth_and_commands_reach_the_sim() {
+    let p = start("flow", &[], "never");
+    let (states, truths) = watch(&p, Duration::from_secs(60), true, |s, t| {
+        s.iter().filter(|s| t.contains_key(&s.frame_seq)).count() >= 1_000
+    });
+    let pairs: Vec<(&TrackedState, &GroundTruth)> = states
+        .iter()
+        .filter_map(|s| truths.get(&s.frame_seq).map(|t| (s, t)))
+        .collect();
+    assert!(
+        pairs.len() >= 1_000,
+        "only {} tracked frames with truth; log:\n{}",
+        pairs.len(),
+        p.log()
+    );
+
+    let (ball_r_px, tool_r_px) = (10.05, 14.95); // 3.7 mm and 5.5 mm discs at 0.184 mm/px
+    let (mut errors, mut apart_frames) = (Vec::new(), 0);
+    for (s, t) in &pairs {
+        let tool = s.tool().expect("tool found in every frame");
+        errors.push(dist(tool.px, t.tool_px));
+        let truth_balls = &t.balls_px[..t.ball_count as usize];
+        let apart = truth_balls.iter().enumerate().all(|(i, a)| {
+            dist(*a, t.tool_px) > ball_r_px + tool_r_px + 2.0
+                && truth_balls[i + 1..]
+                    .iter()
+                    .all(|b| dist(*a, *b) > 2.0 * ball_r_px + 2.0)
+                && (a[0] > ball_r_px + 1.0
+                    && a[0] < 767.0 - ball_r_px
+                    && a[1] > ball_r_px + 1.0
+                    && a[1] < 575.0 - ball_r_px)
+        });
+        if !apart {
+            continue;
+        }
+        apart_frames += 1;
+        assert_eq!(
+            s.balls().len(),
+            truth_balls.len(),
+            "missed or phantom ball in frame {}",
+            s.frame_seq
+        );
+        for b in truth_balls {
+            let nearest = s
+                .balls()
+                .iter()
+                .map(|x| dist(x.px, *b))
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest < 1.0, "ball at {b:?} tracked {nearest} px off");
+            errors.push(nearest);
+        }
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!(
+        apart_frames > 100,
+        "{apart_frames} frames with every ball apart"
+    );
+    assert!(mean <= 0.2, "mean centroid error {mean} px");
+
+    // The learner's commands reach the sim: the magnet moves, by whole steps.
+    let magnets: Vec<[f64; 2]> = pairs.iter().map(|(_, t)| t.magnet_mm).collect();
+    let moves = magnets
+        .windows(2)
+        .filter(|w| dist(w[0], w[1]) > 1e-9)
+        .count();
+    assert!(
+        moves > pairs.len() / 2,
+        "magnet moved in {moves} of {} frames",
+        pairs.len()
+    );
+    let last = pairs.last().unwrap().0.stamps;
+    assert!(last.captured > 0 && last.tracker_published >= last.tracker_received);
+    p.stop(libc::SIGINT);
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+fn headless_table(dir: &Path) -> f64 {
+    let o = command("pushq-learner")
+        .args(["train", "--quiet", "--steps", "3000000", "--out"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let curve = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
+    let rewards: Vec<f64> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let tail = &rewards[rewards.len() * 4 / 5..];
+    tail.iter().sum::<f64>() / tail.len() as f64
+}
+
+#[test]
+fn a_trained_table_pushes_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("table");
+    let plateau = headless_table(&table);
+    assert!(plateau > 0.4, "headless plateau {plateau}");
+    let p = start(
+        "trained",
+        &["--table", table.to_str().unwrap(), "--frozen"],
+        "never",
+    );
+    let domain = p.domain();
+    let node = domain.node("e2e-stats").unwrap();
+    let stats = Receiver::<LearningStats>::new(&node).unwrap();
+    // Windows of 2,000 steps: keep one value per closed window, skip the first.
+    let mut windows: HashMap<u64, f64> = HashMap::new();
+    let start = Instant::now();
+    while windows.len() < 6 && start.elapsed() < Duration::from_secs(90) {
+        while let Some(s) = stats.receive().unwrap() {
+            if s.steps >= 2 * s.window {
+                windows.insert(s.steps / s.window, s.avg_reward);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(stats);
+    drop(node);
+    assert!(
+        windows.len() >= 5,
+        "only {} windows; log:\n{}",
+        windows.len(),
+        p.log()
+    );
+    let online = windows.values().sum::<f64>() / windows.len() as f64;
+    assert!(
+        online >= 0.8 * plateau,
+        "pipeline {online:.3} vs headless plateau {plateau:.3}"
+    );
+    p.stop(libc::SIGTERM);
+}
+
+#[test]
+fn ctrl_c_leaves_no_process_and_no_file() {
+    let p = start("sigint", &[], "never");
+    let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
+    assert!(states.len() >= 50, "log:\n{}", p.log());
+    let names: Vec<String> = pids_in_domain(&p.domain)
+        .into_iter()
+        .map(|(_, n)| n)
+        .collect();
+    for expected in ["pushq-sim", "pushq-tracker", "pushq-learner"] {
+        assert!(
+            names.iter().any(|n| expected.starts_with(n.as_str())),
+            "{expected} not running: {names:?}"
+        );
+    }
+    p.stop(libc::SIGINT);
+}
+
+#[test]
+fn sigterm_leaves_no_process_and_no_file() {
+    let p = start("sigterm", &[], "never");
+    let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
+    assert!(states.len() >= 50, "log:\n{}", p.log());
+    p.stop(libc::SIGTERM);
+}
+
+#[test]
+fn a_killed_tracker_comes_back_and_the_loop_resumes() {
+    let p = start("restart", &[], "on-failure");
+    let (before, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
+    assert!(before.len() >= 50, "log:\n{}", p.log());
+    let tracker = pids_in_domain(&p.domain)
+        .into_iter()
+        .find(|(_, n)| n.starts_with("pushq-tracker"))
+        .expect("tracker running");
+    // SAFETY: kill(2) on a process this test's pipeline started.
+    assert_eq!(
+        unsafe { libc::kill(tracker.0 as libc::pid_t, libc::SIGKILL) },
+        0
+    );
+    let last_seq = before.last().unwrap().frame_seq;
+    let (after, _) = watch(&p, Duration::from_secs(30), false, |s, _| {
+        s.iter().filter(|s| s.frame_seq > last_seq).count() >= 50
+    });
+    assert!(
+        after.iter().filter(|s| s.frame_seq > last_seq).count() >= 50,
+        "loop did not resume; log:\n{}",
+        p.log()
+    );
+    let new_tracker = pids_in_domain(&p.domain)
+        .into_iter()
+        .find(|(_, n)| n.starts_with("pushq-tracker"));
+    assert!(new_tracker.is_some_and(|(pid, _)| pid != tracker.0));
+    assert!(
+        p.log().contains("restart"),
+        "the supervisor says it restarted; log:\n{}",
+        p.log()
+    );
+    p.stop(libc::SIGINT);
+}
+
+#[test]
+fn a_table_for_another_grid_stops_the_pipeline_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("grid.toml");
+    std::fs::write(&config, "[grid]\ncells_x = 100\ncells_y = 80\n").unwrap();
+    let table = dir.path().join("small");
+    let o = command("pushq-learner")
+        .args(["train", "--quiet", "--steps", "2000", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&table)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let mut p = start("badgrid", &["--table", table.to_str().unwrap()], "never");
+    let status = wait_with_limit(&mut p.child, Duration::from_secs(30));
+    assert!(!status.success());
+    let log = p.log();
+    assert!(
+        log.contains("small/q.npy: shape (31641, 8), expected (110495, 8) for a 193×144 grid"),
+        "log:\n{log}"
+    );
+    assert!(log.contains("learner exited"), "log:\n{log}");
+    assert!(eventually(Duration::from_secs(2), || pids_in_domain(
+        &p.domain
+    )
+    .is_empty()));
+    assert!(
+        p.domain().leftovers().is_empty(),
+        "{:?}",
+        p.domain().leftovers()
+    );
+}
+
+#[test]
+fn a_second_frame_publisher_is_refused() {
+    let p = start("twosims", &[], "never");
+    let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 10);
+    assert!(states.len() >= 10, "log:\n{}", p.log());
+    let o = std::process::Command::new(bin("pushq-sim"))
+        .env("PUSHQ_DOMAIN", &p.domain)
+        .args(["--pace", "lockstep"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    // Log lines aside, the failure is one line naming the service and the cause.
+    let failure: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("pushq-sim:"))
+        .collect();
+    assert_eq!(failure.len(), 1, "one error line: {err}");
+    assert!(
+        failure[0].contains("pushq/frames") && failure[0].contains("publisher"),
+        "{err}"
+    );
+    // The running pipeline is not disturbed.
+    let (more, _) = watch(&p, Duration::from_secs(10), false, |s, _| s.len() >= 10);
+    assert!(more.len() >= 10);
+    p.stop(libc::SIGINT);
+}
