@@ -239,44 +239,85 @@ fn draw_disc(
     if min_scale.is_nan() || min_scale <= 0.0 {
         return;
     }
-    // Pixels farther than this from the centre (in pixels) are certainly outside, allowing for
-    // skew between the two Jacobian columns.
-    let reach = r / (min_scale * 0.7) + 1.0;
-    let (w, h) = (layout.width as f64, layout.height as f64);
-    if !(c.x + reach >= 0.0
-        && c.y + reach >= 0.0
-        && c.x - reach <= w - 1.0
-        && c.y - reach <= h - 1.0)
-    {
-        return;
-    }
-    let i0 = (c.x - reach).floor().max(0.0) as usize;
-    let i1 = (c.x + reach).ceil().min(w - 1.0) as usize;
-    let j0 = (c.y - reach).floor().max(0.0) as usize;
-    let j1 = (c.y + reach).ceil().min(h - 1.0) as usize;
     // A pixel centre deeper than a pixel's half diagonal inside (or outside) the rim is wholly in
     // (or out); only the band between needs the distance computed.
     let half_diag = std::f64::consts::FRAC_1_SQRT_2 * max_scale;
     let inner2 = (r - half_diag).max(0.0).powi(2);
     let outer2 = (r + half_diag).powi(2);
+    // Pixel offsets q reaching the outer band satisfy qᵀ M q ≤ outer², M = JᵀJ: an ellipse,
+    // scanned row by row over its exact span.
+    let (m00, m01, m11) = (du.norm_squared(), du.dot(&dv), dv.norm_squared());
+    let det = m00 * m11 - m01 * m01;
+    if det.is_nan() || det <= 0.0 {
+        return;
+    }
+    let reach_y = (outer2 * m00 / det).sqrt();
+    let reach_x = (outer2 * m11 / det).sqrt();
+    let (w, h) = (layout.width as f64, layout.height as f64);
+    if !(c.x + reach_x >= 0.0
+        && c.y + reach_y >= 0.0
+        && c.x - reach_x <= w - 1.0
+        && c.y - reach_y <= h - 1.0)
+    {
+        return;
+    }
+    let j0 = (c.y - reach_y).ceil().max(0.0) as usize;
+    let j1 = (c.y + reach_y).floor().min(h - 1.0) as usize;
+    let delta = i16::from(level.0) - bg as i16;
     let level = f32::from(level.0);
+    // Columns i with m00·qx² + 2·m01·qy·qx + m11·qy² ≤ radius², qx = i − c.x, as a float range.
+    let span = |qy: f64, radius2: f64| {
+        let half_b = m01 * qy;
+        let d = half_b * half_b - m00 * (m11 * qy * qy - radius2);
+        (d >= 0.0).then(|| {
+            let root = d.sqrt();
+            (c.x + (-half_b - root) / m00, c.x + (-half_b + root) / m00)
+        })
+    };
+    let clip_lo = |x: f64| x.ceil().max(0.0) as usize;
+    let clip_hi = |x: f64| x.floor().min(w - 1.0) as usize;
     for j in j0..=j1 {
         let row = j * layout.stride;
         let nrow = j * layout.width;
         let qy = j as f64 - c.y;
-        for i in i0..=i1 {
+        let Some((lo, hi)) = span(qy, outer2) else {
+            continue;
+        };
+        if hi < 0.0 || lo > w - 1.0 {
+            continue;
+        }
+        let (i0, i1) = (clip_lo(lo), clip_hi(hi));
+        if i1 < i0 {
+            continue;
+        }
+        // Fully covered run: the pixel is the disc's level plus its noise, whatever was under it.
+        let (k0, k1) = match span(qy, inner2) {
+            Some((a, b)) if inner2 > 0.0 && b >= 0.0 && a <= w - 1.0 => {
+                let (k0, k1) = (clip_lo(a).max(i0), clip_hi(b).min(i1));
+                if k1 >= k0 {
+                    (k0, k1 + 1)
+                } else {
+                    (i1 + 1, i1 + 1)
+                }
+            }
+            _ => (i1 + 1, i1 + 1),
+        };
+        let out = &mut frame[row + k0.min(i1 + 1)..row + k1.min(i1 + 1)];
+        let src = &noise[nrow + k0.min(i1 + 1)..nrow + k1.min(i1 + 1)];
+        for (o, &n) in out.iter_mut().zip(src) {
+            *o = (i16::from(n) + delta).clamp(0, 255) as u8;
+        }
+        for i in (i0..k0.min(i1 + 1)).chain(k1.min(i1 + 1)..=i1) {
             let qx = i as f64 - c.x;
-            let d = du * qx + dv * qy;
-            let d2 = d.norm_squared();
+            let d2 = (du * qx + dv * qy).norm_squared();
             let coverage = if d2 >= outer2 {
                 continue;
             } else if d2 <= inner2 {
                 1.0
             } else {
-                let d_mm = d2.sqrt();
                 let q = (qx * qx + qy * qy).sqrt();
                 // Signed distance to the rim in pixels along this radius.
-                let sd = q * (1.0 - r / d_mm);
+                let sd = q * (1.0 - r / d2.sqrt());
                 let cov = (0.5 - sd).clamp(0.0, 1.0) as f32;
                 if cov == 0.0 {
                     continue;
@@ -285,7 +326,8 @@ fn draw_disc(
             };
             let old = f32::from(frame[row + i]);
             let own = level + (f32::from(noise[nrow + i]) - bg);
-            frame[row + i] = (old + (own - old) * coverage).round().clamp(0.0, 255.0) as u8;
+            // `as u8` saturates, and + ½ rounds the non-negative values that remain.
+            frame[row + i] = (old + (own - old) * coverage + 0.5) as u8;
         }
     }
 }

@@ -102,8 +102,8 @@ impl GreyView<'_> {
                 continue;
             }
             let span = span2.sqrt();
-            let a = ((centre.x - span).ceil() as usize).max(i0);
-            let b = ((centre.x + span).floor() as usize).min(i1);
+            let a = (ceil(centre.x - span).max(0.0) as usize).max(i0);
+            let b = (floor(centre.x + span).max(0.0) as usize).min(i1);
             if b < a {
                 continue;
             }
@@ -245,6 +245,20 @@ impl GreyView<'_> {
         };
         Some((Point2::new(cx, cy), v.normalize(), l.max(0.0).sqrt()))
     }
+}
+
+/// `f64::ceil` / `floor` without the libm call the baseline x86-64 target makes of them (they
+/// ran per row); exact for the pixel-range magnitudes used here.
+#[inline]
+fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t < x { t + 1.0 } else { t }
+}
+
+#[inline]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
 }
 
 /// An intensity-weighted centroid.

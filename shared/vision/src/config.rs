@@ -21,7 +21,7 @@ pub struct TrackerConfig {
     pub merged_area_fraction: f64,
     /// Largest distance a ball may move between two frames and keep its identity.
     pub max_jump: Millimetres,
-    /// Detection looks at every n-th pixel and row (1: all); measurement always uses them all.
+    /// Detection looks at every n-th row (1: all); measurement always uses them all.
     pub detect_step: usize,
     /// Frames an unseen ball keeps its identity (e.g. while merged with a neighbour), unless it
     /// was last seen at the image border, in which case it left the view and is dropped at once.

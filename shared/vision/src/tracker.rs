@@ -3,17 +3,17 @@
 //! contours, measure each blob at full resolution on the grey frame, split merged balls, convert
 //! to millimetres and link identities.
 //!
-//! Detection runs on every `detect_step`-th pixel of every `detect_step`-th row (nearest-neighbour
-//! subsampling, 2 by default): blob finding costs in proportion to the pixels scanned and
-//! dominates the frame time, while a ball stays about ten detection pixels across. All
-//! measurement is then done on the full-resolution frame.
+//! Detection runs on every `detect_step`-th row (2 by default) through a strided `Mat` header,
+//! so subsampling costs nothing: blob finding costs in proportion to the pixels scanned and
+//! dominates the frame time, while a ball stays about ten detection rows high. All measurement
+//! is then done on the full-resolution frame.
 
 use crate::blob::{GreyView, Polarity, Window};
 use crate::config::TrackerConfig;
 use crate::link::Linker;
 use crate::result::{BallId, Flags, TrackResult, TrackedBall, TrackedBlob};
 use nalgebra::Point2;
-use opencv::core::{CV_8UC1, Mat, Point, Rect, Size, Vector};
+use opencv::core::{CV_8UC1, Mat, Point, Rect, Vector};
 use opencv::imgproc;
 use opencv::prelude::MatTraitConst;
 use pushq_camera::{CameraModel, FrameLayout, RenderError};
@@ -59,7 +59,6 @@ struct Candidate {
 pub struct Tracker {
     cfg: TrackerConfig,
     model: CameraModel,
-    small: Mat,
     mask: Mat,
     contours: Vector<Vector<Point>>,
     tools: Vec<Candidate>,
@@ -77,7 +76,6 @@ impl Tracker {
             linker: Linker::new(cfg.max_jump.get(), cfg.keep_lost_frames),
             cfg,
             model,
-            small: Mat::default(),
             mask: Mat::default(),
             contours: Vector::new(),
             tools: Vec::new(),
@@ -125,37 +123,24 @@ impl Tracker {
         self.result.lost.clear();
         self.result.flags = Flags::empty();
         let step = self.cfg.detect_step.clamp(1, MAX_STEP);
-        // Crop to whole multiples of the step so that detection pixel (i, j) is exactly frame
-        // pixel (step·i, step·j).
-        let (crop_rows, crop_cols) = (rows - rows % step as i32, cols - cols % step as i32);
-        if crop_rows > 0 && crop_cols > 0 {
-            // SAFETY: `frame` holds `height` rows of `stride` bytes (checked above; the last row
-            // may be only `width` long) and the header covers no more than that; `frame`
-            // outlives `src`, which is dropped at the end of this block, and `src` is only
-            // read, so the `*mut` cast never writes.
-            let src = unsafe {
+        let detect_rows = (rows - 1) / step as i32 + 1;
+        if rows > 0 && cols > 0 {
+            // Detection sees rows 0, step, 2·step, … through a header whose row step is
+            // `step` rows: subsampling without touching a pixel.
+            // SAFETY: the header's last row starts at (detect_rows − 1)·step·stride ≤
+            // (height − 1)·stride and is `width` bytes long, inside `frame` (checked above);
+            // `frame` outlives `detect`, which is dropped at the end of this block, and
+            // `detect` is only read (threshold source), so the `*mut` cast never writes.
+            let detect = unsafe {
                 Mat::new_rows_cols_with_data_unsafe(
-                    crop_rows,
-                    crop_cols,
+                    detect_rows,
+                    cols,
                     CV_8UC1,
                     frame.as_ptr().cast::<c_void>().cast_mut(),
-                    stride,
+                    stride * step,
                 )
             }?;
-            let detect = if step == 1 {
-                &src
-            } else {
-                let size = Size::new(crop_cols / step as i32, crop_rows / step as i32);
-                imgproc::resize(
-                    &src,
-                    &mut self.small,
-                    size,
-                    0.0,
-                    0.0,
-                    imgproc::INTER_NEAREST,
-                )?;
-                &self.small
-            };
+            let detect = &detect;
             let view = GreyView {
                 data: frame,
                 width,
@@ -420,8 +405,7 @@ fn find(
         Point::default(),
     )?;
     let (cols, rows) = (mask.cols(), mask.rows());
-    let s = step as f64;
-    let si = step as i32;
+    let (s, si) = (step as f64, step as i32);
     candidates.clear();
     for contour in contours.iter() {
         let m = imgproc::moments(&contour, false)?;
@@ -434,25 +418,22 @@ fn find(
                 f64::from(rect.y) + f64::from(rect.height - 1) / 2.0,
             )
         };
+        // A detection row stands for the `step` frame rows from its own onwards; the blob's
+        // true extent reaches up to a step beyond its sampled rows on each side.
+        let full = Rect::new(
+            rect.x,
+            rect.y * si - (si - 1),
+            rect.width,
+            rect.height * si + 2 * (si - 1),
+        );
         let at_edge = rect.x <= 0
             || rect.y <= 0
             || rect.x + rect.width >= cols
-            || rect.y + rect.height >= rows;
-        // A detection pixel stands for the `step × step` frame pixels from its own onwards; the
-        // blob's true extent reaches up to a step beyond its sampled pixels on each side.
-        let full = Rect::new(
-            rect.x * si - (si - 1),
-            rect.y * si - (si - 1),
-            rect.width * si + 2 * (si - 1),
-            rect.height * si + 2 * (si - 1),
-        );
-        // Near the frame's far border the crop may hide up to `step − 1` columns or rows.
-        let at_edge = at_edge
-            || (full.x + full.width) as usize >= view.width
+            || rect.y + rect.height >= rows
             || (full.y + full.height) as usize >= view.height;
         candidates.push(Candidate {
-            area: m.m00 * s * s,
-            at: Point2::new(at.x * s, at.y * s),
+            area: m.m00 * s,
+            at: Point2::new(at.x, at.y * s),
             rect: full,
             at_edge,
         });
