@@ -49,6 +49,9 @@ pub struct RunArgs {
     state_timeout_ms: u64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Steps per windowed average reward: 250 is 10 s at the camera's 25 frames/s.
+    #[arg(long, default_value_t = 250)]
+    window: u64,
 }
 
 /// Steps between two stats messages (the status line reads them).
@@ -88,7 +91,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         config.reward,
         OnlineConfig::default(),
         config.world.clone(),
-        config.training.window,
+        args.window.max(1),
         args.seed,
     );
     learner.set_learning(!args.frozen);
@@ -133,7 +136,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                     warn!("command for frame {} not delivered: {e}", s.frame_seq);
                 }
                 if l.steps().is_multiple_of(STATS_EVERY) {
-                    let _ = stats.send(stats_of(&l, &checkpoint, config.training.window));
+                    let _ = stats.send(stats_of(&l, &checkpoint, args.window.max(1)));
                 }
             });
             if let Err(e) = drained {
