@@ -142,12 +142,13 @@ impl World {
         for (d, b) in self.report.displacement.iter_mut().zip(&self.balls) {
             *d = b.coords;
         }
-        // The tool moves in sub-steps shorter than half a ball radius, so that it can
-        // never jump over a ball whatever the step length.
+        // The tool moves in sub-steps of at most a ball radius: then no contact goes
+        // deeper than half its reach, so each is resolved towards the side it came
+        // from, whatever the step length. (The default axis move is one sub-step.)
         let start = self.magnet;
         let target = self.clamp_to_tool_range(target);
-        let travel = (target - start).norm();
-        let substeps = ceil_to_count(travel / (0.5 * self.cfg.ball_radius()));
+        let travel = (target - start).norm_squared().sqrt();
+        let substeps = ceil_to_count(travel / self.cfg.ball_radius());
         for k in 1..=substeps {
             self.magnet = start + (target - start) * (k as f64 / substeps as f64);
             // Balls were at rest and apart after the last step: only a moving tool
@@ -205,11 +206,23 @@ impl World {
         let tool_reach = self.cfg.tool_radius() + self.cfg.ball_radius();
         let ball_reach = 2.0 * self.cfg.ball_radius();
         self.moved.clear();
+        let mut nearest_gap2 = f64::INFINITY;
         for i in 0..self.balls.len() {
-            if push_out_of_tool(self.tool, &mut self.balls[i], tool_reach) {
+            let d2 = (self.balls[i] - self.tool).norm_squared();
+            if d2 < (tool_reach - CONTACT_SLACK).powi(2) {
+                push_out_of_tool(self.tool, &mut self.balls[i], tool_reach);
                 self.moved.push(i);
+            } else {
+                nearest_gap2 = nearest_gap2.min(d2);
             }
         }
+        // A ball that moved touches the tool (or was pushed by one that does): no
+        // clearance. Otherwise it is the gap to the nearest ball.
+        self.clearance = if self.moved.is_empty() {
+            nearest_gap2.sqrt() - tool_reach
+        } else {
+            0.0
+        };
         let mut passes = 0;
         while !self.moved.is_empty() && passes < MAX_CONTACT_PASSES {
             passes += 1;
@@ -230,11 +243,6 @@ impl World {
             }
             std::mem::swap(&mut self.moved, &mut self.next_moved);
         }
-        self.clearance = self
-            .balls
-            .iter()
-            .map(|b| (b - self.tool).norm() - tool_reach)
-            .fold(f64::INFINITY, f64::min);
     }
 
     fn flag(&mut self, i: usize) {
