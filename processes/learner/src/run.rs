@@ -8,8 +8,8 @@ use pushq_learning::table_file::{self, TableMeta};
 use pushq_learning::{Agent, Config, Grid, OnlineConfig, OnlineLearner, QTable, SeenBall};
 use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::{
-    CommandSender, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender, TrackedState,
-    monotonic_ns, waitset,
+    CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
+    TrackedState, monotonic_ns, waitset,
 };
 use pushq_world::Point;
 use std::cell::RefCell;
@@ -20,7 +20,7 @@ use tracing::{info, warn};
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// iceoryx2 domain of the pipeline.
-    #[arg(long, env = "PUSHQ_DOMAIN", default_value = "pushq")]
+    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
     domain: String,
     /// Start from a table written by `pushq-learner train` (its folder or q.npy).
     /// Without it, the learner continues from the table in --out if there is one.
@@ -54,7 +54,7 @@ pub struct RunArgs {
     window: u64,
 }
 
-/// Steps between two stats messages (the status line reads them).
+/// Frames between two stats messages (the status line reads them).
 const STATS_EVERY: u64 = 25;
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -115,6 +115,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let learner = RefCell::new(learner);
     let mut last_saved = prior_steps;
     let mut command_seq = 0u64;
+    let (mut frames, mut last_frame) = (0u64, 0u64);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
     let mut failure: Option<anyhow::Error> = None;
     let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
@@ -129,19 +130,25 @@ pub fn run(args: RunArgs) -> Result<()> {
 
     ws.wait_and_process(|id| {
         if id.has_event_from(&state_guard) {
+            // Only the newest state: after a stall, answering older frames would make
+            // the sim (or the motors) replay moves that no longer fit what it sees.
+            let s = match states.latest() {
+                Ok(Some(s)) => s,
+                Ok(None) => return CallbackProgression::Continue,
+                Err(e) => {
+                    failure = Some(e.into());
+                    return CallbackProgression::Stop;
+                }
+            };
             let mut l = learner.borrow_mut();
-            let drained = states.drain(|s| {
-                let command = step(&mut l, s, &mut command_seq);
-                if let Err(e) = commands.send(command) {
-                    warn!("command for frame {} not delivered: {e}", s.frame_seq);
-                }
-                if l.steps().is_multiple_of(STATS_EVERY) {
-                    let _ = stats.send(stats_of(&l, &checkpoint, args.window.max(1)));
-                }
-            });
-            if let Err(e) = drained {
-                failure = Some(e.into());
-                return CallbackProgression::Stop;
+            let command = step(&mut l, &s, &mut command_seq);
+            last_frame = s.frame_seq;
+            if let Err(e) = commands.send(command) {
+                warn!("command for frame {} not delivered: {e}", s.frame_seq);
+            }
+            frames += 1;
+            if frames.is_multiple_of(STATS_EVERY) {
+                let _ = stats.send(stats_of(&l, &checkpoint, args.window.max(1)));
             }
         } else if id.has_missed_deadline(&state_guard) {
             warn!("no tracked state for {} ms", args.state_timeout_ms);
