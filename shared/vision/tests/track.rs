@@ -224,7 +224,9 @@ fn identities_are_stable_over_world_steps() {
         }
         previous = ids;
     }
-    eprintln!("ids kept {kept}/{checked} checks ({replaced_new} re-placed balls seen with new ids)");
+    eprintln!(
+        "ids kept {kept}/{checked} checks ({replaced_new} re-placed balls seen with new ids)"
+    );
     assert!(checked > 1000);
     assert_eq!(kept, checked);
 }
