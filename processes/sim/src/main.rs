@@ -54,25 +54,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    // iceoryx2 reports expected failures (e.g. a taken publisher slot) on its own
-    // console logger; our error line says it once.
-    pushq_messages::iceoryx2::prelude::set_log_level_from_env_or(
-        pushq_messages::iceoryx2::prelude::LogLevel::Fatal,
-    );
-    match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("pushq-sim: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    pushq_process::run("pushq-sim", real_main)
 }
 
 fn real_main() -> anyhow::Result<()> {

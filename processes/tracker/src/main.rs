@@ -34,23 +34,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    pushq_messages::iceoryx2::prelude::set_log_level_from_env_or(
-        pushq_messages::iceoryx2::prelude::LogLevel::Fatal,
-    );
-    match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("pushq-tracker: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    pushq_process::run("pushq-tracker", real_main)
 }
 
 fn real_main() -> anyhow::Result<()> {
