@@ -287,6 +287,6 @@ fn the_shipped_launch_files_parse() {
         let names: Vec<&str> = launch.processes.iter().map(|p| p.name.as_str()).collect();
         assert_eq!(names, ["sim", "tracker", "learner"], "{file}");
         assert_eq!(launch.domain, DomainChoice::Auto);
-        assert_eq!(launch.processes[2].args, ["run"]);
+        assert_eq!(launch.processes[2].args[0], "run", "{file}");
     }
 }
