@@ -219,13 +219,13 @@ impl Agent {
     }
 }
 
+/// The largest of 8 values as a tree of 7 comparisons, 3 deep: a linear scan is a chain
+/// of 7 dependent `maxsd`s, and this runs once per ball per step.
 #[inline]
-fn row_max(row: &[QValue; Action::COUNT]) -> QValue {
-    let mut m = row[0];
-    for &v in &row[1..] {
-        if v > m {
-            m = v;
-        }
+fn row_max(r: &[QValue; Action::COUNT]) -> QValue {
+    #[inline(always)]
+    fn max(a: QValue, b: QValue) -> QValue {
+        if a > b { a } else { b }
     }
-    m
+    max(max(max(r[0], r[1]), max(r[2], r[3])), max(max(r[4], r[5]), max(r[6], r[7])))
 }
