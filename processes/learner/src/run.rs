@@ -221,7 +221,8 @@ fn step(learner: &mut OnlineLearner, s: &TrackedState, command_seq: &mut u64) ->
 fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStats {
     LearningStats {
         steps: l.steps(),
-        avg_reward: l.last_point().map_or(0.0, |p| p.avg_reward),
+        // NaN: no window has closed yet (the status line shows "-", not a false 0).
+        avg_reward: l.last_point().map_or(f64::NAN, |p| p.avg_reward),
         window,
         epsilon: l.agent().params().epsilon,
         last_checkpoint_step: c.step,

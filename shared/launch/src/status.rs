@@ -42,6 +42,8 @@ impl fmt::Display for Status {
             None => write!(f, ", no state")?,
         }
         match self.reward {
+            // The learner reports NaN until its first window of steps has closed.
+            Some((r, w)) if r.is_nan() => write!(f, ", avg reward - (first {w}-step window)")?,
             Some((r, w)) => write!(f, ", avg reward {r:.3} (window {w})")?,
             None => write!(f, ", no stats")?,
         }

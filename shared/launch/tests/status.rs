@@ -82,3 +82,18 @@ fn nothing_received() {
         "- frames/s, no state, no stats, no frame->command latency (0 commands)"
     );
 }
+
+#[test]
+fn a_reward_before_the_first_window_is_shown_as_unknown() {
+    let mut w = StatusWindow::default();
+    w.on_stats(&LearningStats {
+        avg_reward: f64::NAN,
+        window: 250,
+        ..Default::default()
+    });
+    let line = w.finish().to_string();
+    assert!(
+        line.contains("avg reward - (first 250-step window)"),
+        "{line}"
+    );
+}

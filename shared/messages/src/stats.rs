@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub struct LearningStats {
     /// Learning steps (state, action, reward updates) since the learner started.
     pub steps: u64,
-    /// Mean reward over the last `window` steps.
+    /// Mean step reward over the last closed window of `window` steps; NaN until one has.
     pub avg_reward: f64,
     pub window: u64,
     /// Current exploration rate.
