@@ -227,5 +227,8 @@ fn row_max(r: &[QValue; Action::COUNT]) -> QValue {
     fn max(a: QValue, b: QValue) -> QValue {
         if a > b { a } else { b }
     }
-    max(max(max(r[0], r[1]), max(r[2], r[3])), max(max(r[4], r[5]), max(r[6], r[7])))
+    max(
+        max(max(r[0], r[1]), max(r[2], r[3])),
+        max(max(r[4], r[5]), max(r[6], r[7])),
+    )
 }
