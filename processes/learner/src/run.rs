@@ -97,7 +97,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     learner.set_learning(!args.frozen);
 
     let domain = Domain::from_name(&args.domain)?;
-    let node = domain.node("learner")?;
+    let node = domain.node("pushq-learner")?;
     let states = StateReceiver::new(&node)?;
     let commands = CommandSender::new(&node)?;
     let stats = StatsSender::new(&node)?;

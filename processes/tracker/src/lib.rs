@@ -134,7 +134,7 @@ impl Default for RunOptions {
             tracker: TrackerConfig::default(),
             deadline: Duration::from_secs(1),
             frames: None,
-            node_name: "tracker".into(),
+            node_name: "pushq-tracker".into(),
         }
     }
 }
@@ -191,7 +191,15 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
             tracker = Some((Tracker::new(options.tracker, model), w, hgt));
         }
         let (t, _, _) = tracker.as_mut().expect("set above");
-        let result = t.track(frame.pixels(), w as usize, hgt as usize, h.stride as usize)?;
+        // One bad frame must not end the tracker: skip it, say so, keep tracking.
+        let result = match t.track(frame.pixels(), w as usize, hgt as usize, h.stride as usize) {
+            Ok(result) => result,
+            Err(e) => {
+                warn!(seq = h.seq, "frame not tracked: {e}");
+                summary.skipped += 1;
+                return Ok(());
+            }
+        };
         let dropped = to_state(result, &h, received, &mut state);
         if dropped > 0 {
             warn!(

@@ -22,7 +22,7 @@ pub const DEFAULT_BACKOFF: Duration = Duration::from_millis(500);
 const DEFAULT_STATUS_INTERVAL: Duration = Duration::from_secs(2);
 const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(3);
 /// Longest domain name accepted: it becomes a file-name prefix in `/dev/shm` and `/tmp`.
-pub const MAX_DOMAIN_NAME_LEN: usize = 32;
+pub use pushq_messages::MAX_DOMAIN_LEN as MAX_DOMAIN_NAME_LEN;
 
 /// When a process that exited is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]

@@ -13,7 +13,7 @@ use crate::file::LaunchFile;
 use crate::signals::{SignalWaiter, Termination, Wake};
 
 /// Environment variable that tells every child its iceoryx2 domain.
-pub const DOMAIN_ENV: &str = "PUSHQ_DOMAIN";
+pub use pushq_messages::DOMAIN_ENV;
 
 /// Longest sleep between two polls of the children when no SIGCHLD wakes the waiter
 /// (a test thread) and between two readiness checks.

@@ -8,7 +8,7 @@
 //! use pushq_messages::{Domain, StateReceiver, waitset};
 //! use iceoryx2::prelude::*;
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let node = Domain::from_env_or("default")?.node("learner")?;
+//! let node = Domain::from_env_or("pushq")?.node("pushq-learner")?;
 //! let states = StateReceiver::new(&node)?;
 //! let ws = waitset()?;
 //! let guard = states.attach_deadline(&ws, core::time::Duration::from_secs(1))?;
