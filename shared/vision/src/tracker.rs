@@ -201,14 +201,7 @@ impl Tracker {
     ) -> Option<(Point2<f64>, f64)> {
         let margin = FIRST_MARGIN_PX.ceil() as i64 + 1;
         let r = c.rect;
-        let w = Window::around(
-            view,
-            r.x.into(),
-            r.y.into(),
-            r.width.into(),
-            r.height.into(),
-            margin,
-        );
+        let w = window_around(view, r, margin);
         let bg = view.border_median(w, &mut self.scratch);
         let threshold = match polarity {
             Polarity::Dark => self.cfg.tool_threshold,
@@ -279,14 +272,7 @@ impl Tracker {
     /// can bridge a narrow gap) are measured as lone balls instead.
     fn split(&mut self, view: &GreyView<'_>, c: &Candidate, radius_px: f64, expect: f64) {
         let r = c.rect;
-        let w = Window::around(
-            view,
-            r.x.into(),
-            r.y.into(),
-            r.width.into(),
-            r.height.into(),
-            2,
-        );
+        let w = window_around(view, r, 2);
         let count = view.count(w, Polarity::Light, self.cfg.ball_threshold) as f64;
         let k = ((count / expect).round() as usize).clamp(1, MAX_SPLIT);
         if k == 1 {
@@ -439,4 +425,16 @@ fn find(
         });
     }
     Ok(())
+}
+
+/// The blob's bounding rectangle grown by `margin` pixels, clipped to the frame.
+fn window_around(view: &GreyView<'_>, r: Rect, margin: i64) -> Window {
+    Window::around(
+        view,
+        r.x.into(),
+        r.y.into(),
+        r.width.into(),
+        r.height.into(),
+        margin,
+    )
 }
