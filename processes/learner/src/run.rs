@@ -116,6 +116,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut last_saved = prior_steps;
     let mut command_seq = 0u64;
     let (mut frames, mut last_frame) = (0u64, 0u64);
+    let mut seen: Vec<SeenBall> = Vec::with_capacity(pushq_messages::MAX_BALLS);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
     let mut failure: Option<anyhow::Error> = None;
     let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
@@ -141,7 +142,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 }
             };
             let mut l = learner.borrow_mut();
-            let command = step(&mut l, &s, &mut command_seq);
+            let command = step(&mut l, &s, &mut seen, &mut command_seq);
             last_frame = s.frame_seq;
             if let Err(e) = commands.send(command) {
                 warn!("command for frame {} not delivered: {e}", s.frame_seq);
@@ -188,24 +189,22 @@ struct CheckpointState {
 }
 
 /// One pipeline step for one tracked frame: learn from it, answer it.
-fn step(learner: &mut OnlineLearner, s: &TrackedState, command_seq: &mut u64) -> MotorCommand {
+fn step(
+    learner: &mut OnlineLearner,
+    s: &TrackedState,
+    seen: &mut Vec<SeenBall>,
+    command_seq: &mut u64,
+) -> MotorCommand {
     let mut stamps = s.stamps;
     stamps.learner_received = monotonic_ns();
     let action = match s.tool() {
         Some(tool) => {
-            let balls: Vec<SeenBall> = s
-                .balls()
-                .iter()
-                .map(|b| SeenBall {
-                    id: b.id,
-                    at: Point::new(b.mm[0], b.mm[1]),
-                })
-                .collect();
-            Some(
-                learner
-                    .observe(Point::new(tool.mm[0], tool.mm[1]), &balls)
-                    .0,
-            )
+            seen.clear();
+            seen.extend(s.balls().iter().map(|b| SeenBall {
+                id: b.id,
+                at: Point::new(b.mm[0], b.mm[1]),
+            }));
+            Some(learner.observe(Point::new(tool.mm[0], tool.mm[1]), seen).0)
         }
         None => {
             // Without the tool there is no state: hold still and start afresh.

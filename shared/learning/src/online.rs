@@ -98,6 +98,8 @@ impl OnlineLearner {
         );
 
         let mut point = None;
+        // The previous step's list is refilled below: no allocation per frame.
+        let mut kept = Vec::new();
         if let Some(prev) = self.previous.take() {
             let mut step_reward: f64 = 0.0;
             for &(before, s) in &prev.balls {
@@ -121,16 +123,15 @@ impl OnlineLearner {
             }
             self.steps += 1;
             point = self.window.push(step_reward);
+            kept = prev.balls;
         }
 
         let action = self.agent.act(&self.states, &mut self.rng);
+        kept.clear();
+        kept.extend(balls.iter().copied().zip(self.states.iter().copied()));
         self.previous = Some(Previous {
             action,
-            balls: balls
-                .iter()
-                .copied()
-                .zip(self.states.iter().copied())
-                .collect(),
+            balls: kept,
         });
         (action, point)
     }
