@@ -28,6 +28,7 @@ mod clock;
 mod command;
 mod domain;
 mod frame;
+mod motor;
 mod services;
 mod state;
 mod stats;
@@ -38,6 +39,7 @@ pub use clock::monotonic_ns;
 pub use command::{InvalidAction, MotorCommand, decode_action, encode_action};
 pub use domain::{DOMAIN_ENV, Domain, DomainError, MAX_DOMAIN_LEN, NodeCounts};
 pub use frame::{FrameError, FrameHeader, PixelFormat};
+pub use motor::{MotorOutcome, MotorReport};
 pub use services::*;
 pub use state::{MAX_BALLS, TooManyBalls, TrackedBall, TrackedPoint, TrackedState};
 pub use stats::LearningStats;
@@ -76,6 +78,10 @@ mod tests {
             assert_eq!(
                 <LearningStats as ZeroCopySend>::type_name(),
                 "pushq::LearningStats"
+            );
+            assert_eq!(
+                <MotorReport as ZeroCopySend>::type_name(),
+                "pushq::MotorReport"
             );
             assert_eq!(
                 <GroundTruth as ZeroCopySend>::type_name(),

@@ -15,7 +15,9 @@ use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::{FrameError, FrameHeader, GroundTruth, LearningStats, MotorCommand, TrackedState};
+use crate::{
+    FrameError, FrameHeader, GroundTruth, LearningStats, MotorCommand, MotorReport, TrackedState,
+};
 
 /// Camera or sim frames: [`FrameHeader`] + `[u8]` pixels.
 pub const FRAMES: &str = "pushq/frames";
@@ -27,9 +29,11 @@ pub const COMMAND: &str = "pushq/command";
 pub const STATS: &str = "pushq/stats";
 /// Sim ground truth: [`GroundTruth`].
 pub const TRUTH: &str = "pushq/truth";
+/// What the motor (or the sim) did with each command: [`MotorReport`].
+pub const MOTOR: &str = "pushq/motor";
 
 /// Every pushq service name.
-pub const ALL_SERVICES: [&str; 5] = [FRAMES, STATE, COMMAND, STATS, TRUTH];
+pub const ALL_SERVICES: [&str; 6] = [FRAMES, STATE, COMMAND, STATS, TRUTH, MOTOR];
 
 /// Quality of service of one publish-subscribe service. See docs/messages.md for the
 /// reasons behind each value.
@@ -105,6 +109,17 @@ pub const TRUTH_QOS: Qos = Qos {
     safe_overflow: true,
 };
 
+/// One motor (or sim) reports each command; monitors (profiler, recorder) want every
+/// report but must never slow the motor, so a slow monitor loses its oldest.
+pub const MOTOR_QOS: Qos = Qos {
+    max_publishers: 1,
+    max_subscribers: 8,
+    buffer: 16,
+    borrowed: 2,
+    history: 0,
+    safe_overflow: true,
+};
+
 /// Event companion QoS (iceoryx2 defaults, written out so that every client, also
 /// foreign ones using defaults, opens the same thing).
 const EVENT_MAX_LISTENERS: usize = 16;
@@ -137,6 +152,10 @@ impl Message for LearningStats {
 impl Message for GroundTruth {
     const SERVICE: &'static str = TRUTH;
     const QOS: Qos = TRUTH_QOS;
+}
+impl Message for MotorReport {
+    const SERVICE: &'static str = MOTOR;
+    const QOS: Qos = MOTOR_QOS;
 }
 
 /// Failures of pushq ports. Each names the service.
@@ -298,6 +317,13 @@ pub fn stats_service(
     node: &Node<ipc::Service>,
 ) -> Result<(PubSub<LearningStats, ()>, Events), MessagesError> {
     message_service::<LearningStats>(node)
+}
+
+/// `pushq/motor`.
+pub fn motor_service(
+    node: &Node<ipc::Service>,
+) -> Result<(PubSub<MotorReport, ()>, Events), MessagesError> {
+    message_service::<MotorReport>(node)
 }
 
 /// `pushq/truth`.
