@@ -823,3 +823,5 @@ pub type StatsSender = Sender<LearningStats>;
 pub type StatsReceiver = Receiver<LearningStats>;
 pub type TruthSender = Sender<GroundTruth>;
 pub type TruthReceiver = Receiver<GroundTruth>;
+pub type MotorReportSender = Sender<MotorReport>;
+pub type MotorReportReceiver = Receiver<MotorReport>;
