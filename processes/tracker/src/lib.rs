@@ -261,6 +261,121 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
     Ok(summary)
 }
 
+/// What the offline mode needs: a video or image sequence in, a positions CSV out.
+#[derive(Clone, Debug)]
+pub struct OfflineOptions {
+    /// A `pushq-capture --source` spec naming a file or image sequence.
+    pub input: String,
+    pub out: PathBuf,
+    pub calibration: Calibration,
+    pub tracker: TrackerConfig,
+}
+
+/// The header of the offline CSV: one row per object per frame. `frame` is the frame's
+/// seq (a recording's, from its sidecar `frames.csv`, else the 0-based index in the file);
+/// `id` is the ball's track identity (as `TrackedBall::id` on `pushq/state`) and empty for
+/// the tool; `kind` is `tool` or `ball`.
+pub const OFFLINE_HEADER: &str = "frame,id,kind,x_px,y_px,x_mm,y_mm";
+
+/// Frames and rows of one offline run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OfflineSummary {
+    pub frames: u64,
+    pub rows: u64,
+    pub skipped: u64,
+    pub mean_track_ns: u64,
+}
+
+/// Runs the live tracker's code over every frame of `options.input` and writes
+/// [`OFFLINE_HEADER`] rows to `options.out` (written aside and renamed when complete, so a
+/// failed run leaves no file).
+pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
+    use std::io::Write as _;
+    let spec = pushq_video::SourceSpec::parse(&options.input);
+    if spec.is_live() {
+        anyhow::bail!("--input {spec}: expected a video file or an image-sequence pattern");
+    }
+    let mut source = pushq_video::VideoSource::open(&spec)?;
+    let (w, h) = (source.width(), source.height());
+    let model = options.calibration.model(w as usize, h as usize);
+    info!(
+        source = %spec,
+        width = w,
+        height = h,
+        sidecar = source.has_sidecar(),
+        "offline tracking"
+    );
+    let mut tracker = Tracker::new(options.tracker, model);
+    let mut pixels = vec![0u8; w as usize * h as usize];
+    let mut name = options.out.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial");
+    let partial = options.out.with_file_name(name);
+    let file = std::fs::File::create(&partial)
+        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", partial.display()))?;
+    let mut csv = std::io::BufWriter::new(file);
+    let mut summary = OfflineSummary::default();
+    let mut track_ns = 0u64;
+    let io = |e: std::io::Error| anyhow::anyhow!("{}: cannot write: {e}", partial.display());
+    let result = (|| -> anyhow::Result<()> {
+        writeln!(csv, "{OFFLINE_HEADER}").map_err(io)?;
+        while let Some(g) = source.next_into(PixelFormat::GREY8, &mut pixels)? {
+            let t0 = monotonic_ns();
+            let result = match tracker.track(&pixels, w as usize, h as usize, w as usize) {
+                Ok(r) => r,
+                Err(e) => {
+                    warn!(frame = g.seq, "frame not tracked: {e}");
+                    summary.skipped += 1;
+                    continue;
+                }
+            };
+            track_ns += monotonic_ns() - t0;
+            if let Some(t) = result.tool {
+                writeln!(
+                    csv,
+                    "{},,tool,{},{},{},{}",
+                    g.seq, t.px.x, t.px.y, t.mm.x, t.mm.y
+                )
+                .map_err(io)?;
+                summary.rows += 1;
+            }
+            for b in &result.balls {
+                writeln!(
+                    csv,
+                    "{},{},ball,{},{},{},{}",
+                    g.seq, b.id.0, b.px.x, b.px.y, b.mm.x, b.mm.y
+                )
+                .map_err(io)?;
+                summary.rows += 1;
+            }
+            summary.frames += 1;
+            debug!(frame = g.seq, balls = result.balls.len(), "frame tracked");
+        }
+        csv.flush().map_err(io)?;
+        Ok(())
+    })();
+    drop(csv);
+    match result {
+        Ok(()) => std::fs::rename(&partial, &options.out).map_err(|e| {
+            let _ = std::fs::remove_file(&partial);
+            anyhow::anyhow!("{}: cannot write: {e}", options.out.display())
+        })?,
+        Err(e) => {
+            let _ = std::fs::remove_file(&partial);
+            return Err(e);
+        }
+    }
+    summary.mean_track_ns = track_ns.checked_div(summary.frames).unwrap_or(0);
+    info!(
+        frames = summary.frames,
+        rows = summary.rows,
+        skipped = summary.skipped,
+        mean_track_us = summary.mean_track_ns / 1000,
+        out = %options.out.display(),
+        "offline tracking done"
+    );
+    Ok(summary)
+}
+
 /// For `main`: the default calibration file path is none; kept here so `main` stays thin.
 pub fn calibration_from_args(
     file: Option<PathBuf>,

@@ -1,20 +1,38 @@
-//! `pushq-tracker`: command line over [`pushq_tracker::run`].
+//! `pushq-tracker`: command line over [`pushq_tracker::run`] (live, the default) and
+//! [`pushq_tracker::offline`] (a video or image sequence to a positions CSV).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::Parser;
+use clap::{Args, Parser, Subcommand};
 use pushq_messages::{DOMAIN_ENV, Domain};
-use pushq_tracker::{RunOptions, calibration_from_args, parse_plane, run};
+use pushq_tracker::{OfflineOptions, RunOptions, calibration_from_args, offline, parse_plane, run};
 
-/// Finds the tool and balls in every frame of `pushq/frames` and publishes them on `pushq/state`.
+/// Finds the tool and balls in every frame of `pushq/frames` and publishes them on
+/// `pushq/state` (the default, `live`), or tracks a recorded video offline.
 #[derive(Debug, Parser)]
-#[command(version)]
-struct Args {
-    /// iceoryx2 domain of the pipeline.
-    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
-    domain: String,
+#[command(version, args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    live: LiveArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Track pushq/frames, publish pushq/state (what `pushq-tracker` with no subcommand does).
+    Live(LiveArgs),
+    /// Track every frame of a video file or image sequence into a CSV
+    /// `frame,id,kind,x_px,y_px,x_mm,y_mm` (frame = recorded seq, else 0-based index;
+    /// id = ball track id, empty for the tool).
+    Offline(OfflineArgs),
+}
+
+/// Where pixels are on the plane (both modes).
+#[derive(Debug, Args)]
+struct CalibrationArgs {
     /// TOML with a `[camera]` table (`mm_per_px` + `offset_mm`, or `homography`) and optionally a
     /// `[tracker]` table; without it, the sim's geometry (`--plane-mm`) is used.
     #[arg(long, value_name = "FILE")]
@@ -22,28 +40,75 @@ struct Args {
     /// Plane size fitted exactly into each frame when there is no calibration file.
     #[arg(long, value_name = "WxH", default_value = "141.34x106.0", value_parser = parse_plane)]
     plane_mm: (f64, f64),
-    /// Warn when no frame arrives for this long.
-    #[arg(long, value_name = "MS", default_value_t = 1000)]
-    deadline_ms: u64,
     /// OpenCV worker threads (0: OpenCV's default). One is fastest at these frame sizes.
     #[arg(long, value_name = "N", default_value_t = 1)]
     opencv_threads: i32,
+}
+
+#[derive(Debug, Args)]
+struct LiveArgs {
+    /// iceoryx2 domain of the pipeline.
+    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
+    domain: String,
+    #[command(flatten)]
+    calibration: CalibrationArgs,
+    /// Warn when no frame arrives for this long.
+    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    deadline_ms: u64,
     /// Stop after N frames (0 = until SIGINT/SIGTERM).
     #[arg(long, value_name = "N", default_value_t = 0)]
     frames: u64,
+}
+
+#[derive(Debug, Args)]
+struct OfflineArgs {
+    /// A video file or an image-sequence pattern (`dir/frames_%06d.png`), as pushq-capture's
+    /// --source; a recording's frames.csv next to it supplies the frame seqs.
+    #[arg(long, value_name = "SPEC")]
+    input: String,
+    /// The positions CSV to write.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    #[command(flatten)]
+    calibration: CalibrationArgs,
 }
 
 fn main() -> ExitCode {
     pushq_process::run("pushq-tracker", real_main)
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    let domain = Domain::from_name(&args.domain)?;
-    let (calibration, tracker) = calibration_from_args(args.calibration, args.plane_mm)?;
-    if args.opencv_threads > 0 {
-        opencv::core::set_num_threads(args.opencv_threads)?;
+fn threads(n: i32) -> anyhow::Result<()> {
+    if n > 0 {
+        opencv::core::set_num_threads(n)?;
     }
+    Ok(())
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        None => live(cli.live),
+        Some(Command::Live(args)) => live(args),
+        Some(Command::Offline(args)) => {
+            let c = args.calibration;
+            let (calibration, tracker) = calibration_from_args(c.calibration, c.plane_mm)?;
+            threads(c.opencv_threads)?;
+            offline(&OfflineOptions {
+                input: args.input,
+                out: args.out,
+                calibration,
+                tracker: tracker.unwrap_or_default(),
+            })?;
+            Ok(())
+        }
+    }
+}
+
+fn live(args: LiveArgs) -> anyhow::Result<()> {
+    let domain = Domain::from_name(&args.domain)?;
+    let c = args.calibration;
+    let (calibration, tracker) = calibration_from_args(c.calibration, c.plane_mm)?;
+    threads(c.opencv_threads)?;
     let options = RunOptions {
         calibration,
         tracker: tracker.unwrap_or_default(),

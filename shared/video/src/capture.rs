@@ -1,0 +1,357 @@
+//! `pushq-capture`'s loop: grab from a [`VideoSource`], convert straight into a loaned
+//! `pushq/frames` sample, stamp `captured`, publish, exactly as the sim does. Files can be
+//! paced at their frame rate, as fast as possible, or in lock-step with the tracker.
+
+use std::time::{Duration, Instant};
+
+use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
+use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
+use pushq_messages::{
+    Domain, DomainError, FrameHeader, FrameSender, MessagesError, PixelFormat, StateReceiver,
+    Timestamps, monotonic_ns, waitset,
+};
+
+use crate::source::{Grabbed, SourceError, SourceSpec, VideoSource};
+
+/// How frames are paced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pace {
+    /// One frame every `1/fps` (a file replayed as it was filmed).
+    Realtime { fps: f64 },
+    /// As fast as frames decode; a live source delivers at its own rate this way.
+    Fast,
+    /// Frame k+1 goes out once the tracker's state for frame k arrived, so a replay
+    /// reaches the tracker whole. Until the first answer, the frame is sent again every
+    /// `timeout` (the tracker may not be subscribed yet); afterwards a frame left
+    /// unanswered for `timeout` is counted and passed over.
+    Lockstep { timeout: Duration },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CaptureOptions {
+    pub pace: Pace,
+    /// At the end of a file, start again (seqs keep counting up).
+    pub looping: bool,
+    pub format: PixelFormat,
+    /// Stop after this many frames (0 = the whole file, or until a signal).
+    pub frames: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    EndOfFile,
+    FrameLimit,
+    Interrupt,
+    Terminate,
+}
+
+/// What a run did, for the exit log and tests.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CaptureSummary {
+    pub frames: u64,
+    pub laps: u64,
+    /// Lock-step: frames sent again before the tracker's first answer.
+    pub resent: u64,
+    /// Lock-step: frames the tracker did not answer within the timeout.
+    pub unanswered: u64,
+    /// Mean and worst time from the grab's start to the published frame (decode +
+    /// conversion into shared memory + send).
+    pub mean_frame_ns: u64,
+    pub max_frame_ns: u64,
+    pub stop: StopReason,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error(transparent)]
+    Messages(#[from] MessagesError),
+    #[error("--fps: expected a positive finite rate, got {0}")]
+    BadFps(f64),
+    #[error("lock-step timeout must be positive")]
+    ZeroTimeout,
+}
+
+struct Loop<'a> {
+    source: VideoSource,
+    frames: &'a FrameSender,
+    opts: CaptureOptions,
+    /// Added to the source's seqs: grows by one lap's span per loop.
+    seq_offset: u64,
+    /// The source's own seq of its first frame.
+    first_raw_seq: Option<u64>,
+    /// The frame last published.
+    current: Option<Grabbed>,
+    current_seq: u64,
+    published: u64,
+    published_at: Instant,
+    laps: u64,
+    resent: u64,
+    unanswered: u64,
+    answered_once: bool,
+    frame_ns_sum: u64,
+    frame_ns_max: u64,
+}
+
+impl Loop<'_> {
+    fn limit_reached(&self) -> bool {
+        self.opts.frames != 0 && self.published >= self.opts.frames
+    }
+
+    fn header(&self, seq: u64, captured_ns: u64) -> FrameHeader {
+        let bpp = self.opts.format.bytes_per_pixel().unwrap_or(1);
+        FrameHeader {
+            seq,
+            stamps: Timestamps::captured_at(captured_ns),
+            width: self.source.width(),
+            height: self.source.height(),
+            stride: self.source.width() * bpp,
+            format: self.opts.format,
+        }
+    }
+
+    /// Grabs the next frame, reopening the source at the end with `looping`.
+    fn grab(&mut self) -> Result<Option<Grabbed>, CaptureError> {
+        if let Some(g) = self.source.grab()? {
+            return Ok(Some(g));
+        }
+        if !self.opts.looping || self.current.is_none() {
+            return Ok(None);
+        }
+        let spec: SourceSpec = self.source.spec().clone();
+        self.source = VideoSource::open(&spec)?;
+        // The next lap's first frame follows the last one: seqs never repeat.
+        self.seq_offset = self.current_seq + 1 - self.first_raw_seq.unwrap_or(0);
+        self.laps += 1;
+        tracing::debug!(lap = self.laps, "source reopened for the next lap");
+        Ok(self.source.grab()?)
+    }
+
+    /// Publishes the next frame; `false` at the end of the source.
+    fn publish_next(&mut self) -> Result<bool, CaptureError> {
+        let start = monotonic_ns();
+        let Some(g) = self.grab()? else {
+            return Ok(false);
+        };
+        let seq = g.seq + self.seq_offset;
+        self.first_raw_seq.get_or_insert(g.seq);
+        let mut loan = self.frames.loan_frame(self.header(seq, g.captured_ns))?;
+        self.source
+            .convert_into(self.opts.format, loan.pixels_mut())?;
+        loan.send()?;
+        let ns = monotonic_ns().saturating_sub(start);
+        self.frame_ns_sum += ns;
+        self.frame_ns_max = self.frame_ns_max.max(ns);
+        tracing::debug!(
+            seq,
+            index = g.index,
+            frame_us = ns / 1000,
+            "frame published"
+        );
+        self.current = Some(g);
+        self.current_seq = seq;
+        self.published += 1;
+        self.published_at = Instant::now();
+        Ok(true)
+    }
+
+    /// Sends the current frame once more (lock-step, before the tracker answered).
+    fn resend(&mut self) -> Result<(), CaptureError> {
+        let mut loan = self
+            .frames
+            .loan_frame(self.header(self.current_seq, monotonic_ns()))?;
+        self.source
+            .convert_into(self.opts.format, loan.pixels_mut())?;
+        loan.send()?;
+        self.resent += 1;
+        self.published_at = Instant::now();
+        Ok(())
+    }
+
+    fn summary(&self, stop: StopReason) -> CaptureSummary {
+        CaptureSummary {
+            frames: self.published,
+            laps: self.laps,
+            resent: self.resent,
+            unanswered: self.unanswered,
+            mean_frame_ns: self.frame_ns_sum.checked_div(self.published).unwrap_or(0),
+            max_frame_ns: self.frame_ns_max,
+            stop,
+        }
+    }
+}
+
+/// iceoryx2 installs its signal handlers on the first wait: wait once without blocking
+/// before the first frame so that an early SIGINT stops the loop cleanly.
+fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
+    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
+        Ok(WaitSetRunResult::Interrupt) => Some(StopReason::Interrupt),
+        Ok(WaitSetRunResult::TerminationRequest) => Some(StopReason::Terminate),
+        _ => None,
+    }
+}
+
+fn stop_of(r: WaitSetRunResult) -> Option<StopReason> {
+    match r {
+        WaitSetRunResult::Interrupt => Some(StopReason::Interrupt),
+        WaitSetRunResult::TerminationRequest => Some(StopReason::Terminate),
+        _ => None,
+    }
+}
+
+/// Publishes `source`'s frames on `pushq/frames` in `domain` until the end of the file,
+/// the frame limit or a termination signal.
+pub fn run(
+    domain: &Domain,
+    source: VideoSource,
+    opts: &CaptureOptions,
+) -> Result<CaptureSummary, CaptureError> {
+    match opts.pace {
+        Pace::Realtime { fps } if !(fps.is_finite() && fps > 0.0) => {
+            return Err(CaptureError::BadFps(fps));
+        }
+        Pace::Lockstep { timeout } if timeout.is_zero() => return Err(CaptureError::ZeroTimeout),
+        _ => {}
+    }
+    let node = domain.node("pushq-capture")?;
+    let frames = FrameSender::new(&node, source.frame_bytes(opts.format)?)?;
+    let states = match opts.pace {
+        Pace::Lockstep { .. } => Some(StateReceiver::new(&node)?),
+        _ => None,
+    };
+    let ws = waitset()?;
+    let mut lp = Loop {
+        source,
+        frames: &frames,
+        opts: *opts,
+        seq_offset: 0,
+        first_raw_seq: None,
+        current: None,
+        current_seq: 0,
+        published: 0,
+        published_at: Instant::now(),
+        laps: 0,
+        resent: 0,
+        unanswered: 0,
+        answered_once: false,
+        frame_ns_sum: 0,
+        frame_ns_max: 0,
+    };
+    let wait_err = |e| MessagesError::WaitSet(format!("wait: {e:?}"));
+    let mut error: Option<CaptureError> = None;
+    let mut ended = StopReason::EndOfFile;
+
+    match (opts.pace, &states) {
+        (Pace::Lockstep { timeout }, Some(states)) => {
+            let guard = states.attach_deadline(&ws, timeout)?;
+            if let Some(stop) = early_stop(&ws) {
+                return Ok(lp.summary(stop));
+            }
+            if !lp.publish_next()? {
+                return Ok(lp.summary(StopReason::EndOfFile));
+            }
+            let result = ws
+                .wait_and_process(|id| {
+                    let mut step = || -> Result<bool, CaptureError> {
+                        let mut answered = false;
+                        if id.has_event_from(&guard) {
+                            let awaited = lp.current_seq;
+                            states.drain(|s| answered |= s.frame_seq == awaited)?;
+                        }
+                        if !answered {
+                            if lp.published_at.elapsed() < timeout {
+                                return Ok(true);
+                            }
+                            if !lp.answered_once {
+                                lp.resend()?;
+                                return Ok(true);
+                            }
+                            lp.unanswered += 1;
+                            tracing::warn!(
+                                seq = lp.current_seq,
+                                ?timeout,
+                                "no tracked state for the frame in time; going on"
+                            );
+                        }
+                        lp.answered_once |= answered;
+                        if lp.limit_reached() {
+                            ended = StopReason::FrameLimit;
+                            return Ok(false);
+                        }
+                        lp.publish_next()
+                    };
+                    match step() {
+                        Ok(true) => CallbackProgression::Continue,
+                        Ok(false) => CallbackProgression::Stop,
+                        Err(e) => {
+                            error = Some(e);
+                            CallbackProgression::Stop
+                        }
+                    }
+                })
+                .map_err(wait_err)?;
+            if let Some(e) = error {
+                return Err(e);
+            }
+            Ok(lp.summary(stop_of(result).unwrap_or(ended)))
+        }
+        (Pace::Realtime { fps }, _) => {
+            let tick = ws
+                .attach_interval(Duration::from_secs_f64(1.0 / fps))
+                .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
+            if let Some(stop) = early_stop(&ws) {
+                return Ok(lp.summary(stop));
+            }
+            if !lp.publish_next()? {
+                return Ok(lp.summary(StopReason::EndOfFile));
+            }
+            let result = ws
+                .wait_and_process(|id| {
+                    if !id.has_event_from(&tick) {
+                        return CallbackProgression::Continue;
+                    }
+                    if lp.limit_reached() {
+                        ended = StopReason::FrameLimit;
+                        return CallbackProgression::Stop;
+                    }
+                    match lp.publish_next() {
+                        Ok(true) => CallbackProgression::Continue,
+                        Ok(false) => CallbackProgression::Stop,
+                        Err(e) => {
+                            error = Some(e);
+                            CallbackProgression::Stop
+                        }
+                    }
+                })
+                .map_err(wait_err)?;
+            if let Some(e) = error {
+                return Err(e);
+            }
+            Ok(lp.summary(stop_of(result).unwrap_or(ended)))
+        }
+        _ => {
+            // Fast, or a live source that blocks in grab until its next frame: the
+            // WaitSet is polled between frames only for the termination signals.
+            loop {
+                let r = ws
+                    .wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        Duration::ZERO,
+                    )
+                    .map_err(wait_err)?;
+                if let Some(stop) = stop_of(r) {
+                    return Ok(lp.summary(stop));
+                }
+                if lp.limit_reached() {
+                    return Ok(lp.summary(StopReason::FrameLimit));
+                }
+                if !lp.publish_next()? {
+                    return Ok(lp.summary(StopReason::EndOfFile));
+                }
+            }
+        }
+    }
+}

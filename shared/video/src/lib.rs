@@ -1,0 +1,14 @@
+//! Frames from outside the sim: OpenCV `VideoCapture` sources (camera, video file, image
+//! sequence, GStreamer) published on `pushq/frames` like the sim's, and lossless recordings
+//! of a running pipeline (PNG sequence or FFV1 .avi plus a CSV of truth and tracked positions).
+
+pub mod capture;
+pub mod record;
+mod sidecar;
+mod source;
+
+pub use sidecar::SeqMap;
+pub use source::{Grabbed, SourceError, SourceSpec, VideoSource};
+
+/// A recording's sidecar CSV, next to its images or video (see [`record::CSV_HEADER`]).
+pub const FRAMES_CSV: &str = "frames.csv";
