@@ -1,0 +1,251 @@
+//! The loop of pushq-motor: one WaitSet over `pushq/command` with a deadline (the
+//! watchdog) and a status interval; each command becomes a stage move or stop and a
+//! `MotorReport` on `pushq/motor`. The stage is stopped when commands stop coming, on
+//! a STOP command, on SIGINT/SIGTERM, and (best effort) when the stage fails.
+
+use std::time::Duration;
+
+use pushq_messages::iceoryx2::prelude::*;
+use pushq_messages::{
+    CommandReceiver, Domain, DomainError, MessagesError, MotorCommand, MotorOutcome, MotorReport,
+    MotorReportSender, Timestamps, monotonic_ns, waitset,
+};
+use pushq_world::Millimetres;
+
+use crate::{Ack, AxisMap, Outcome, Stage, StageError};
+
+/// What the loop does with commands.
+#[derive(Clone, Copy, Debug)]
+pub struct MotorOptions {
+    /// Move per axis of one action.
+    pub step: Millimetres,
+    pub axes: AxisMap,
+    /// Stop the stage when no command arrived for this long (the publisher stalled or
+    /// died: iceoryx2 has no peer-death event, the silence is the signal).
+    pub deadline: Duration,
+    /// Status polling period (GRBL `?`); `None` = never between commands.
+    pub status_interval: Option<Duration>,
+}
+
+/// Counts of one run, logged at the end.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Summary {
+    pub commands: u64,
+    pub moved: u64,
+    pub stopped: u64,
+    pub dry_run: u64,
+    pub rejected: u64,
+    pub alarm: u64,
+    pub skipped: u64,
+    pub watchdog_stops: u64,
+    /// Commands whose `command_seq` did not follow the previous one (lost commands).
+    pub gaps: u64,
+    /// Longest write -> acknowledgement of a command.
+    pub max_serial_ns: u64,
+}
+
+/// Failures of the motor loop.
+#[derive(Debug, thiserror::Error)]
+pub enum MotorError {
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error(transparent)]
+    Messages(#[from] MessagesError),
+    #[error(transparent)]
+    Stage(#[from] StageError),
+}
+
+fn motor_outcome(o: Outcome) -> (MotorOutcome, u32) {
+    match o {
+        Outcome::Moved => (MotorOutcome::Moved, 0),
+        Outcome::Stopped => (MotorOutcome::Stopped, 0),
+        Outcome::DryRun => (MotorOutcome::DryRun, 0),
+        Outcome::Rejected(n) => (MotorOutcome::Rejected, n),
+        Outcome::Alarm(n) => (MotorOutcome::Alarm, n),
+    }
+}
+
+struct Loop<'a> {
+    stage: &'a mut dyn Stage,
+    options: MotorOptions,
+    reports: MotorReportSender,
+    summary: Summary,
+    /// Moved since the last stop: the watchdog stops once, not every period.
+    moving: bool,
+    last: Option<(u64, u64)>,
+}
+
+impl Loop<'_> {
+    fn report(
+        &mut self,
+        frame_seq: u64,
+        command_seq: u64,
+        stamps: Timestamps,
+        outcome: MotorOutcome,
+        code: u32,
+    ) -> Result<(), MotorError> {
+        let mut r = MotorReport::new(frame_seq, command_seq, stamps, outcome);
+        r.code = code;
+        if let Some(p) = self.stage.position() {
+            let (x, y) = self.options.axes.to_plane(p);
+            r.position_x_mm = x;
+            r.position_y_mm = y;
+        }
+        self.reports.send(r)?;
+        Ok(())
+    }
+
+    fn count(&mut self, outcome: Outcome) {
+        let s = &mut self.summary;
+        match outcome {
+            Outcome::Moved => s.moved += 1,
+            Outcome::Stopped => s.stopped += 1,
+            Outcome::DryRun => s.dry_run += 1,
+            Outcome::Rejected(_) => s.rejected += 1,
+            Outcome::Alarm(_) => s.alarm += 1,
+        }
+    }
+
+    fn command(&mut self, c: &MotorCommand, received: u64) -> Result<(), MotorError> {
+        self.summary.commands += 1;
+        if let Some((_, prev)) = self.last
+            && c.command_seq != prev.wrapping_add(1)
+        {
+            self.summary.gaps += 1;
+        }
+        self.last = Some((c.frame_seq, c.command_seq));
+        let mut stamps = c.stamps;
+        stamps.motor_received = received;
+        let ack: Ack = match c.action() {
+            Err(e) => {
+                tracing::warn!("command {}: {e}; skipped", c.command_seq);
+                self.summary.skipped += 1;
+                return self.report(c.frame_seq, c.command_seq, stamps, MotorOutcome::Skipped, 0);
+            }
+            Ok(None) => {
+                let ack = self.stage.stop()?;
+                self.moving = false;
+                ack
+            }
+            Ok(Some(action)) => {
+                let mv = self.options.axes.action_move(action, self.options.step);
+                let ack = self.stage.jog(mv)?;
+                if ack.outcome == Outcome::Moved {
+                    self.moving = true;
+                }
+                tracing::debug!(
+                    "command {} {action}: {:?} in {} us",
+                    c.command_seq,
+                    ack.outcome,
+                    Timestamps::span(ack.written_ns, ack.acknowledged_ns).unwrap_or(0) / 1000
+                );
+                ack
+            }
+        };
+        stamps.serial_written = ack.written_ns;
+        stamps.acknowledged = ack.acknowledged_ns;
+        if let Some(ns) = Timestamps::span(ack.written_ns, ack.acknowledged_ns) {
+            self.summary.max_serial_ns = self.summary.max_serial_ns.max(ns);
+        }
+        self.count(ack.outcome);
+        let (outcome, code) = motor_outcome(ack.outcome);
+        self.report(c.frame_seq, c.command_seq, stamps, outcome, code)
+    }
+
+    /// Stops a moving stage after a silence; reported as `Stopped` under the last
+    /// command's sequence numbers with only the serial stamps set.
+    fn watchdog(&mut self) -> Result<(), MotorError> {
+        if !self.moving {
+            return Ok(());
+        }
+        tracing::warn!(
+            "no command for {} ms (publisher stalled or gone): stopping the stage",
+            self.options.deadline.as_millis()
+        );
+        let ack = self.stage.stop()?;
+        self.moving = false;
+        self.summary.watchdog_stops += 1;
+        let (frame_seq, command_seq) = self.last.unwrap_or((0, 0));
+        let stamps = Timestamps {
+            serial_written: ack.written_ns,
+            acknowledged: ack.acknowledged_ns,
+            ..Timestamps::NONE
+        };
+        let (outcome, code) = motor_outcome(ack.outcome);
+        self.report(frame_seq, command_seq, stamps, outcome, code)
+    }
+}
+
+/// Runs until SIGINT/SIGTERM (stopping the stage before returning) or a failure (after
+/// a best-effort stop).
+pub fn run(
+    domain: &Domain,
+    stage: &mut dyn Stage,
+    options: MotorOptions,
+) -> Result<Summary, MotorError> {
+    let node = domain.node("pushq-motor")?;
+    let commands = CommandReceiver::new(&node)?;
+    let reports = MotorReportSender::new(&node)?;
+    let ws = waitset()?;
+    let command_guard = commands.attach_deadline(&ws, options.deadline)?;
+    let status_guard = match options.status_interval {
+        Some(period) if stage.has_status() => Some(
+            ws.attach_interval(period)
+                .map_err(|e| MessagesError::WaitSet(format!("attach status interval: {e:?}")))?,
+        ),
+        _ => None,
+    };
+    tracing::info!(
+        "pushq-motor: stage {} in domain {}, step {} per axis, watchdog {} ms",
+        stage.device(),
+        domain.name(),
+        options.step,
+        options.deadline.as_millis()
+    );
+    let mut lp = Loop {
+        stage,
+        options,
+        reports,
+        summary: Summary::default(),
+        moving: false,
+        last: None,
+    };
+    let mut batch: Vec<(MotorCommand, u64)> = Vec::with_capacity(16);
+    let mut failure: Option<MotorError> = None;
+    let result = ws.wait_and_process(|id| {
+        let step = (|| -> Result<(), MotorError> {
+            if id.has_event_from(&command_guard) {
+                batch.clear();
+                commands.drain(|c| batch.push((*c, monotonic_ns())))?;
+                for (c, received) in &batch {
+                    lp.command(c, *received)?;
+                }
+            } else if id.has_missed_deadline(&command_guard) {
+                lp.watchdog()?;
+            } else if let Some(g) = &status_guard
+                && id.has_event_from(g)
+            {
+                lp.stage.poll_status()?;
+            }
+            Ok(())
+        })();
+        match step {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    });
+    if let Some(e) = failure {
+        lp.stage.emergency_stop();
+        return Err(e);
+    }
+    let result = result.map_err(|e| MessagesError::WaitSet(format!("wait: {e:?}")));
+    // Stop before the port closes, whatever the reason the loop ended.
+    let stop = lp.stage.stop();
+    result?;
+    stop?;
+    tracing::info!("pushq-motor: stage stopped; {:?}", lp.summary);
+    Ok(lp.summary)
+}
