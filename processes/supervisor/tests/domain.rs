@@ -148,31 +148,39 @@ fn a_readiness_timeout_stops_what_was_started() {
 }
 
 #[test]
-#[ignore = "flaky under a loaded full test run: the replacement sometimes never gets the dead \
-            helper's publisher slot (race in dead-node cleanup, open); tests/pipeline.rs covers \
-            a killed child restarting"]
 fn a_killed_child_is_cleaned_up_and_restarted_and_the_domain_ends_clean() {
     let dir = tempfile::tempdir().unwrap();
     let launch = helper_process(
         "pub",
-        // Spare restarts: rarely the dead helper's publisher slot is not yet reaped when
-        // the first replacement starts, so it fails and the policy tries again (a known
-        // race, see the closing note of session 1).
-        "ready = [\"pushq/state\"]\nrestart = \"on-failure\"\nmax_restarts = 3\nbackoff_ms = 10\n",
+        // One restart allowed: the replacement must get the dead helper's publisher slot
+        // at the first attempt, which needs the supervisor to wait for any concurrent
+        // cleanup of the dead node to finish before it restarts.
+        "ready = [\"pushq/state\"]\nrestart = \"on-failure\"\nmax_restarts = 1\nbackoff_ms = 10\n",
     );
     let path = write_launch(dir.path(), "crash.toml", &launch);
     let sup = Supervisor::start(&path);
     let domain = format!("crash-{}", sup.pid());
     sup.wait_for_err("[supervisor] pipeline started");
+    // Ready means pushq/state exists; the helper prints its line a moment later.
+    until("the first helper to print that it is ready", || {
+        sup.stdout().contains("helper ready")
+    });
     let first = sup.child_pid("pub");
     unsafe { libc::kill(first as i32, libc::SIGKILL) };
     let second = sup.child_pid_after("pub", "after 1 restart(s)");
     // The dead helper's ports are reaped before the restart, by the supervisor's cleanup or
     // by iceoryx2 itself when the supervisor's subscribers notice the dead publisher.
     // The new helper could take the single state publisher slot of the dead one.
-    until("the second helper to be ready", || {
-        sup.stdout().matches("helper ready").count() == 2
-    });
+    let give_up = std::time::Instant::now() + Duration::from_secs(60);
+    while sup.stdout().matches("helper ready").count() < 2 {
+        assert!(
+            std::time::Instant::now() < give_up,
+            "the second helper never became ready; stdout:\n{}\nstderr:\n{}",
+            sup.stdout(),
+            sup.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let status = sup.terminate(libc::SIGTERM);
     assert_eq!(status.code(), Some(0), "{}", sup.stderr());
     assert!(!alive(second));

@@ -14,6 +14,9 @@ pub const MAX_DOMAIN_LEN: usize = 32;
 /// Where iceoryx2 keeps shared memory segments on Linux.
 const SHM_DIR: &str = "/dev/shm";
 
+/// Longest wait for another process to finish cleaning a dead node.
+pub const CLEANUP_WAIT: core::time::Duration = core::time::Duration::from_secs(1);
+
 /// A bad domain name or an iceoryx2 failure while setting up a domain.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum DomainError {
@@ -106,6 +109,10 @@ impl Domain {
 
     /// Removes the resources of every dead node of this domain (a process killed
     /// without dropping its ports). Returns how many dead nodes were removed.
+    ///
+    /// When another process is already cleaning a dead node (every new iceoryx2 node
+    /// reaps dead ones), this waits up to [`CLEANUP_WAIT`] for it to finish: only then
+    /// is the dead node's publisher slot free for its replacement.
     pub fn cleanup_dead_nodes(&self) -> Result<usize, DomainError> {
         let mut dead = Vec::new();
         Node::<ipc::Service>::list(&self.config, |state| {
@@ -121,7 +128,7 @@ impl Domain {
         let mut removed = 0;
         for view in dead {
             let id = *view.id();
-            match view.try_remove_stale_resources() {
+            match view.blocking_remove_stale_resources(CLEANUP_WAIT) {
                 Ok(()) => removed += 1,
                 Err(e) => tracing::warn!(
                     domain = %self.name,
