@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// Steps per windowed average reward: 250 is 10 s at the camera's 25 frames/s.
     #[arg(long, default_value_t = 250)]
     window: u64,
+    /// Tests only: sleep this many µs between receiving a state and publishing its
+    /// command, so that a profiler must see the learner's compute stage slow down.
+    #[arg(long, hide = true, value_name = "US", default_value_t = 0)]
+    test_delay_us: u64,
 }
 
 /// Frames between two stats messages (the status line reads them).
@@ -116,6 +120,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut last_saved = prior_steps;
     let mut command_seq = 0u64;
     let (mut frames, mut last_frame) = (0u64, 0u64);
+    let test_delay = Duration::from_micros(args.test_delay_us);
+    if !test_delay.is_zero() {
+        warn!(
+            ?test_delay,
+            "test delay: every command is held back on purpose"
+        );
+    }
     let mut seen: Vec<SeenBall> = Vec::with_capacity(pushq_messages::MAX_BALLS);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
     let mut failure: Option<anyhow::Error> = None;
@@ -142,7 +153,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 }
             };
             let mut l = learner.borrow_mut();
-            let command = step(&mut l, &s, &mut seen, &mut command_seq);
+            let command = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
             last_frame = s.frame_seq;
             if let Err(e) = commands.send(command) {
                 warn!("command for frame {} not delivered: {e}", s.frame_seq);
@@ -194,6 +205,7 @@ fn step(
     s: &TrackedState,
     seen: &mut Vec<SeenBall>,
     command_seq: &mut u64,
+    test_delay: Duration,
 ) -> MotorCommand {
     let mut stamps = s.stamps;
     stamps.learner_received = monotonic_ns();
@@ -213,6 +225,9 @@ fn step(
         }
     };
     *command_seq += 1;
+    if !test_delay.is_zero() {
+        std::thread::sleep(test_delay);
+    }
     stamps.learner_published = monotonic_ns();
     MotorCommand::new(s.frame_seq, *command_seq, stamps, action)
 }

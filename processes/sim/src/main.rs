@@ -51,6 +51,10 @@ struct Args {
     /// Stop after N frames (0 = until SIGINT/SIGTERM).
     #[arg(long, value_name = "N", default_value_t = 0)]
     frames: u64,
+    /// Publish nothing on pushq/motor: a real pushq-motor reports the commands instead.
+    /// By default the sim, playing the motor, reports every command it receives.
+    #[arg(long)]
+    no_motor_report: bool,
 }
 
 fn main() -> ExitCode {
@@ -87,6 +91,7 @@ fn real_main() -> anyhow::Result<()> {
         height = args.height,
         objects = settings.world.objects,
         seed = args.seed,
+        motor_reports = !args.no_motor_report,
         "pushq-sim starting"
     );
     let summary = run(
@@ -95,6 +100,7 @@ fn real_main() -> anyhow::Result<()> {
         &RunOptions {
             pace,
             frames: args.frames,
+            motor_reports: !args.no_motor_report,
         },
     )
     .with_context(|| format!("domain {}", domain.name()))?;
@@ -104,6 +110,7 @@ fn real_main() -> anyhow::Result<()> {
         stale = summary.stale_commands,
         invalid = summary.invalid_commands,
         timeouts = summary.timeouts,
+        reports = summary.reports,
         mean_loop_us = summary.mean_loop_ns / 1000,
         max_loop_us = summary.max_loop_ns / 1000,
         stop = ?summary.stop,

@@ -1,14 +1,14 @@
 //! The sim's event loop: publish a frame and its truth, sleep on a WaitSet until the
-//! commands (lock-step) or the next frame time (real time) come, apply the moves.
-//! Returns on `--frames`, SIGINT or SIGTERM with every port dropped.
+//! commands (lock-step) or the next frame time (real time) come, apply the moves and
+//! report each command on `pushq/motor` as the motor would. Returns on `--frames`, SIGINT or SIGTERM with every port dropped.
 
 use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
-    CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, TruthSender,
-    monotonic_ns, waitset,
+    CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, MotorOutcome,
+    MotorReport, MotorReportSender, Timestamps, TruthSender, monotonic_ns, waitset,
 };
 
 use crate::sim::{SimError, Simulator};
@@ -29,6 +29,9 @@ pub struct RunOptions {
     /// Stop after this many frames (0 = run until a signal). In lock-step the last
     /// frame's command (or timeout) is awaited first.
     pub frames: u64,
+    /// Publish a [`MotorReport`] on `pushq/motor` for every command received, as the
+    /// motor would. `false` when a real `pushq-motor` owns that service.
+    pub motor_reports: bool,
 }
 
 /// Why [`run`] returned.
@@ -48,6 +51,8 @@ pub struct RunSummary {
     pub stale_commands: u64,
     pub invalid_commands: u64,
     pub timeouts: u64,
+    /// Motor reports published (one per command received, with `motor_reports`).
+    pub reports: u64,
     /// Mean and worst time from a frame's capture to its command reaching the sim.
     pub mean_loop_ns: u64,
     pub max_loop_ns: u64,
@@ -73,6 +78,7 @@ struct Loop<'a> {
     sim: Simulator,
     frames: &'a FrameSender,
     truth: &'a TruthSender,
+    motor: Option<&'a MotorReportSender>,
     /// Seq of the last published frame.
     seq: u64,
     published: u64,
@@ -82,6 +88,7 @@ struct Loop<'a> {
     stale: u64,
     invalid: u64,
     timeouts: u64,
+    reports: u64,
     loop_ns_sum: u64,
     loop_ns_max: u64,
 }
@@ -107,7 +114,7 @@ impl Loop<'_> {
         self.limit != 0 && self.published >= self.limit
     }
 
-    /// Plays the motor for one command: stamps it and moves the magnet.
+    /// Plays the motor for one command: stamps it, moves the magnet, reports it.
     fn apply(&mut self, cmd: &MotorCommand) {
         let mut stamps = cmd.stamps;
         stamps.motor_received = monotonic_ns();
@@ -118,9 +125,7 @@ impl Loop<'_> {
                 stamps.serial_written = stamps.motor_received;
                 stamps.acknowledged = stamps.motor_received;
                 self.applied += 1;
-                if let Some(ns) =
-                    pushq_messages::Timestamps::span(stamps.captured, stamps.motor_received)
-                {
+                if let Some(ns) = Timestamps::span(stamps.captured, stamps.motor_received) {
                     self.loop_ns_sum += ns;
                     self.loop_ns_max = self.loop_ns_max.max(ns);
                 }
@@ -130,11 +135,42 @@ impl Loop<'_> {
                     ?action,
                     "command applied"
                 );
+                let outcome = match action {
+                    Some(_) => MotorOutcome::Moved,
+                    None => MotorOutcome::Stopped,
+                };
+                self.report(cmd, stamps, outcome);
             }
             Err(e) => {
                 self.invalid += 1;
                 tracing::warn!(frame_seq = cmd.frame_seq, "ignored: {e}");
+                self.report(cmd, stamps, MotorOutcome::Skipped);
             }
+        }
+    }
+
+    /// A lock-step command for another frame than the awaited one: not applied, but
+    /// reported, so a gap in the reports' `command_seq` always means a lost command.
+    fn skip(&mut self, cmd: &MotorCommand) {
+        let stamps = Timestamps {
+            motor_received: monotonic_ns(),
+            ..cmd.stamps
+        };
+        self.report(cmd, stamps, MotorOutcome::Skipped);
+    }
+
+    fn report(&mut self, cmd: &MotorCommand, stamps: Timestamps, outcome: MotorOutcome) {
+        let Some(motor) = self.motor else {
+            return;
+        };
+        let mut report = MotorReport::new(cmd.frame_seq, cmd.command_seq, stamps, outcome);
+        let magnet = self.sim.world().magnet();
+        report.position_x_mm = magnet.x;
+        report.position_y_mm = magnet.y;
+        // Safe overflow: only a broken service fails here, and monitors are optional.
+        match motor.send(report) {
+            Ok(()) => self.reports += 1,
+            Err(e) => tracing::warn!(command_seq = cmd.command_seq, "motor report: {e}"),
         }
     }
 
@@ -142,15 +178,19 @@ impl Loop<'_> {
     /// whether it came.
     fn take_answer(&mut self, commands: &CommandReceiver) -> Result<bool, RunError> {
         let mut answer = None;
-        let mut stale = 0;
+        let mut stale = Vec::new();
         commands.drain(|c| {
             if answer.is_none() && c.frame_seq == self.seq {
                 answer = Some(*c);
             } else {
-                stale += 1;
+                stale.push(*c);
             }
         })?;
-        self.stale += stale;
+        for c in &stale {
+            self.skip(c);
+        }
+        let stale = stale.len();
+        self.stale += stale as u64;
         if stale > 0 {
             tracing::debug!(
                 stale,
@@ -188,6 +228,7 @@ impl Loop<'_> {
             stale_commands: self.stale,
             invalid_commands: self.invalid,
             timeouts: self.timeouts,
+            reports: self.reports,
             mean_loop_ns: self.loop_ns_sum.checked_div(self.applied).unwrap_or(0),
             max_loop_ns: self.loop_ns_max,
             stop,
@@ -232,11 +273,17 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
     let frames = FrameSender::new(&node, sim.frame_bytes())?;
     let truth = TruthSender::new(&node)?;
     let commands = CommandReceiver::new(&node)?;
+    let motor = if opts.motor_reports {
+        Some(MotorReportSender::new(&node)?)
+    } else {
+        None
+    };
     let ws = waitset()?;
     let mut lp = Loop {
         sim,
         frames: &frames,
         truth: &truth,
+        motor: motor.as_ref(),
         seq: 0,
         published: 0,
         published_at: Instant::now(),
@@ -245,6 +292,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         stale: 0,
         invalid: 0,
         timeouts: 0,
+        reports: 0,
         loop_ns_sum: 0,
         loop_ns_max: 0,
     };

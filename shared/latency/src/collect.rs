@@ -1,0 +1,617 @@
+//! Joins states, commands and motor reports into one chain per frame (by `frame_seq`),
+//! records each stage once per chain as soon as its two stamps are known, and counts
+//! what went missing: frames the tracker dropped, states the learner skipped, commands
+//! lost before the motor, and, apart from those, what the profiler itself missed.
+
+use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::time::Duration;
+
+use pushq_messages::{MotorCommand, MotorReport, Timestamps, TrackedState};
+
+use crate::histogram::StageHistogram;
+use crate::stage::{Stage, Stamp};
+
+/// A chain with nothing new for this long is closed (no message of it can still come:
+/// the next stage answers within milliseconds or not at all).
+pub const CHAIN_TIMEOUT: Duration = Duration::from_secs(2);
+/// Open chains kept at most; beyond that the oldest frames are closed early.
+const MAX_OPEN: usize = 8192;
+/// Closed frames remembered, so that a straggler for one of them is not a new frame.
+const REMEMBER_CLOSED: usize = 8192;
+/// A state this many frames below the newest means the source started counting again.
+const RESTART_GAP: u64 = 10_000;
+
+/// How far a frame's chain got.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reached {
+    /// A state (tracker output) is its newest message.
+    State,
+    /// A command was published for it.
+    Command,
+    /// The motor reported its command.
+    Motor,
+}
+
+impl Reached {
+    pub fn name(self) -> &'static str {
+        match self {
+            Reached::State => "state",
+            Reached::Command => "command",
+            Reached::Motor => "motor",
+        }
+    }
+}
+
+/// One frame's closed chain: the union of the stamps its messages carried. A CSV row.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChainRow {
+    pub frame_seq: u64,
+    pub reached: Reached,
+    /// Of the command answering the frame, once seen.
+    pub command_seq: Option<u64>,
+    /// `MotorReport::outcome` byte, once reported.
+    pub outcome: Option<u8>,
+    pub stamps: Timestamps,
+}
+
+impl ChainRow {
+    pub fn span(&self, stage: Stage) -> Option<Duration> {
+        stage.span(&self.stamps)
+    }
+}
+
+/// Messages as they arrived at the profiler.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Received {
+    pub states: u64,
+    pub commands: u64,
+    pub motor_reports: u64,
+    /// Commands and reports without a `captured` stamp (e.g. the learner's STOP on
+    /// exit, a manual driver's commands): counted for the seq gaps, not chained.
+    pub unstamped: u64,
+    /// A second state or command for a frame that already had one (a second publisher).
+    pub duplicates: u64,
+    /// Messages for a frame whose chain had already been closed.
+    pub late: u64,
+}
+
+/// Losses in the pipeline, from sequence gaps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PipelineDrops {
+    /// Frame seqs between the first and the newest frame seen that no message ever
+    /// mentioned: frames the tracker skipped (latest frame wins), assuming the frame
+    /// source numbers its frames without gaps.
+    pub tracker_dropped_frames: u64,
+    /// Closed chains with a state but no command: states the learner skipped.
+    pub learner_skipped_states: u64,
+    /// `command_seq` gaps between consecutive motor reports: commands that never
+    /// reached the motor (or whose report this profiler missed, see below).
+    pub commands_lost_before_motor: u64,
+}
+
+/// What the profiler itself failed to receive; not losses of the pipeline.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ProfilerMissed {
+    /// States not received although a later message of the frame shows the tracker
+    /// published them (its 4-deep queue overflowed while the profiler was not
+    /// scheduled). States missed for frames the learner skipped cannot be told apart
+    /// and count as tracker drops.
+    pub states: u64,
+    /// `command_seq` gaps in the commands received (the learner's sends to this
+    /// subscriber failed: its 16-deep queue was full).
+    pub commands: u64,
+    /// Motor reports cannot be counted as missed: a report lost in this subscriber's
+    /// queue shows in `commands_lost_before_motor`. Always 0; kept for the schema.
+    pub motor_reports: u64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Chain {
+    stamps: Timestamps,
+    /// Bit `i`: stage `Stage::ALL[i]` has been recorded for this chain.
+    recorded: u16,
+    has_state: bool,
+    has_command: bool,
+    command_seq: Option<u64>,
+    outcome: Option<u8>,
+    updated_ns: u64,
+}
+
+impl Chain {
+    fn new(now_ns: u64) -> Chain {
+        Chain {
+            stamps: Timestamps::NONE,
+            recorded: 0,
+            has_state: false,
+            has_command: false,
+            command_seq: None,
+            outcome: None,
+            updated_ns: now_ns,
+        }
+    }
+
+    fn reached(&self) -> Reached {
+        if self.outcome.is_some() {
+            Reached::Motor
+        } else if self.stamps.learner_published != 0 || self.has_command {
+            Reached::Command
+        } else {
+            Reached::State
+        }
+    }
+}
+
+/// Counts of a sequence: how many numbers were skipped between consecutive ones.
+#[derive(Clone, Copy, Debug, Default)]
+struct SeqGaps {
+    last: Option<u64>,
+    gaps: u64,
+}
+
+impl SeqGaps {
+    fn see(&mut self, seq: u64) {
+        match self.last {
+            Some(last) if seq > last => {
+                self.gaps += seq - last - 1;
+                self.last = Some(seq);
+            }
+            // Equal: a repeat; lower: the sender restarted its count.
+            Some(last) if seq < last => self.last = Some(seq),
+            Some(_) => {}
+            None => self.last = Some(seq),
+        }
+    }
+}
+
+/// The frame seqs seen in one run of the source (between restarts of its count).
+#[derive(Clone, Copy, Debug, Default)]
+struct SeqRange {
+    min: u64,
+    max: u64,
+    distinct: u64,
+}
+
+impl SeqRange {
+    fn missing(&self) -> u64 {
+        if self.distinct == 0 {
+            0
+        } else {
+            (self.max - self.min + 1).saturating_sub(self.distinct)
+        }
+    }
+}
+
+/// The profiler's state: open chains, histograms, counters. Pure: time comes in as
+/// CLOCK_MONOTONIC nanoseconds, so it is tested without iceoryx2.
+#[derive(Debug)]
+pub struct Collector {
+    open: BTreeMap<u64, Chain>,
+    closed: HashSet<u64>,
+    closed_order: VecDeque<u64>,
+    hists: Vec<StageHistogram>,
+    received: Received,
+    range: SeqRange,
+    /// Frames missing from earlier runs of the source.
+    missing_before: u64,
+    skipped: u64,
+    missed_states: u64,
+    commands: SeqGaps,
+    reports: SeqGaps,
+    rows: Vec<ChainRow>,
+    chains: u64,
+}
+
+impl Default for Collector {
+    fn default() -> Self {
+        Collector::new()
+    }
+}
+
+impl Collector {
+    pub fn new() -> Collector {
+        Collector {
+            open: BTreeMap::new(),
+            closed: HashSet::new(),
+            closed_order: VecDeque::new(),
+            hists: Stage::ALL.iter().map(|_| StageHistogram::new()).collect(),
+            received: Received::default(),
+            range: SeqRange::default(),
+            missing_before: 0,
+            skipped: 0,
+            missed_states: 0,
+            commands: SeqGaps::default(),
+            reports: SeqGaps::default(),
+            rows: Vec::new(),
+            chains: 0,
+        }
+    }
+
+    pub fn on_state(&mut self, s: &TrackedState, now_ns: u64) {
+        self.received.states += 1;
+        if s.stamps.captured == 0 {
+            self.received.unstamped += 1;
+            return;
+        }
+        if self.range.distinct > 0 && s.frame_seq + RESTART_GAP < self.range.max {
+            tracing::info!(
+                frame_seq = s.frame_seq,
+                newest = self.range.max,
+                "frame numbering started again (source restarted): closing every chain"
+            );
+            self.close_all();
+            self.missing_before += self.range.missing();
+            self.range = SeqRange::default();
+        }
+        if let Some(chain) = self.chain(s.frame_seq, now_ns) {
+            if chain.has_state {
+                self.received.duplicates += 1;
+                return;
+            }
+            chain.has_state = true;
+            self.merge(s.frame_seq, &s.stamps, now_ns);
+        }
+    }
+
+    pub fn on_command(&mut self, c: &MotorCommand, now_ns: u64) {
+        self.received.commands += 1;
+        self.commands.see(c.command_seq);
+        if c.stamps.captured == 0 {
+            self.received.unstamped += 1;
+            return;
+        }
+        if let Some(chain) = self.chain(c.frame_seq, now_ns) {
+            if chain.has_command {
+                self.received.duplicates += 1;
+                return;
+            }
+            chain.has_command = true;
+            chain.command_seq = Some(c.command_seq);
+            self.merge(c.frame_seq, &c.stamps, now_ns);
+        }
+    }
+
+    pub fn on_report(&mut self, r: &MotorReport, now_ns: u64) {
+        self.received.motor_reports += 1;
+        self.reports.see(r.command_seq);
+        if r.stamps.captured == 0 {
+            self.received.unstamped += 1;
+            return;
+        }
+        if let Some(chain) = self.chain(r.frame_seq, now_ns) {
+            chain.command_seq = Some(r.command_seq);
+            chain.outcome = Some(r.outcome);
+            self.merge(r.frame_seq, &r.stamps, now_ns);
+            // The last message of a chain.
+            self.close(r.frame_seq);
+        }
+    }
+
+    /// Closes the chains that saw nothing new for [`CHAIN_TIMEOUT`].
+    pub fn expire(&mut self, now_ns: u64) {
+        let timeout = CHAIN_TIMEOUT.as_nanos() as u64;
+        let stale: Vec<u64> = self
+            .open
+            .iter()
+            .filter(|(_, c)| now_ns.saturating_sub(c.updated_ns) >= timeout)
+            .map(|(seq, _)| *seq)
+            .collect();
+        for seq in stale {
+            self.close(seq);
+        }
+    }
+
+    /// Closes every open chain (at the end of a run).
+    pub fn close_all(&mut self) {
+        let open: Vec<u64> = self.open.keys().copied().collect();
+        for seq in open {
+            self.close(seq);
+        }
+    }
+
+    /// Chains closed since the last call, in closing order (CSV rows).
+    pub fn take_rows(&mut self) -> Vec<ChainRow> {
+        std::mem::take(&mut self.rows)
+    }
+
+    pub fn histogram(&self, stage: Stage) -> &StageHistogram {
+        &self.hists[stage.index()]
+    }
+
+    pub fn received(&self) -> Received {
+        self.received
+    }
+
+    /// Chains closed so far.
+    pub fn chains(&self) -> u64 {
+        self.chains
+    }
+
+    /// Chains still open.
+    pub fn open_chains(&self) -> usize {
+        self.open.len()
+    }
+
+    /// Losses so far (skipped states count once their chain is closed).
+    pub fn drops(&self) -> PipelineDrops {
+        PipelineDrops {
+            tracker_dropped_frames: self.missing_before + self.range.missing(),
+            learner_skipped_states: self.skipped,
+            commands_lost_before_motor: self.reports.gaps,
+        }
+    }
+
+    pub fn missed(&self) -> ProfilerMissed {
+        ProfilerMissed {
+            states: self.missed_states,
+            commands: self.commands.gaps,
+            motor_reports: 0,
+        }
+    }
+
+    /// The open chain of `seq`, created if new; `None` for a frame already closed.
+    fn chain(&mut self, seq: u64, now_ns: u64) -> Option<&mut Chain> {
+        if self.closed.contains(&seq) {
+            self.received.late += 1;
+            return None;
+        }
+        if !self.open.contains_key(&seq) {
+            if self.open.len() >= MAX_OPEN
+                && let Some(oldest) = self.open.keys().next().copied()
+            {
+                self.close(oldest);
+            }
+            if self.range.distinct == 0 {
+                self.range = SeqRange {
+                    min: seq,
+                    max: seq,
+                    distinct: 0,
+                };
+            }
+            self.range.min = self.range.min.min(seq);
+            self.range.max = self.range.max.max(seq);
+            self.range.distinct += 1;
+            self.open.insert(seq, Chain::new(now_ns));
+        }
+        self.open.get_mut(&seq)
+    }
+
+    /// Adds a message's stamps to its chain and records the stages that became known.
+    fn merge(&mut self, seq: u64, stamps: &Timestamps, now_ns: u64) {
+        let Some(chain) = self.open.get_mut(&seq) else {
+            return;
+        };
+        for stamp in Stamp::ALL {
+            let ns = stamp.get(stamps);
+            if ns != 0 && stamp.get(&chain.stamps) == 0 {
+                stamp.set(&mut chain.stamps, ns);
+            }
+        }
+        chain.updated_ns = now_ns;
+        for stage in Stage::ALL {
+            let bit = 1u16 << stage.index();
+            if chain.recorded & bit != 0 {
+                continue;
+            }
+            if let Some(span) = stage.span(&chain.stamps) {
+                chain.recorded |= bit;
+                self.hists[stage.index()].record(span);
+            }
+        }
+    }
+
+    fn close(&mut self, seq: u64) {
+        let Some(chain) = self.open.remove(&seq) else {
+            return;
+        };
+        let s = &chain.stamps;
+        if s.tracker_published != 0 && s.learner_published == 0 {
+            self.skipped += 1;
+        }
+        if !chain.has_state && s.tracker_published != 0 {
+            self.missed_states += 1;
+        }
+        self.rows.push(ChainRow {
+            frame_seq: seq,
+            reached: chain.reached(),
+            command_seq: chain.command_seq,
+            outcome: chain.outcome,
+            stamps: chain.stamps,
+        });
+        self.chains += 1;
+        self.closed.insert(seq);
+        self.closed_order.push_back(seq);
+        if self.closed_order.len() > REMEMBER_CLOSED
+            && let Some(old) = self.closed_order.pop_front()
+        {
+            self.closed.remove(&old);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushq_messages::MotorOutcome;
+
+    const MS: u64 = 1_000_000;
+
+    /// The full trail of frame `seq`: each stage takes `stage_us` µs, learner `learner_us`.
+    fn trail(seq: u64, learner_us: u64) -> Timestamps {
+        let t0 = 1_000 * MS + seq * 100 * MS;
+        let mut s = Timestamps::NONE;
+        let mut t = t0;
+        for (i, stamp) in Stamp::ALL.iter().enumerate() {
+            if i > 0 {
+                t += if i == 4 { learner_us * 1000 } else { 10_000 };
+            }
+            stamp.set(&mut s, t);
+        }
+        s
+    }
+
+    fn only(s: Timestamps, upto: Stamp) -> Timestamps {
+        let mut out = Timestamps::NONE;
+        for stamp in Stamp::ALL {
+            stamp.set(&mut out, stamp.get(&s));
+            if stamp == upto {
+                break;
+            }
+        }
+        out
+    }
+
+    fn state(seq: u64) -> TrackedState {
+        TrackedState::empty(seq, only(trail(seq, 50), Stamp::TrackerPublished))
+    }
+
+    fn command(seq: u64, command_seq: u64) -> MotorCommand {
+        MotorCommand::new(
+            seq,
+            command_seq,
+            only(trail(seq, 50), Stamp::LearnerPublished),
+            None,
+        )
+    }
+
+    fn report(seq: u64, command_seq: u64) -> MotorReport {
+        MotorReport::new(seq, command_seq, trail(seq, 50), MotorOutcome::Stopped)
+    }
+
+    #[test]
+    fn a_full_chain_records_every_stage_once_and_closes_on_the_report() {
+        let mut c = Collector::new();
+        c.on_state(&state(7), 0);
+        assert_eq!(c.histogram(Stage::FramesTransit).count(), 1);
+        assert_eq!(c.histogram(Stage::LearnerCompute).count(), 0);
+        c.on_command(&command(7, 1), 0);
+        assert_eq!(c.histogram(Stage::EndToEndCommand).count(), 1);
+        c.on_report(&report(7, 1), 0);
+        for stage in Stage::ALL {
+            assert_eq!(c.histogram(stage).count(), 1, "{stage:?}");
+        }
+        assert_eq!(
+            c.histogram(Stage::LearnerCompute).max(),
+            Some(Duration::from_micros(50))
+        );
+        assert_eq!(
+            c.histogram(Stage::EndToEndAck).max(),
+            Some(Duration::from_micros(6 * 10 + 50))
+        );
+        let rows = c.take_rows();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].reached, Reached::Motor);
+        assert_eq!(rows[0].command_seq, Some(1));
+        assert_eq!(rows[0].stamps, trail(7, 50));
+        assert_eq!(c.open_chains(), 0);
+        // A straggler for the closed frame is neither a new chain nor a new sample.
+        c.on_state(&state(7), 0);
+        assert_eq!(c.received().late, 1);
+        assert_eq!(c.histogram(Stage::FramesTransit).count(), 1);
+    }
+
+    #[test]
+    fn a_report_alone_carries_the_whole_trail_and_reveals_a_missed_state() {
+        let mut c = Collector::new();
+        c.on_report(&report(3, 9), 0);
+        for stage in Stage::ALL {
+            assert_eq!(c.histogram(stage).count(), 1, "{stage:?}");
+        }
+        assert_eq!(c.missed().states, 1);
+        assert_eq!(c.drops(), PipelineDrops::default());
+    }
+
+    #[test]
+    fn frame_gaps_are_tracker_drops_and_unanswered_states_learner_skips() {
+        let mut c = Collector::new();
+        // Frames 10..=20; the tracker dropped 12 and 13; the learner skipped 15 and 16.
+        let mut command_seq = 0;
+        for seq in 10..=20 {
+            if seq == 12 || seq == 13 {
+                continue;
+            }
+            c.on_state(&state(seq), 0);
+            if seq == 15 || seq == 16 {
+                continue;
+            }
+            command_seq += 1;
+            c.on_command(&command(seq, command_seq), 0);
+            c.on_report(&report(seq, command_seq), 0);
+        }
+        assert_eq!(c.open_chains(), 2);
+        c.expire(CHAIN_TIMEOUT.as_nanos() as u64 - 1);
+        assert_eq!(c.open_chains(), 2, "not yet timed out");
+        c.expire(CHAIN_TIMEOUT.as_nanos() as u64);
+        assert_eq!(c.open_chains(), 0);
+        assert_eq!(
+            c.drops(),
+            PipelineDrops {
+                tracker_dropped_frames: 2,
+                learner_skipped_states: 2,
+                commands_lost_before_motor: 0,
+            }
+        );
+        assert_eq!(c.missed(), ProfilerMissed::default());
+        assert_eq!(c.chains(), 9);
+        let rows = c.take_rows();
+        let skipped: Vec<_> = rows
+            .iter()
+            .filter(|r| r.reached == Reached::State)
+            .map(|r| r.frame_seq)
+            .collect();
+        assert_eq!(skipped, [15, 16]);
+        assert_eq!(c.histogram(Stage::FramesTransit).count(), 9);
+        assert_eq!(c.histogram(Stage::LearnerCompute).count(), 7);
+    }
+
+    #[test]
+    fn command_seq_gaps_tell_lost_commands_from_the_profilers_own_misses() {
+        let mut c = Collector::new();
+        // Commands 1..=6 published; the profiler got 1, 2, 5, 6 of them (missed 3, 4).
+        for (seq, cs) in [(1, 1), (2, 2), (5, 5), (6, 6)] {
+            c.on_state(&state(seq), 0);
+            c.on_command(&command(seq, cs), 0);
+        }
+        c.on_state(&state(3), 0);
+        c.on_state(&state(4), 0);
+        // The motor got 1, 3, 4, 6: 2 and 5 were lost on the way.
+        for (seq, cs) in [(1, 1), (3, 3), (4, 4), (6, 6)] {
+            c.on_report(&report(seq, cs), 0);
+        }
+        assert_eq!(c.missed().commands, 2);
+        assert_eq!(c.drops().commands_lost_before_motor, 2);
+        // Frames 3 and 4 were answered (the reports say so): not skipped.
+        c.close_all();
+        assert_eq!(c.drops().learner_skipped_states, 0);
+        assert_eq!(c.missed().states, 0);
+        // The learner's STOP on exit carries no stamps: counted, not chained.
+        let chains = c.chains();
+        c.on_command(&MotorCommand::new(0, 7, Timestamps::NONE, None), 0);
+        assert_eq!(c.received().unstamped, 1);
+        assert_eq!(c.missed().commands, 2);
+        assert_eq!((c.open_chains(), c.chains()), (0, chains));
+    }
+
+    #[test]
+    fn a_restarted_source_is_not_a_huge_gap() {
+        let mut c = Collector::new();
+        for seq in [50_000, 50_001, 50_003] {
+            c.on_state(&state(seq), 0);
+        }
+        for seq in [0, 1, 2] {
+            c.on_state(&state(seq), 0);
+        }
+        assert_eq!(c.drops().tracker_dropped_frames, 1);
+        c.close_all();
+        assert_eq!(c.chains(), 6);
+    }
+
+    #[test]
+    fn a_duplicate_command_is_counted_not_recorded() {
+        let mut c = Collector::new();
+        c.on_command(&command(4, 1), 0);
+        c.on_command(&command(4, 2), 0);
+        assert_eq!(c.received().duplicates, 1);
+        assert_eq!(c.histogram(Stage::LearnerCompute).count(), 1);
+    }
+}

@@ -1,0 +1,258 @@
+//! The profiler as a passive subscriber of a running pipeline: one WaitSet loop over
+//! `pushq/state`, `pushq/command` and `pushq/motor` (never `pushq/frames`: the trail in
+//! every later message already carries `captured`), a table every second, files at the end.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
+use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
+use pushq_messages::{
+    CommandReceiver, Domain, DomainError, MessagesError, MotorReportReceiver, StateReceiver,
+    monotonic_ns, waitset,
+};
+
+use crate::collect::Collector;
+use crate::report::{CsvWriter, ReportError, Summary, io_err, read_csv};
+use crate::{plot, table};
+
+/// iceoryx2 node name of the profiler.
+pub const PROFILER_NODE: &str = "pushq-profile";
+pub const SUMMARY_FILE: &str = "summary.json";
+pub const SAMPLES_FILE: &str = "samples.csv";
+pub const PLOT_FILE: &str = "latency.png";
+const TABLE_EVERY: Duration = Duration::from_secs(1);
+
+/// Where the live table goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TableOutput {
+    /// No table (e.g. under a supervisor that prefixes every line).
+    Off,
+    /// Clear the terminal and draw the table in place.
+    Redraw,
+    /// Print each table after the last one (stdout is a file or a pipe).
+    Append,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProfileOptions {
+    /// Stop after this long (`None`: until SIGINT / SIGTERM).
+    pub duration: Option<Duration>,
+    /// Folder for summary.json, samples.csv and latency.png (created if absent).
+    pub out: PathBuf,
+    pub table: TableOutput,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error(transparent)]
+    Messages(#[from] MessagesError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    #[error("--duration: expected a positive number of seconds")]
+    ZeroDuration,
+}
+
+/// Why the profiler stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    Duration,
+    Interrupt,
+    Terminate,
+}
+
+impl Stop {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stop::Duration => "duration",
+            Stop::Interrupt => "interrupt",
+            Stop::Terminate => "terminate",
+        }
+    }
+}
+
+/// The files one run wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outputs {
+    pub summary: PathBuf,
+    pub samples: PathBuf,
+    pub plot: PathBuf,
+}
+
+impl Outputs {
+    pub fn in_dir(dir: &Path) -> Outputs {
+        Outputs {
+            summary: dir.join(SUMMARY_FILE),
+            samples: dir.join(SAMPLES_FILE),
+            plot: dir.join(PLOT_FILE),
+        }
+    }
+}
+
+/// The subscribers, drained in causal order (states, then commands, then reports):
+/// a frame's state was sent before its command, so it is queued here by the time
+/// the command or the report is read, and the chain closes only after both.
+struct Ports {
+    states: StateReceiver,
+    commands: CommandReceiver,
+    reports: MotorReportReceiver,
+}
+
+impl Ports {
+    fn drain(&self, c: &mut Collector) -> Result<(), MessagesError> {
+        let now = monotonic_ns();
+        self.states.drain(|s| c.on_state(s, now))?;
+        self.commands.drain(|m| c.on_command(m, now))?;
+        self.reports.drain(|r| c.on_report(r, now))?;
+        Ok(())
+    }
+}
+
+fn show(table: TableOutput, text: &str) {
+    let mut out = std::io::stdout().lock();
+    // A closed stdout (a pipe whose reader left) must not stop the measurement.
+    let _ = match table {
+        TableOutput::Off => Ok(()),
+        TableOutput::Redraw => write!(out, "\x1b[H\x1b[2J{text}"),
+        TableOutput::Append => writeln!(out, "{text}"),
+    };
+    let _ = out.flush();
+}
+
+/// iceoryx2 installs its SIGINT/SIGTERM handlers on the first wait: waiting once
+/// without blocking makes a signal right after start end the run with its files.
+fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<Stop> {
+    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
+        Ok(WaitSetRunResult::Interrupt) => Some(Stop::Interrupt),
+        Ok(WaitSetRunResult::TerminationRequest) => Some(Stop::Terminate),
+        _ => None,
+    }
+}
+
+/// Profiles `domain` until the duration is over or a signal comes, then writes
+/// summary.json, samples.csv and latency.png into `opts.out`.
+pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, ProfileError> {
+    if opts.duration.is_some_and(|d| d.is_zero()) {
+        return Err(ProfileError::ZeroDuration);
+    }
+    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    let files = Outputs::in_dir(&opts.out);
+    let mut csv = CsvWriter::create(&files.samples)?;
+
+    let node = domain.node(PROFILER_NODE)?;
+    let ports = Ports {
+        states: StateReceiver::new(&node)?,
+        commands: CommandReceiver::new(&node)?,
+        reports: MotorReportReceiver::new(&node)?,
+    };
+    let ws = waitset()?;
+    let attach_err = |what: &str, e: &dyn std::fmt::Debug| {
+        MessagesError::WaitSet(format!("attach {what}: {e:?}"))
+    };
+    let g_states = ports.states.attach(&ws)?;
+    // The learner's sends to a full command queue fail: wake on every command.
+    let g_commands = ports.commands.attach(&ws)?;
+    let g_reports = ports.reports.attach(&ws)?;
+    let tick = ws
+        .attach_interval(TABLE_EVERY)
+        .map_err(|e| attach_err("table interval", &e))?;
+    let end = match opts.duration {
+        Some(d) => Some(
+            ws.attach_interval(d)
+                .map_err(|e| attach_err("duration", &e))?,
+        ),
+        None => None,
+    };
+    tracing::info!(
+        domain = domain.name(),
+        duration_s = opts.duration.map(|d| d.as_secs_f64()),
+        out = %opts.out.display(),
+        "profiling pushq/state, pushq/command, pushq/motor"
+    );
+
+    let start = Instant::now();
+    let mut c = Collector::new();
+    let mut stop = early_stop(&ws);
+    if stop.is_none() {
+        let mut timed_out = false;
+        let mut failure: Option<ProfileError> = None;
+        let result = ws.wait_and_process(|id| {
+            let mut step = || -> Result<bool, ProfileError> {
+                if id.has_event_from(&g_states)
+                    || id.has_event_from(&g_commands)
+                    || id.has_event_from(&g_reports)
+                {
+                    ports.drain(&mut c)?;
+                    csv.write(&c.take_rows())?;
+                }
+                if id.has_event_from(&tick) {
+                    c.expire(monotonic_ns());
+                    csv.write(&c.take_rows())?;
+                    show(
+                        opts.table,
+                        &table::render(&c, domain.name(), start.elapsed()),
+                    );
+                }
+                if end.as_ref().is_some_and(|g| id.has_event_from(g)) {
+                    timed_out = true;
+                    return Ok(false);
+                }
+                Ok(true)
+            };
+            match step() {
+                Ok(true) => CallbackProgression::Continue,
+                Ok(false) => CallbackProgression::Stop,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        stop = Some(match result {
+            Ok(WaitSetRunResult::Interrupt) => Stop::Interrupt,
+            Ok(WaitSetRunResult::TerminationRequest) => Stop::Terminate,
+            Ok(_) if timed_out => Stop::Duration,
+            Ok(r) => {
+                return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
+            }
+            Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
+        });
+    }
+    let stop = stop.unwrap_or(Stop::Interrupt);
+    // What was queued when the signal came belongs to the run.
+    ports.drain(&mut c)?;
+    // Leave the domain before the slow part (the PNG): guards, then ports, then node.
+    drop((end, tick, g_reports, g_commands, g_states));
+    drop(ws);
+    drop(ports);
+    drop(node);
+    let elapsed = start.elapsed();
+    c.close_all();
+    csv.write(&c.take_rows())?;
+    csv.finish()?;
+    show(opts.table, &table::render(&c, domain.name(), elapsed));
+
+    let summary = Summary::of(&c, domain.name(), elapsed, stop.name());
+    summary.write(&files.summary)?;
+    let samples = read_csv(&files.samples)?;
+    plot::draw(
+        &samples,
+        &files.plot,
+        &format!("pushq latency per stage, domain {}", domain.name()),
+    )?;
+    tracing::info!(
+        stop = stop.name(),
+        chains = summary.chains,
+        summary = %files.summary.display(),
+        samples = %files.samples.display(),
+        plot = %files.plot.display(),
+        "profile written"
+    );
+    Ok(summary)
+}

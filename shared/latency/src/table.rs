@@ -1,0 +1,92 @@
+//! The live table: one line per stage with count and p50 / p90 / p99 / max, then the
+//! losses. Plain text; the caller decides whether to redraw it in place (a terminal)
+//! or to append it (a log).
+
+use std::fmt::Write as _;
+use std::time::Duration;
+
+use crate::collect::Collector;
+use crate::stage::Stage;
+
+fn ms(v: Option<f64>) -> String {
+    match v {
+        Some(us) => format!("{:.3}", us / 1e3),
+        None => "-".into(),
+    }
+}
+
+/// The table for `collector`'s figures so far, `elapsed` after the start.
+pub fn render(collector: &Collector, domain: &str, elapsed: Duration) -> String {
+    let r = collector.received();
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "pushq-profile  domain {domain}  {:.0} s  received: {} states, {} commands, {} motor reports",
+        elapsed.as_secs_f64(),
+        r.states,
+        r.commands,
+        r.motor_reports
+    );
+    let _ = writeln!(
+        t,
+        "{:<18} {:<38} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "stage (ms)", "span", "count", "p50", "p90", "p99", "max"
+    );
+    for stage in Stage::ALL {
+        let p = collector.histogram(stage).percentiles();
+        let _ = writeln!(
+            t,
+            "{:<18} {:<38} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            stage.title(),
+            stage.span_label(),
+            p.count,
+            ms(p.p50_us),
+            ms(p.p90_us),
+            ms(p.p99_us),
+            ms(p.max_us)
+        );
+    }
+    let d = collector.drops();
+    let m = collector.missed();
+    let _ = writeln!(
+        t,
+        "pipeline losses: tracker dropped {} frames, learner skipped {} states, {} commands lost before the motor",
+        d.tracker_dropped_frames, d.learner_skipped_states, d.commands_lost_before_motor
+    );
+    let _ = writeln!(
+        t,
+        "profiler's own misses (not the pipeline's): {} states, {} commands",
+        m.states, m.commands
+    );
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushq_messages::{Timestamps, TrackedState};
+
+    #[test]
+    fn one_line_per_stage_with_dashes_for_unmeasured_ones() {
+        let mut c = Collector::new();
+        let stamps = Timestamps {
+            tracker_received: 1_000_000 + 52_000,
+            tracker_published: 1_000_000 + 300_000,
+            ..Timestamps::captured_at(1_000_000)
+        };
+        c.on_state(&TrackedState::empty(1, stamps), 0);
+        let text = render(&c, "d1", Duration::from_secs(3));
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2 + Stage::ALL.len() + 2, "{text}");
+        assert!(
+            lines[0].contains("domain d1  3 s  received: 1 states"),
+            "{text}"
+        );
+        let frames = lines[2];
+        assert!(frames.starts_with("frames transit"), "{frames}");
+        assert!(frames.contains("captured -> tracker_received"), "{frames}");
+        assert!(frames.contains(" 0.052 "), "{frames}");
+        let learner = lines[2 + Stage::LearnerCompute.index()];
+        assert!(learner.trim_end().ends_with('-'), "{learner}");
+    }
+}
