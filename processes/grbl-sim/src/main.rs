@@ -1,1 +1,74 @@
-fn main() {}
+//! `pushq-grbl-sim`: a simulated GRBL 1.1 controller on a pseudo-terminal, for running
+//! pushq-motor without hardware (`pushq-motor --port <printed path>`).
+
+use std::process::ExitCode;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use clap::Parser;
+use pushq_grbl_sim::{Behaviour, GrblSim, SimOptions};
+
+/// Prints the slave path of a fresh pty and answers on it as GRBL 1.1 until SIGINT/SIGTERM.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// Never answer (a dead or wrong device).
+    #[arg(long, conflicts_with_all = ["garbage", "error_every_line", "delay_ok_ms"])]
+    silent: bool,
+    /// Answer everything with noise (wrong baud rate).
+    #[arg(long, conflicts_with_all = ["error_every_line", "delay_ok_ms"])]
+    garbage: bool,
+    /// Answer every line with error:N.
+    #[arg(long, value_name = "N", conflicts_with = "delay_ok_ms")]
+    error_every_line: Option<u32>,
+    /// Answer every line this much later.
+    #[arg(long, value_name = "MS")]
+    delay_ok_ms: Option<u64>,
+}
+
+fn main() -> ExitCode {
+    pushq_process::run("pushq-grbl-sim", real_main)
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let behaviour = if args.silent {
+        Behaviour::Silent
+    } else if args.garbage {
+        Behaviour::Garbage
+    } else if let Some(n) = args.error_every_line {
+        Behaviour::ErrorEveryLine(n)
+    } else if let Some(ms) = args.delay_ok_ms {
+        Behaviour::DelayOk(Duration::from_millis(ms))
+    } else {
+        Behaviour::Normal
+    };
+    let (tx, rx) = mpsc::channel();
+    ctrlc::set_handler(move || {
+        let _ = tx.send(());
+    })?;
+    let sim = GrblSim::start(SimOptions {
+        behaviour,
+        ..SimOptions::default()
+    })?;
+    // The one line on stdout: scripts read the path from it.
+    println!("{}", sim.path().display());
+    tracing::info!(
+        "pushq-grbl-sim: GRBL 1.1 ({behaviour:?}) on {}",
+        sim.path().display()
+    );
+    rx.recv()?;
+    let c = sim.counters();
+    tracing::info!(
+        "pushq-grbl-sim: {} lines, {} jogs, {} status queries, {} jog cancels ({} ignored), \
+         {} overflowed bytes; machine at {:?}",
+        c.lines.len(),
+        c.jogs_accepted,
+        c.status_queries,
+        c.jog_cancels,
+        c.jog_cancels_ignored,
+        c.overflowed_bytes,
+        sim.snapshot().mpos
+    );
+    Ok(())
+}

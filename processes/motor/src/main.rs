@@ -1,1 +1,104 @@
-fn main() {}
+//! `pushq-motor`: command line over [`pushq_stage::motor::run`].
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::bail;
+use clap::Parser;
+use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_stage::motor::{MotorOptions, run};
+use pushq_stage::{AxisMap, MmPerMin, Protocol, StageSpec};
+use pushq_world::Millimetres;
+
+/// The paper's frame period (25 fps): the default feed covers one step in it.
+const FRAME_PERIOD_S: f64 = 0.04;
+
+/// Drives the two-axis stage from `pushq/command` and reports each command on `pushq/motor`.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// iceoryx2 domain of the pipeline.
+    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
+    domain: String,
+    /// Log what would be sent instead of opening a port.
+    #[arg(long, conflicts_with = "port")]
+    dry_run: bool,
+    /// Serial device of the controller (e.g. /dev/ttyUSB0, /dev/serial/by-id/...).
+    #[arg(long, value_name = "PATH", required_unless_present = "dry_run")]
+    port: Option<PathBuf>,
+    /// Controller language: `grbl` (GRBL 1.1 jog mode) or `line` (see pushq-stage's line module).
+    #[arg(long, default_value = "grbl")]
+    protocol: Protocol,
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Move per axis of one action (diagonals move this on both axes).
+    #[arg(long, value_name = "MM", default_value_t = 1.4647)]
+    step_mm: f64,
+    /// Jog feed rate; default: one step per frame period at 25 fps.
+    #[arg(long, value_name = "F")]
+    feed_mm_min: Option<f64>,
+    /// Stop the stage when no command arrived for this long.
+    #[arg(long, value_name = "MS", default_value_t = 200)]
+    deadline_ms: u64,
+    /// Send `$X` when the controller reports an alarm (otherwise commands report Alarm).
+    #[arg(long)]
+    unlock_on_alarm: bool,
+    /// GRBL `?` status polls per second between commands (0 = none).
+    #[arg(long, value_name = "HZ", default_value_t = 5.0)]
+    status_hz: f64,
+    /// Longest wait for any controller answer.
+    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    ack_timeout_ms: u64,
+    /// Machine axes as plane axes (plane y points down the image): `x,-y` = machine Y up.
+    #[arg(long, value_name = "MX,MY", default_value = "x,-y")]
+    axes: AxisMap,
+}
+
+fn main() -> ExitCode {
+    pushq_process::run("pushq-motor", real_main)
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let domain = Domain::from_name(&args.domain)?;
+    if !(args.step_mm.is_finite() && args.step_mm > 0.0) {
+        bail!(
+            "--step-mm {}: expected a positive length in mm",
+            args.step_mm
+        );
+    }
+    let feed = args
+        .feed_mm_min
+        .unwrap_or(args.step_mm / FRAME_PERIOD_S * 60.0);
+    if !(feed.is_finite() && feed > 0.0) {
+        bail!("--feed-mm-min {feed}: expected a positive feed in mm/min");
+    }
+    if !(args.status_hz.is_finite() && args.status_hz >= 0.0 && args.status_hz <= 10.0) {
+        bail!(
+            "--status-hz {}: expected 0 to 10 (GRBL asks for at most 5-10 status queries a second)",
+            args.status_hz
+        );
+    }
+    if args.deadline_ms == 0 || args.ack_timeout_ms == 0 {
+        bail!("--deadline-ms and --ack-timeout-ms: expected at least 1 ms");
+    }
+    let spec = StageSpec {
+        port: if args.dry_run { None } else { args.port },
+        protocol: args.protocol,
+        baud: args.baud,
+        feed: MmPerMin(feed),
+        ack_timeout: Duration::from_millis(args.ack_timeout_ms),
+        unlock_on_alarm: args.unlock_on_alarm,
+    };
+    let mut stage = pushq_stage::open(&spec)?;
+    let options = MotorOptions {
+        step: Millimetres(args.step_mm),
+        axes: args.axes,
+        deadline: Duration::from_millis(args.deadline_ms),
+        status_interval: (args.status_hz > 0.0)
+            .then(|| Duration::from_secs_f64(1.0 / args.status_hz)),
+    };
+    run(&domain, stage.as_mut(), options)?;
+    Ok(())
+}

@@ -58,7 +58,8 @@ pub fn open(path: &Path, baud: u32) -> Result<Box<dyn SerialPort>, StageError> {
                 serialport::ErrorKind::NoDevice => fail(format!(
                     "cannot open ({text}); expected a free serial device (is another program using it?)"
                 )),
-                _ if text.contains("Inappropriate ioctl") => fail(format!(
+                // ENOTTY, as glibc or nix word it.
+                _ if text.contains("Inappropriate ioctl") || text.contains("Not a typewriter") => fail(format!(
                     "is not a tty ({text}); expected a serial device such as /dev/ttyUSB0"
                 )),
                 _ => fail(format!("cannot open as a serial port at {baud} baud: {text}")),

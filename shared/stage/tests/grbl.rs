@@ -1,0 +1,262 @@
+//! The GRBL driver against the GRBL 1.1 simulator over a real pseudo-terminal.
+
+use std::time::Duration;
+
+use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
+use pushq_stage::{AxisMap, MmPerMin, Outcome, Protocol, Stage, StageError, StageSpec};
+use pushq_world::{Action, Millimetres};
+
+const STEP: Millimetres = Millimetres(1.4647);
+const WAIT: Duration = Duration::from_secs(20);
+
+fn sim(behaviour: Behaviour) -> GrblSim {
+    GrblSim::start(SimOptions {
+        behaviour,
+        ..SimOptions::default()
+    })
+    .expect("pty pair")
+}
+
+fn spec(sim: &GrblSim, feed: f64, ack_ms: u64, unlock: bool) -> StageSpec {
+    StageSpec {
+        port: Some(sim.path().to_path_buf()),
+        protocol: Protocol::Grbl,
+        baud: 115_200,
+        feed: MmPerMin(feed),
+        ack_timeout: Duration::from_millis(ack_ms),
+        unlock_on_alarm: unlock,
+    }
+}
+
+fn open(sim: &GrblSim, feed: f64, unlock: bool) -> Box<dyn Stage> {
+    pushq_stage::open(&spec(sim, feed, 2000, unlock)).expect("stage connects to the simulator")
+}
+
+fn idle(sim: &GrblSim) -> [f64; 3] {
+    sim.wait_for(WAIT, |s| s.state == MachineState::Idle)
+        .expect("simulator back to Idle")
+        .mpos
+}
+
+#[test]
+fn each_action_moves_the_machine_one_step_the_right_way() {
+    let sim = sim(Behaviour::Normal);
+    let mut stage = open(&sim, 6000.0, false);
+    let axes = AxisMap::default();
+    for action in Action::ALL {
+        let before = idle(&sim);
+        let mv = axes.action_move(action, STEP);
+        let ack = stage.jog(mv).unwrap();
+        assert_eq!(ack.outcome, Outcome::Moved, "{action}");
+        assert!(ack.written_ns > 0 && ack.acknowledged_ns >= ack.written_ns);
+        let after = idle(&sim);
+        let d = action.direction();
+        // Default axes: machine X = plane x, machine Y = -plane y.
+        let want = [d.x * STEP.0, -d.y * STEP.0];
+        for axis in 0..2 {
+            let got = after[axis] - before[axis];
+            assert!(
+                (got - want[axis]).abs() < 2e-3,
+                "{action}: axis {axis} moved {got}, expected {}",
+                want[axis]
+            );
+        }
+    }
+    // The driver's position (from `?`) follows the simulator.
+    stage.poll_status().unwrap();
+    let p = stage.position().expect("GRBL reports MPos");
+    let s = sim.snapshot();
+    assert!((p.x.0 - s.mpos[0]).abs() < 2e-3 && (p.y.0 - s.mpos[1]).abs() < 2e-3);
+    let c = sim.counters();
+    assert_eq!(c.jogs_accepted, 8);
+    assert!(c.lines.iter().all(|l| l.starts_with("$J=G91G21X")));
+    assert_eq!(c.overflowed_bytes, 0);
+    assert!(c.max_rx_fill <= 80, "at most one line unacknowledged");
+}
+
+#[test]
+fn stop_cancels_a_running_jog_and_waits_for_idle() {
+    let sim = sim(Behaviour::Normal);
+    // 60 mm/min: a 10 mm jog would run for 10 s.
+    let mut stage = open(&sim, 60.0, false);
+    let ack = stage.jog(AxisMap::default().to_machine(10.0, 0.0)).unwrap();
+    assert_eq!(ack.outcome, Outcome::Moved);
+    assert_eq!(sim.snapshot().state, MachineState::Jog);
+    let stop = stage.stop().unwrap();
+    assert_eq!(stop.outcome, Outcome::Stopped);
+    assert!(stop.acknowledged_ns >= stop.written_ns);
+    let s = sim.snapshot();
+    assert_eq!(s.state, MachineState::Idle, "Idle when stop() returns");
+    assert_eq!(s.planned_jogs, 0);
+    assert_eq!(sim.counters().jog_cancels, 1);
+    std::thread::sleep(Duration::from_millis(100));
+    let later = sim.snapshot();
+    assert_eq!(later.mpos, s.mpos, "no motion after the stop");
+    assert!(s.mpos[0] < 10.0);
+    // A stop while still is harmless: GRBL ignores 0x85 in Idle.
+    assert_eq!(stage.stop().unwrap().outcome, Outcome::Stopped);
+    assert_eq!(sim.counters().jog_cancels_ignored, 1);
+}
+
+#[test]
+fn connecting_to_a_jogging_controller_cancels_the_jog() {
+    let sim = sim(Behaviour::Normal);
+    {
+        let mut first = open(&sim, 60.0, false);
+        first.jog(AxisMap::default().to_machine(10.0, 0.0)).unwrap();
+        // Dropped without a stop, as after a crash.
+    }
+    assert_eq!(sim.snapshot().state, MachineState::Jog);
+    let _second = open(&sim, 60.0, false);
+    assert_eq!(sim.snapshot().state, MachineState::Idle);
+    assert_eq!(sim.counters().jog_cancels, 1);
+}
+
+#[test]
+fn alarm_is_reported_and_nothing_is_sent_without_unlock() {
+    let sim = sim(Behaviour::Normal);
+    let mut stage = open(&sim, 6000.0, false);
+    let mv = AxisMap::default().action_move(Action::East, STEP);
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Moved);
+    let at = idle(&sim);
+    sim.trigger_alarm(1);
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Alarm(1));
+    let lines = sim.counters().lines.len();
+    for _ in 0..3 {
+        let ack = stage.jog(mv).unwrap();
+        assert_eq!(ack.outcome, Outcome::Alarm(1));
+        assert_eq!(ack.written_ns, 0, "not sent while locked");
+    }
+    assert_eq!(sim.counters().lines.len(), lines);
+    assert_eq!(sim.counters().unlocks, 0);
+    assert_eq!(sim.snapshot().mpos, at);
+    assert_eq!(sim.snapshot().state, MachineState::Alarm);
+}
+
+#[test]
+fn alarm_with_unlock_recovers() {
+    let sim = sim(Behaviour::Normal);
+    let mut stage = open(&sim, 6000.0, true);
+    let mv = AxisMap::default().action_move(Action::North, STEP);
+    sim.trigger_alarm(2);
+    // The command meeting the alarm reports it...
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Alarm(2));
+    // ...the next one unlocks with $X and moves.
+    let before = sim.snapshot().mpos;
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Moved);
+    let after = idle(&sim);
+    assert!((after[1] - before[1] - STEP.0).abs() < 2e-3);
+    let c = sim.counters();
+    assert_eq!(c.unlocks, 1);
+    assert!(c.lines.contains(&"$X".to_string()));
+}
+
+#[test]
+fn alarm_at_connect_is_unlocked_only_when_allowed() {
+    let sim = sim(Behaviour::Normal);
+    sim.trigger_alarm(3);
+    let mut locked = open(&sim, 6000.0, false);
+    let mv = AxisMap::default().action_move(Action::West, STEP);
+    assert_eq!(locked.jog(mv).unwrap().outcome, Outcome::Alarm(3));
+    drop(locked);
+    let mut unlocked = open(&sim, 6000.0, true);
+    assert_eq!(sim.counters().unlocks, 1);
+    assert_eq!(unlocked.jog(mv).unwrap().outcome, Outcome::Moved);
+}
+
+#[test]
+fn silent_controller_times_out_with_one_line() {
+    let sim = sim(Behaviour::Silent);
+    let err = match pushq_stage::open(&spec(&sim, 6000.0, 200, false)) {
+        Err(e) => e,
+        Ok(_) => panic!("a silent controller must not connect"),
+    };
+    assert!(matches!(err, StageError::Timeout { .. }), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.contains(&sim.path().display().to_string()), "{msg}");
+    assert!(msg.contains("no answer") && !msg.contains('\n'), "{msg}");
+    // It did ask, more than once, through the boot window.
+    assert!(sim.counters().status_queries >= 2);
+}
+
+#[test]
+fn controller_going_silent_mid_run_times_out() {
+    let sim = sim(Behaviour::Normal);
+    let mut stage =
+        pushq_stage::open(&spec(&sim, 6000.0, 300, false)).expect("connects while answering");
+    sim.set_behaviour(Behaviour::Silent);
+    let mv = AxisMap::default().action_move(Action::East, STEP);
+    let err = stage.jog(mv).unwrap_err();
+    assert!(matches!(err, StageError::Timeout { .. }), "{err:?}");
+    assert!(err.to_string().contains("ok or error:N"), "{err}");
+}
+
+#[test]
+fn delayed_ok_is_waited_for_within_the_timeout() {
+    let sim = sim(Behaviour::DelayOk(Duration::from_millis(300)));
+    let mut stage = open(&sim, 6000.0, false);
+    let mv = AxisMap::default().action_move(Action::South, STEP);
+    let ack = stage.jog(mv).unwrap();
+    assert_eq!(ack.outcome, Outcome::Moved);
+    assert!(ack.acknowledged_ns - ack.written_ns >= 250_000_000);
+}
+
+#[test]
+fn garbage_is_a_clear_error() {
+    let sim = sim(Behaviour::Garbage);
+    let err = match pushq_stage::open(&spec(&sim, 6000.0, 500, false)) {
+        Err(e) => e,
+        Ok(_) => panic!("garbage must not pass for GRBL"),
+    };
+    assert!(matches!(err, StageError::Unexpected { .. }), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.contains(&sim.path().display().to_string()), "{msg}");
+    assert!(msg.contains("expected a GRBL status report"), "{msg}");
+}
+
+#[test]
+fn an_error_that_means_not_understood_is_fatal() {
+    let sim = sim(Behaviour::ErrorEveryLine(20));
+    let mut stage = open(&sim, 6000.0, false);
+    let err = stage
+        .jog(AxisMap::default().action_move(Action::East, STEP))
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, StageError::Refused { code: 20, .. }),
+        "{err:?}"
+    );
+    assert!(
+        msg.contains("error:20") && msg.contains("$J=G91 G21"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn travel_exceeded_is_reported_and_the_run_continues() {
+    let sim = sim(Behaviour::ErrorEveryLine(15));
+    let mut stage = open(&sim, 6000.0, false);
+    let mv = AxisMap::default().action_move(Action::East, STEP);
+    for _ in 0..3 {
+        assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Rejected(15));
+    }
+}
+
+#[test]
+fn many_commands_never_overflow_the_receive_buffer() {
+    let sim = sim(Behaviour::Normal);
+    // Fast enough that the planner never fills.
+    let mut stage = open(&sim, 60_000.0, false);
+    let axes = AxisMap::default();
+    for i in 0..200 {
+        let a = Action::ALL[i % 8];
+        assert_eq!(
+            stage.jog(axes.action_move(a, STEP)).unwrap().outcome,
+            Outcome::Moved
+        );
+    }
+    stage.stop().unwrap();
+    let c = sim.counters();
+    assert_eq!(c.jogs_accepted, 200);
+    assert_eq!(c.overflowed_bytes, 0);
+}
