@@ -4,12 +4,27 @@
 
 # clang + the slim OpenCV set: the opencv crate's bindings (see .cargo/config.toml).
 # fonts-dejavu-core: the font the reproduction's plots are drawn with.
+# python3 + python3-venv: the test that runs docs/messages.md's Python client.
 PUSHQ_APT_PACKAGES=(
   clang
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libopencv-videoio-dev libopencv-features2d-dev libopencv-highgui-dev
   fonts-dejavu-core
+  python3 python3-venv
 )
+
+# The iceoryx2 Python package, same version as the Rust crate, for tests/clients.rs.
+PUSHQ_PYTHON_VENV=target/pyenv
+PUSHQ_PYTHON_PACKAGE=iceoryx2==0.10.0
+
+pushq_ensure_python_client() {
+  if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2' 2>/dev/null; then
+    return
+  fi
+  echo "pushq: creating $PUSHQ_PYTHON_VENV with $PUSHQ_PYTHON_PACKAGE (for the Python client test)" >&2
+  /usr/bin/python3 -m venv "$PUSHQ_PYTHON_VENV"
+  "$PUSHQ_PYTHON_VENV/bin/pip" install -q --disable-pip-version-check "$PUSHQ_PYTHON_PACKAGE"
+}
 
 pushq_ensure_deps() {
   local missing=()
