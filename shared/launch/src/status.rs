@@ -1,6 +1,8 @@
 //! The supervisor's status line: frames/s, balls tracked, the learner's windowed average
-//! reward and frame -> command latency percentiles, read from the pipeline's own services
-//! (`pushq/state`, `pushq/stats`, `pushq/command`) through pushq-messages' receivers.
+//! reward and end-to-end latency percentiles (capture -> command published, and capture ->
+//! motor acknowledged once motor reports arrive), read from the pipeline's own services
+//! (`pushq/state`, `pushq/stats`, `pushq/command`, `pushq/motor`) through pushq-messages'
+//! receivers.
 
 use std::fmt;
 use std::os::fd::RawFd;
@@ -8,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{FileDescriptorBased, Node, ipc};
 use pushq_messages::{
-    CommandReceiver, Domain, LearningStats, MotorCommand, StateReceiver, StatsReceiver, Timestamps,
-    TrackedState,
+    CommandReceiver, Domain, LearningStats, MotorCommand, MotorReport, MotorReportReceiver,
+    StateReceiver, StatsReceiver, Timestamps, TrackedState,
 };
 use tracing::warn;
 
@@ -25,10 +27,17 @@ pub struct Status {
     pub balls: Option<u32>,
     /// The newest learning stats: `(avg_reward, window)`.
     pub reward: Option<(f64, u64)>,
-    /// Captured -> learner published, over the interval's commands.
+    /// Captured -> learner published (the command is out), over the interval's commands.
     pub latency_p50: Option<Duration>,
     pub latency_p99: Option<Duration>,
     pub commands: usize,
+    /// Captured -> acknowledged (the motor confirmed the move), over the interval's
+    /// motor reports that got that far.
+    pub ack_p50: Option<Duration>,
+    pub ack_p99: Option<Duration>,
+    /// Motor reports of the interval (0: no motor, or the sim runs `--no-motor-report`
+    /// without a pushq-motor).
+    pub reports: usize,
 }
 
 impl fmt::Display for Status {
@@ -60,6 +69,24 @@ impl fmt::Display for Status {
                 ", no frame->command latency ({} commands)",
                 self.commands
             ),
+        }?;
+        // Only once a motor reports: pipelines without one keep the line they had.
+        match (self.ack_p50, self.ack_p99) {
+            (Some(p50), Some(p99)) => write!(
+                f,
+                ", frame->ack p50 {:.2} ms p99 {:.2} ms ({} motor reports)",
+                p50.as_secs_f64() * 1e3,
+                p99.as_secs_f64() * 1e3,
+                self.reports
+            ),
+            _ if self.reports > 0 => {
+                write!(
+                    f,
+                    ", no frame->ack latency ({} motor reports)",
+                    self.reports
+                )
+            }
+            _ => Ok(()),
         }
     }
 }
@@ -74,6 +101,8 @@ pub struct StatusWindow {
     reward: Option<(f64, u64)>,
     latencies: Vec<Duration>,
     commands: usize,
+    ack_latencies: Vec<Duration>,
+    reports: usize,
 }
 
 impl StatusWindow {
@@ -99,6 +128,15 @@ impl StatusWindow {
         }
     }
 
+    pub fn on_report(&mut self, report: &MotorReport) {
+        self.reports += 1;
+        let s = &report.stamps;
+        // acknowledged is 0 for a dry run, a rejected line or a skipped command.
+        if let Some(ns) = Timestamps::span(s.captured, s.acknowledged) {
+            self.ack_latencies.push(Duration::from_nanos(ns));
+        }
+    }
+
     /// The interval's figures; the next interval measures frames from the newest state
     /// and keeps the last known balls and reward.
     pub fn finish(&mut self) -> Status {
@@ -109,6 +147,7 @@ impl StatusWindow {
             _ => None,
         };
         self.latencies.sort_unstable();
+        self.ack_latencies.sort_unstable();
         let status = Status {
             frames_per_s,
             balls: self.balls,
@@ -116,10 +155,15 @@ impl StatusWindow {
             latency_p50: percentile(&self.latencies, 0.50),
             latency_p99: percentile(&self.latencies, 0.99),
             commands: self.commands,
+            ack_p50: percentile(&self.ack_latencies, 0.50),
+            ack_p99: percentile(&self.ack_latencies, 0.99),
+            reports: self.reports,
         };
         self.baseline = self.newest;
         self.latencies.clear();
         self.commands = 0;
+        self.ack_latencies.clear();
+        self.reports = 0;
         status
     }
 }
@@ -140,6 +184,7 @@ pub struct StatusMonitor {
     states: StateReceiver,
     stats: StatsReceiver,
     commands: CommandReceiver,
+    reports: MotorReportReceiver,
     window: StatusWindow,
     _node: Node<ipc::Service>,
 }
@@ -151,6 +196,7 @@ impl StatusMonitor {
             states: StateReceiver::new(&node).map_err(|e| e.to_string())?,
             stats: StatsReceiver::new(&node).map_err(|e| e.to_string())?,
             commands: CommandReceiver::new(&node).map_err(|e| e.to_string())?,
+            reports: MotorReportReceiver::new(&node).map_err(|e| e.to_string())?,
             window: StatusWindow::default(),
             _node: node,
         })
@@ -158,7 +204,8 @@ impl StatusMonitor {
 
     /// Descriptors that become readable when a command arrives. `pushq/command` never
     /// overwrites: a subscriber that is not drained in time makes the learner's sends
-    /// fail, so the supervisor wakes on every command (states and stats overwrite).
+    /// fail, so the supervisor wakes on every command (states, stats and motor reports
+    /// overwrite; a report follows its command, so the next command's wake-up drains it).
     pub fn wake_fds(&self) -> Vec<RawFd> {
         // SAFETY: the descriptor stays owned by the listener, which outlives its use in poll.
         vec![unsafe { self.commands.file_descriptor().native_handle() }]
@@ -171,6 +218,7 @@ impl StatusMonitor {
         let results = [
             self.states.drain(|s| window.on_state(s, now)).err(),
             self.commands.drain(|c| window.on_command(c)).err(),
+            self.reports.drain(|r| window.on_report(r)).err(),
         ];
         let stats = self.stats.drain(|s| window.on_stats(s)).err();
         for e in results.into_iter().chain([stats]).flatten() {
@@ -182,5 +230,72 @@ impl StatusMonitor {
     pub fn finish(&mut self) -> Status {
         self.drain();
         self.window.finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushq_messages::MotorOutcome;
+
+    const T0: u64 = 1_000_000_000;
+
+    fn trail(command_ms: u64, ack_ms: u64) -> Timestamps {
+        Timestamps {
+            learner_published: T0 + command_ms * 1_000_000,
+            acknowledged: T0 + ack_ms * 1_000_000,
+            ..Timestamps::captured_at(T0)
+        }
+    }
+
+    #[test]
+    fn motor_reports_add_capture_to_ack_percentiles() {
+        let mut w = StatusWindow::default();
+        for ms in 1..=100 {
+            let stamps = trail(ms, ms + 10);
+            w.on_command(&MotorCommand::new(ms, ms, stamps, None));
+            w.on_report(&MotorReport::new(ms, ms, stamps, MotorOutcome::Moved));
+        }
+        // A dry run is reported but never acknowledged: counted, no latency.
+        let dry = Timestamps {
+            acknowledged: 0,
+            ..trail(1, 1)
+        };
+        w.on_report(&MotorReport::new(0, 101, dry, MotorOutcome::DryRun));
+        let s = w.finish();
+        assert_eq!(s.latency_p50, Some(Duration::from_millis(50)));
+        assert_eq!(s.ack_p50, Some(Duration::from_millis(60)));
+        assert_eq!(s.ack_p99, Some(Duration::from_millis(109)));
+        assert_eq!(s.reports, 101);
+        assert!(
+            s.to_string().ends_with(
+                "frame->command p50 50.00 ms p99 99.00 ms (100 commands), \
+                 frame->ack p50 60.00 ms p99 109.00 ms (101 motor reports)"
+            ),
+            "{s}"
+        );
+        // The next interval starts empty; without reports the line is as before.
+        let s = w.finish();
+        assert_eq!((s.ack_p50, s.reports), (None, 0));
+        assert!(
+            s.to_string()
+                .ends_with("no frame->command latency (0 commands)")
+        );
+    }
+
+    #[test]
+    fn reports_without_acknowledgement_say_so() {
+        let mut w = StatusWindow::default();
+        w.on_report(&MotorReport::new(
+            1,
+            1,
+            Timestamps::captured_at(T0),
+            MotorOutcome::Rejected,
+        ));
+        let line = w.finish().to_string();
+        assert!(
+            line.ends_with(", no frame->ack latency (1 motor reports)"),
+            "{line}"
+        );
     }
 }
