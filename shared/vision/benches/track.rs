@@ -1,8 +1,11 @@
 //! Tracker time per frame at three camera sizes with 10 and 50 balls, with OpenCV on one thread
 //! and on its default thread count; plus findContours vs connectedComponentsWithStats on the same
-//! ball mask, the choice the tracker's blob stage rests on.
+//! ball mask, the choice the tracker's blob stage rests on. Ends with one summary table (median
+//! and p99 of single calls, measured again in the same run) and the goal: ≤ 0.5 ms per frame at
+//! 768 × 576 with 10 balls on the tracker's default single OpenCV thread.
+//! `cargo bench -p pushq-vision --bench track`
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 use opencv::core::{Mat, Point, Vector};
 use opencv::imgproc;
 use pushq_camera::{CameraModel, Disc, FrameLayout, RenderConfig, Renderer, Scene};
@@ -11,6 +14,12 @@ use pushq_world::{Millimetres, World, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use std::hint::black_box;
+use std::time::Instant;
+
+const SIZES: [(usize, usize); 3] = [(640, 480), (768, 576), (1280, 1024)];
+const BALLS: [usize; 2] = [10, 50];
+/// Issue 5's goal for the tracker at the paper's camera size with N = 10.
+const GOAL_MS: f64 = 0.5;
 
 fn frame(w: usize, h: usize, n: usize) -> (WorldConfig, CameraModel, Vec<u8>) {
     let cfg = WorldConfig {
@@ -38,8 +47,8 @@ fn track(c: &mut Criterion) {
     let default_threads = opencv::core::get_num_threads().unwrap();
     for threads in [1, default_threads] {
         opencv::core::set_num_threads(threads).unwrap();
-        for &(w, h) in &[(640, 480), (768, 576), (1280, 1024)] {
-            for n in [10, 50] {
+        for &(w, h) in &SIZES {
+            for n in BALLS {
                 let (cfg, model, frame) = frame(w, h, n);
                 let mut tracker = Tracker::new(TrackerConfig::for_world(&cfg), model);
                 assert_eq!(tracker.track(&frame, w, h, w).unwrap().balls.len(), n);
@@ -109,4 +118,78 @@ criterion_group! {
     config = Criterion::default().sample_size(50).measurement_time(std::time::Duration::from_secs(2));
     targets = track, blob_stage
 }
-criterion_main!(benches);
+/// Median and p99 of `calls` single tracker calls, in milliseconds.
+fn time_calls(w: usize, h: usize, n: usize, calls: usize) -> (f64, f64) {
+    let (cfg, model, frame) = frame(w, h, n);
+    let mut tracker = Tracker::new(TrackerConfig::for_world(&cfg), model);
+    for _ in 0..50 {
+        black_box(
+            tracker
+                .track(black_box(&frame), w, h, w)
+                .unwrap()
+                .balls
+                .len(),
+        );
+    }
+    let mut ms: Vec<f64> = (0..calls)
+        .map(|_| {
+            let t = Instant::now();
+            black_box(
+                tracker
+                    .track(black_box(&frame), w, h, w)
+                    .unwrap()
+                    .balls
+                    .len(),
+            );
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    (ms[calls / 2], ms[calls * 99 / 100])
+}
+
+fn summary() {
+    let default_threads = opencv::core::get_num_threads().unwrap();
+    println!();
+    println!("tracker time per frame, ms (median / p99 of 400 single calls, same run)");
+    println!(
+        "{:<11} {:>5} {:>17} {:>17}",
+        "frame",
+        "balls",
+        "1 OpenCV thread",
+        format!("{default_threads} OpenCV threads")
+    );
+    let mut goal = None;
+    for &(w, h) in &SIZES {
+        for n in BALLS {
+            let mut cells = Vec::new();
+            for threads in [1, default_threads] {
+                opencv::core::set_num_threads(threads).unwrap();
+                let (p50, p99) = time_calls(w, h, n, 400);
+                if threads == 1 && (w, h, n) == (768, 576, 10) {
+                    goal = Some(p50);
+                }
+                cells.push(format!("{p50:.3} / {p99:.3}"));
+            }
+            println!(
+                "{:<11} {n:>5} {:>17} {:>17}",
+                format!("{w}x{h}"),
+                cells[0],
+                cells[1]
+            );
+        }
+    }
+    opencv::core::set_num_threads(default_threads).unwrap();
+    let goal = goal.unwrap();
+    println!(
+        "goal: 768x576, 10 balls, 1 thread, median {goal:.3} ms <= {GOAL_MS} ms: {}",
+        if goal <= GOAL_MS { "PASS" } else { "FAIL" }
+    );
+}
+
+fn main() {
+    // What criterion_main! expands to, plus the summary table.
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    summary();
+}
