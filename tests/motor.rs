@@ -1,1 +1,402 @@
-//! End-to-end tests of pushq-motor (being written).
+//! End-to-end tests of pushq-motor: the real binary over real iceoryx2 (a domain of its
+//! own per test) driving the GRBL 1.1 simulator on a real pseudo-terminal; the
+//! simulator runs in this test process and the motor opens its slave path.
+
+// The simulator is compiled in by path: pushq-grbl-sim depends on `serialport` only,
+// which this crate already has (tests/Cargo.toml belongs to another owner).
+#[allow(dead_code)]
+#[path = "../shared/grbl-sim/src/lib.rs"]
+mod grbl_sim;
+
+use grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
+use pushq_e2e::{command, eventually, signal, stderr, unique_domain, wait_with_limit};
+use pushq_messages::{
+    CommandSender, Domain, MotorCommand, MotorOutcome, MotorReport, MotorReportReceiver,
+    Timestamps, monotonic_ns,
+};
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+const STEP_MM: f64 = 1.4647;
+const LONG: Duration = Duration::from_secs(30);
+/// The plane direction of each action byte (pushq_world::Action: y points down).
+const DIRECTIONS: [(f64, f64); 8] = [
+    (1.0, 0.0),
+    (1.0, -1.0),
+    (0.0, -1.0),
+    (-1.0, -1.0),
+    (-1.0, 0.0),
+    (-1.0, 1.0),
+    (0.0, 1.0),
+    (1.0, 1.0),
+];
+/// Env var that turns `publisher_child` into a command publisher for that domain.
+const PUBLISH_ENV: &str = "PUSHQ_MOTOR_E2E_PUBLISH";
+
+fn sim(behaviour: Behaviour) -> GrblSim {
+    GrblSim::start(SimOptions {
+        behaviour,
+        ..SimOptions::default()
+    })
+    .expect("pty pair")
+}
+
+struct Motor {
+    domain: String,
+    child: Child,
+    log: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Motor {
+    fn start(domain: &str, args: &[&str]) -> Motor {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("motor.log");
+        let out = std::fs::File::create(&log).unwrap();
+        let child = command("pushq-motor")
+            .args(args)
+            .env("PUSHQ_DOMAIN", domain)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(out)
+            .spawn()
+            .unwrap();
+        Motor {
+            domain: domain.to_string(),
+            child,
+            log,
+            _dir: dir,
+        }
+    }
+
+    fn with_sim(sim: &GrblSim, extra: &[&str]) -> Motor {
+        let domain = unique_domain("motor");
+        let port = sim.path().display().to_string();
+        let mut args = vec!["--port", port.as_str()];
+        args.extend_from_slice(extra);
+        let m = Motor::start(&domain, &args);
+        m.wait_ready();
+        m
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn domain(&self) -> Domain {
+        Domain::from_name(&self.domain).unwrap()
+    }
+
+    /// The motor creates pushq/motor after subscribing to pushq/command.
+    fn wait_ready(&self) {
+        let d = self.domain();
+        assert!(
+            eventually(LONG, || d.service_exists("pushq/motor").unwrap_or(false)),
+            "pushq-motor not ready; log:\n{}",
+            self.log()
+        );
+    }
+
+    fn interrupt(mut self) -> String {
+        signal(&self.child, libc::SIGINT);
+        let status = wait_with_limit(&mut self.child, LONG);
+        let log = self.log();
+        assert!(status.success(), "exit {status}; log:\n{log}");
+        log
+    }
+}
+
+impl Drop for Motor {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn command_msg(seq: u64, action: u8) -> MotorCommand {
+    MotorCommand {
+        frame_seq: 1000 + seq,
+        command_seq: seq,
+        stamps: Timestamps {
+            learner_published: monotonic_ns(),
+            ..Timestamps::captured_at(monotonic_ns())
+        },
+        action,
+        reserved: [0; 7],
+    }
+}
+
+/// The next report, waiting up to `LONG`.
+fn next_report(rx: &MotorReportReceiver, m: &Motor) -> MotorReport {
+    let start = Instant::now();
+    while start.elapsed() < LONG {
+        if let Some(r) = rx.receive().unwrap() {
+            return *r;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    panic!("no MotorReport; log:\n{}", m.log());
+}
+
+fn idle(sim: &GrblSim) -> [f64; 3] {
+    sim.wait_for(LONG, |s| s.state == MachineState::Idle)
+        .expect("simulator back to Idle")
+        .mpos
+}
+
+#[test]
+fn commands_move_the_stage_and_reports_carry_the_serial_leg() {
+    let sim = sim(Behaviour::Normal);
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "6000", "--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    for (seq, (dx, dy)) in DIRECTIONS.iter().enumerate() {
+        let before = idle(&sim);
+        let c = command_msg(seq as u64, seq as u8);
+        tx.send(c).unwrap();
+        let r = next_report(&rx, &m);
+        assert_eq!((r.frame_seq, r.command_seq), (c.frame_seq, c.command_seq));
+        assert_eq!(r.outcome(), Some(MotorOutcome::Moved), "log:\n{}", m.log());
+        let s = r.stamps;
+        assert_eq!(s.captured, c.stamps.captured, "stamps copied forward");
+        assert!(s.learner_published <= s.motor_received, "{s:?}");
+        assert!(s.motor_received <= s.serial_written, "{s:?}");
+        assert!(s.serial_written <= s.acknowledged, "{s:?}");
+        let after = idle(&sim);
+        // Default axes x,-y: machine Y is minus plane y.
+        let (mx, my) = (after[0] - before[0], after[1] - before[1]);
+        assert!(
+            (mx - dx * STEP_MM).abs() < 2e-3,
+            "action {seq}: X moved {mx}"
+        );
+        assert!(
+            (my + dy * STEP_MM).abs() < 2e-3,
+            "action {seq}: Y moved {my}"
+        );
+    }
+    // STOP: the stop polls until Idle, so its report carries the final position.
+    tx.send(command_msg(8, MotorCommand::STOP)).unwrap();
+    let r = next_report(&rx, &m);
+    assert_eq!(r.outcome(), Some(MotorOutcome::Stopped));
+    assert!(r.stamps.serial_written > 0 && r.stamps.acknowledged >= r.stamps.serial_written);
+    let end = sim.snapshot().mpos;
+    assert!((r.position_x_mm - end[0]).abs() < 2e-3, "{r:?} vs {end:?}");
+    assert!((r.position_y_mm + end[1]).abs() < 2e-3, "{r:?} vs {end:?}");
+    // An invalid action byte is skipped, and reported as such.
+    tx.send(command_msg(9, 42)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Skipped));
+    assert_eq!(sim.counters().overflowed_bytes, 0);
+    drop((tx, rx, node));
+    let domain = m.domain();
+    let log = m.interrupt();
+    assert!(log.contains("moved: 8"), "{log}");
+    let left = domain.leftovers();
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
+}
+
+#[test]
+fn silence_stops_the_stage_once() {
+    let sim = sim(Behaviour::Normal);
+    // 10 mm/min: the one jog would run for ~9 s; the watchdog cancels it long before.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "10", "--deadline-ms", "200"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    let stopped = sim
+        .wait_for(LONG, |s| s.state == MachineState::Idle)
+        .expect("stage stopped");
+    assert_eq!(sim.counters().jog_cancels, 1, "log:\n{}", m.log());
+    assert!(
+        stopped.mpos[0] < STEP_MM,
+        "cancelled, not finished: {stopped:?}"
+    );
+    let r = next_report(&rx, &m);
+    assert_eq!(r.outcome(), Some(MotorOutcome::Stopped));
+    assert_eq!(
+        r.command_seq, 0,
+        "the watchdog reports under the last command"
+    );
+    assert_eq!(r.stamps.motor_received, 0);
+    // Several more deadlines pass: no second stop.
+    std::thread::sleep(Duration::from_millis(1200));
+    let c = sim.counters();
+    assert_eq!(c.jog_cancels + c.jog_cancels_ignored, 1, "{c:?}");
+    assert!(rx.receive().unwrap().is_none());
+    assert!(m.log().contains("no command for 200 ms"));
+    drop((tx, rx, node));
+    m.interrupt();
+}
+
+/// Not a test by itself: with `PUSHQ_MOTOR_E2E_PUBLISH=<domain>` it is the command
+/// publisher process of `a_killed_publisher_stops_the_stage` (East every 40 ms until
+/// killed).
+#[test]
+#[ignore]
+fn publisher_child() {
+    let Ok(domain) = std::env::var(PUBLISH_ENV) else {
+        return;
+    };
+    let node = Domain::from_name(&domain)
+        .unwrap()
+        .node("e2e-publisher")
+        .unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    for seq in 0.. {
+        // A backed-up motor queue is fine here: the motor reports what it did.
+        let _ = tx.send(command_msg(seq, 0));
+        std::thread::sleep(Duration::from_millis(40));
+    }
+}
+
+#[test]
+fn a_killed_publisher_stops_the_stage() {
+    let sim = sim(Behaviour::Normal);
+    // 1000 mm/min: a step takes ~90 ms, commands come every 40 ms, so GRBL's planner
+    // fills up and keeps moving after the publisher is gone unless the motor cancels.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "1000", "--deadline-ms", "200"]);
+    let mut publisher = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "publisher_child", "--ignored", "--nocapture"])
+        .env(PUBLISH_ENV, &m.domain)
+        .env("PUSHQ_DOMAIN", &m.domain)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(
+        eventually(LONG, || sim.counters().jogs_accepted >= 20),
+        "the publisher's commands did not reach the stage; log:\n{}",
+        m.log()
+    );
+    assert_eq!(sim.snapshot().state, MachineState::Jog);
+    let cancels_before = sim.counters();
+    assert_eq!(
+        cancels_before.jog_cancels + cancels_before.jog_cancels_ignored,
+        0
+    );
+    publisher.kill().unwrap();
+    publisher.wait().unwrap();
+    let stopped = eventually(LONG, || {
+        let c = sim.counters();
+        c.jog_cancels + c.jog_cancels_ignored >= 1
+    });
+    assert!(
+        stopped,
+        "no stop after the publisher died; log:\n{}",
+        m.log()
+    );
+    let s = idle(&sim);
+    eprintln!(
+        "jog cancels after the kill: {:?}",
+        sim.counters().jog_cancels
+    );
+    assert!(m.log().contains("no command for 200 ms"), "{}", m.log());
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(sim.snapshot().mpos, s, "the stage stays put");
+    assert_eq!(sim.counters().overflowed_bytes, 0);
+    m.interrupt();
+}
+
+#[test]
+fn sigint_stops_the_stage_before_exiting() {
+    let sim = sim(Behaviour::Normal);
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "10", "--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 2)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    assert_eq!(sim.snapshot().state, MachineState::Jog);
+    drop((tx, rx, node));
+    let domain = m.domain();
+    let log = m.interrupt();
+    // The cancel reached the controller while the motor still held the port.
+    let s = sim.snapshot();
+    assert_eq!(s.state, MachineState::Idle, "log:\n{log}");
+    assert_eq!(sim.counters().jog_cancels, 1);
+    assert!(s.mpos[1] < STEP_MM);
+    assert!(log.contains("stage stopped"), "{log}");
+    assert!(domain.leftovers().is_empty());
+}
+
+#[test]
+fn dry_run_needs_no_port() {
+    let domain = unique_domain("motor-dry");
+    let m = Motor::start(&domain, &["--dry-run"]);
+    m.wait_ready();
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    for seq in 0..3 {
+        tx.send(command_msg(seq, seq as u8)).unwrap();
+        let r = next_report(&rx, &m);
+        assert_eq!(r.outcome(), Some(MotorOutcome::DryRun));
+        assert_eq!(r.command_seq, seq);
+        assert!(r.stamps.motor_received > 0);
+        assert_eq!((r.stamps.serial_written, r.stamps.acknowledged), (0, 0));
+        assert!(r.position_x_mm.is_nan());
+    }
+    drop((tx, rx, node));
+    let log = m.interrupt();
+    assert!(log.contains("dry_run: 3"), "{log}");
+}
+
+/// Runs pushq-motor to its exit and returns (success, stderr).
+fn run_to_exit(args: &[&str]) -> (bool, String) {
+    let domain = unique_domain("motor-bad");
+    let mut child = command("pushq-motor")
+        .args(args)
+        .env("PUSHQ_DOMAIN", &domain)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = wait_with_limit(&mut child, LONG);
+    let out = child.wait_with_output().unwrap();
+    (status.success(), stderr(&out))
+}
+
+fn assert_one_error_line(err: &str, device: &str, expected: &str) {
+    let errors: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "one error line, got:\n{err}");
+    assert!(
+        errors[0].starts_with("pushq-motor: error: ") && errors[0].contains(device),
+        "{err}"
+    );
+    assert!(errors[0].contains(expected), "{err}");
+}
+
+#[test]
+fn bad_ports_exit_with_one_line_naming_the_device() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("ttyUSB9").display().to_string();
+    let (ok, err) = run_to_exit(&["--port", &missing]);
+    assert!(!ok);
+    assert_one_error_line(&err, &missing, "does not exist");
+
+    let file = dir.path().join("capture.txt");
+    std::fs::write(&file, b"not a tty").unwrap();
+    let file = file.display().to_string();
+    let (ok, err) = run_to_exit(&["--port", &file]);
+    assert!(!ok);
+    assert_one_error_line(&err, &file, "not a serial device");
+
+    let silent = sim(Behaviour::Silent);
+    let path = silent.path().display().to_string();
+    let (ok, err) = run_to_exit(&["--port", &path, "--ack-timeout-ms", "300"]);
+    assert!(!ok);
+    assert_one_error_line(&err, &path, "no answer");
+
+    let garbage = sim(Behaviour::Garbage);
+    let path = garbage.path().display().to_string();
+    let (ok, err) = run_to_exit(&["--port", &path]);
+    assert!(!ok);
+    assert_one_error_line(&err, &path, "expected a GRBL status report");
+}

@@ -69,24 +69,25 @@ pub fn parse(words: &str) -> Result<Jog, u32> {
         }
         let value: f64 = words[start..i].parse().map_err(|_| code::BAD_NUMBER)?;
         match letter {
-            b'G' => match value {
-                v if v == 90.0 || v == 91.0 => {
+            b'G' => {
+                if value == 90.0 || value == 91.0 {
                     if distance_set {
                         return Err(code::REPEATED_WORD);
                     }
                     distance_set = true;
-                    relative = v == 91.0;
-                }
-                v if v == 20.0 || v == 21.0 => {
+                    relative = value == 91.0;
+                } else if value == 20.0 || value == 21.0 {
                     if units_set {
                         return Err(code::REPEATED_WORD);
                     }
                     units_set = true;
-                    inches = v == 20.0;
+                    inches = value == 20.0;
+                } else if value == 53.0 {
+                    machine_coordinates = true;
+                } else {
+                    return Err(code::INVALID_JOG);
                 }
-                v if v == 53.0 => machine_coordinates = true,
-                _ => return Err(code::INVALID_JOG),
-            },
+            }
             b'X' | b'Y' | b'Z' => {
                 let axis = (letter - b'X') as usize;
                 if axes[axis].is_some() {

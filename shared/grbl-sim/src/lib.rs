@@ -141,15 +141,31 @@ pub struct Counters {
     pub max_rx_fill: usize,
 }
 
-/// Failures to set up the pseudo-terminal.
-#[derive(Debug, thiserror::Error)]
+/// Failures to set up the pseudo-terminal. (No `thiserror`: the crate depends on
+/// `serialport` only, so an end-to-end test can compile it in by path.)
+#[derive(Debug)]
 pub enum SimError {
-    #[error("grbl-sim: cannot create a pseudo-terminal pair: {0}")]
-    Pty(#[from] serialport::Error),
-    #[error("grbl-sim: the pseudo-terminal has no slave path")]
+    Pty(serialport::Error),
     NoSlavePath,
-    #[error("grbl-sim: cannot start the simulator thread: {0}")]
     Thread(std::io::Error),
+}
+
+impl std::fmt::Display for SimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SimError::Pty(e) => write!(f, "grbl-sim: cannot create a pseudo-terminal pair: {e}"),
+            SimError::NoSlavePath => write!(f, "grbl-sim: the pseudo-terminal has no slave path"),
+            SimError::Thread(e) => write!(f, "grbl-sim: cannot start the simulator thread: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for SimError {}
+
+impl From<serialport::Error> for SimError {
+    fn from(e: serialport::Error) -> Self {
+        SimError::Pty(e)
+    }
 }
 
 /// A running simulator. Dropping it stops the thread and closes the pty.
@@ -519,7 +535,7 @@ impl Machine {
             s.mpos[2],
             s.feed_mm_min
         );
-        if self.reports % 10 == 0 {
+        if self.reports.is_multiple_of(10) {
             r.push_str("|WCO:0.000,0.000,0.000");
         } else if self.reports % 10 == 1 {
             r.push_str("|Ov:100,100,100");

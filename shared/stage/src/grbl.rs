@@ -136,9 +136,7 @@ fn parse_status(body: &str) -> Option<Status> {
     let state = State::parse(fields.next()?);
     let mut position = None;
     for f in fields {
-        let Some((key, value)) = f.split_once(':') else {
-            return None;
-        };
+        let (key, value) = f.split_once(':')?;
         if key == "MPos" || key == "WPos" {
             let v: Vec<f64> = value
                 .split(',')
@@ -388,12 +386,18 @@ impl GrblStage {
         }
     }
 
-    /// Sends one line and waits for its `ok` / `error:N`.
-    fn send_line(&mut self, line: &str) -> Result<(u64, u64, Result<(), u32>), StageError> {
+    /// Sends one line and waits for its `ok` / `error:N` up to the ack timeout plus
+    /// `extra`.
+    fn send_line(
+        &mut self,
+        line: &str,
+        extra: Duration,
+    ) -> Result<(u64, u64, Result<(), u32>), StageError> {
         debug_assert!(line.ends_with('\n') && line.len() <= MAX_LINE);
         let written = monotonic_ns();
         self.io.write(line.as_bytes())?;
-        let mut deadline = Instant::now() + self.options.ack_timeout;
+        let timeout = self.options.ack_timeout + extra;
+        let mut deadline = Instant::now() + timeout;
         let mut alarm_seen = false;
         loop {
             let Some(text) = self.io.read_line(deadline)? else {
@@ -401,10 +405,9 @@ impl GrblStage {
                     // The alarm swallowed the line (GRBL resets its buffers).
                     return Ok((written, 0, Err(8)));
                 }
-                return Err(self.timeout(
-                    self.options.ack_timeout,
-                    &format!("ok or error:N to `{}`", line.trim_end()),
-                ));
+                return Err(
+                    self.timeout(timeout, &format!("ok or error:N to `{}`", line.trim_end()))
+                );
             };
             let reply = Reply::parse(&text);
             if let Reply::Alarm(_) = reply {
@@ -434,7 +437,7 @@ impl GrblStage {
             }
         }
         let code = self.alarm.unwrap_or(0);
-        match self.send_line("$X\n")?.2 {
+        match self.send_line("$X\n", Duration::ZERO)?.2 {
             Ok(()) => {
                 tracing::warn!(
                     "port {}: unlocked with $X after {}",
@@ -484,7 +487,10 @@ impl Stage for GrblStage {
             self.unlock()?;
         }
         let line = jog_line(mv, self.options.feed)?;
-        let (written, acked, result) = self.send_line(&line)?;
+        // With its planner full GRBL holds the ok until a block ends: one jog's duration.
+        let length = mv.x.0.hypot(mv.y.0);
+        let jog_time = Duration::from_secs_f64(length / self.options.feed.0 * 60.0);
+        let (written, acked, result) = self.send_line(&line, jog_time)?;
         let outcome = match result {
             Ok(()) => Outcome::Moved,
             Err(n @ (13 | 15)) => {
