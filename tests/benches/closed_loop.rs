@@ -196,6 +196,10 @@ struct Run {
     /// Share of both CPUs used by processes other than the bench, its pipeline and profiler:
     /// other helpers' builds and tests on this shared machine.
     others: f64,
+    /// CPU used by the pipeline (sim, tracker, learner, supervisor) and by the profiler, in
+    /// CPUs (1.0 = one core busy): the profiler's cost without the run-to-run noise.
+    pipeline_cpu: f64,
+    profiler_cpu: f64,
 }
 
 fn launch_file(dir: &Path, domain: &str) -> PathBuf {
@@ -267,6 +271,7 @@ fn one_run(opts: &Options, profiled: bool) -> Run {
         }
     };
     let mut ours = vec![std::process::id(), supervisor.0.as_ref().unwrap().id()];
+    let bench_pid = std::process::id();
     for (pid, comm) in pids {
         ours.push(pid);
         if let Some(&(_, cpu)) = opts.pin.iter().find(|(n, _)| *n == comm) {
@@ -287,8 +292,16 @@ fn one_run(opts: &Options, profiled: bool) -> Run {
             .spawn()
             .unwrap()
     }));
-    ours.extend(profiler.0.as_ref().map(|p| p.id()));
+    let profiler_pid = profiler.0.as_ref().map(|p| p.id());
+    ours.extend(profiler_pid);
     let ours_jiffies = || ours.iter().map(|&p| process_jiffies(p)).sum::<u64>();
+    let pipeline_jiffies = || {
+        ours.iter()
+            .filter(|&&p| p != bench_pid && Some(p) != profiler_pid)
+            .map(|&p| process_jiffies(p))
+            .sum::<u64>()
+    };
+    let profiler_jiffies = || profiler_pid.map(process_jiffies).unwrap_or(0);
     // Warm up: let every process (and the profiler) reach its steady state.
     let warm = Instant::now();
     while warm.elapsed() < WARM_UP {
@@ -301,6 +314,7 @@ fn one_run(opts: &Options, profiled: bool) -> Run {
     let mut second_start = (Instant::now(), None::<u64>);
     let (steal0, busy0, total0) = cpu_jiffies();
     let ours0 = ours_jiffies();
+    let (pipe0, prof0) = (pipeline_jiffies(), profiler_jiffies());
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < opts.seconds {
         while let Some(c) = commands.receive().unwrap() {
@@ -324,6 +338,9 @@ fn one_run(opts: &Options, profiled: bool) -> Run {
     let elapsed = start.elapsed().as_secs_f64();
     let (steal1, busy1, total1) = cpu_jiffies();
     let ours1 = ours_jiffies();
+    let (pipe1, prof1) = (pipeline_jiffies(), profiler_jiffies());
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
     drop(commands);
     drop(node);
     profiler.stop();
@@ -349,6 +366,8 @@ fn one_run(opts: &Options, profiled: bool) -> Run {
         steal: (steal1 - steal0) as f64 / (total1 - total0).max(1) as f64,
         others: (busy1 - busy0).saturating_sub(ours1 - ours0) as f64
             / (total1 - total0).max(1) as f64,
+        pipeline_cpu: (pipe1 - pipe0) as f64 / hz / elapsed,
+        profiler_cpu: (prof1 - prof0) as f64 / hz / elapsed,
     }
 }
 
@@ -412,7 +431,7 @@ fn main() {
             }
             let r = one_run(&opts, profiled);
             println!(
-                "{:>4} {:<9} {:>9.0} {:>17} {:>9.3} {:>9.3} {:>9.3} {:>8} {:>5.1}% {:>6.0}%",
+                "{:>4} {:<9} {:>9.0} {:>17} {:>9.3} {:>9.3} {:>9.3} {:>8} {:>5.1}% {:>6.0}% {:>8.2} {:>8}",
                 i + 1,
                 if r.profiled { "attached" } else { "-" },
                 r.fps,
@@ -422,7 +441,13 @@ fn main() {
                 r.max_ms,
                 r.samples,
                 r.steal * 100.0,
-                r.others * 100.0
+                r.others * 100.0,
+                r.pipeline_cpu,
+                if r.profiled {
+                    format!("{:.3}", r.profiler_cpu)
+                } else {
+                    "-".to_string()
+                }
             );
             runs.push(r);
         }
@@ -473,6 +498,12 @@ fn main() {
             change * 100.0,
             GOAL_PROFILE_COST * 100.0,
             verdict(change.abs() < GOAL_PROFILE_COST)
+        );
+        let prof = pick(true, |r| r.profiler_cpu);
+        let pipe = pick(true, |r| r.pipeline_cpu);
+        println!(
+            "  profiler CPU        {prof:>9.3} CPU = {:.1} % of the pipeline's {pipe:.2} CPU (median)",
+            prof / pipe * 100.0
         );
     }
 }
