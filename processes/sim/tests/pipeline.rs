@@ -241,6 +241,116 @@ fn frames_limit_stops_lockstep_after_the_last_answer_and_realtime_by_itself() {
     assert_clean(&domain);
 }
 
+/// Reports until `n` came (or, with `n` = 0, whatever is queued), by `command_seq`.
+/// Read while the sim runs: samples not yet received when their publisher exits are gone.
+fn reports_of(reports: &MotorReportReceiver, n: usize) -> Vec<MotorReport> {
+    let mut got = Vec::new();
+    let start = Instant::now();
+    loop {
+        reports.drain(|r| got.push(*r)).unwrap();
+        if got.len() >= n {
+            break;
+        }
+        assert!(start.elapsed() < PATIENCE, "only {} reports", got.len());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    got.sort_by_key(|r| r.command_seq);
+    got
+}
+
+#[test]
+fn the_sim_reports_every_command_as_the_motor_would_unless_told_not_to() {
+    let domain = unique_domain("report");
+    {
+        let node = domain.node("test-driver").unwrap();
+        let mut driver = Driver::new(&node);
+        let reports = MotorReportReceiver::new(&node).unwrap();
+        let sim = spawn_sim(
+            &domain,
+            &["--pace", "lockstep", "--command-timeout-ms", "20000"],
+        );
+        let f0 = driver.next();
+        driver.answer(&f0, Action::South);
+        let f1 = driver.next();
+        // A command for a frame the sim is not waiting for: reported as skipped.
+        let stale = MotorCommand::new(99, driver.command_seq, f0.truth.stamps, None);
+        driver.command_seq += 1;
+        driver.commands.send(stale).unwrap();
+        let stop = MotorCommand::new(f1.seq, driver.command_seq, f1.truth.stamps, None);
+        driver.command_seq += 1;
+        driver.commands.send(stop).unwrap();
+        let f2 = driver.next();
+        driver.answer(&f2, Action::North);
+        let got = reports_of(&reports, 4);
+        signal(&sim, libc::SIGINT);
+        let (status, stderr) = wait_exit(sim);
+        assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+
+        let summary: Vec<_> = got
+            .iter()
+            .map(|r| (r.command_seq, r.frame_seq, r.outcome()))
+            .collect();
+        assert_eq!(
+            summary,
+            [
+                (0, 0, Some(MotorOutcome::Moved)),
+                (1, 99, Some(MotorOutcome::Skipped)),
+                (2, 1, Some(MotorOutcome::Stopped)),
+                (3, 2, Some(MotorOutcome::Moved)),
+            ]
+        );
+        for r in &got {
+            let s = r.stamps;
+            assert_ne!(s.captured, 0);
+            assert!(s.motor_received >= s.captured, "{s:?}");
+            if r.outcome() == Some(MotorOutcome::Skipped) {
+                assert_eq!((s.serial_written, s.acknowledged), (0, 0));
+            } else {
+                // The simulated motor is instantaneous.
+                assert_eq!(s.serial_written, s.motor_received);
+                assert_eq!(s.acknowledged, s.motor_received);
+            }
+        }
+        // The position is the magnet's after the move: what the next frame shows.
+        assert_eq!(
+            [got[0].position_x_mm, got[0].position_y_mm],
+            f1.truth.magnet_mm
+        );
+        assert_eq!(
+            [got[2].position_x_mm, got[2].position_y_mm],
+            f2.truth.magnet_mm
+        );
+    }
+    assert_clean(&domain);
+
+    {
+        let node = domain.node("test-driver").unwrap();
+        let mut driver = Driver::new(&node);
+        let reports = MotorReportReceiver::new(&node).unwrap();
+        let sim = spawn_sim(
+            &domain,
+            &[
+                "--pace",
+                "lockstep",
+                "--command-timeout-ms",
+                "20000",
+                "--no-motor-report",
+            ],
+        );
+        let f0 = driver.next();
+        driver.answer(&f0, Action::East);
+        // Frame 1 is rendered after the answer was applied: a report would be out by now,
+        // and the sim is still running (waiting for frame 1's answer).
+        driver.next();
+        let queued = reports_of(&reports, 0);
+        signal(&sim, libc::SIGINT);
+        let (status, stderr) = wait_exit(sim);
+        assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+        assert!(queued.is_empty(), "--no-motor-report: {queued:?}");
+    }
+    assert_clean(&domain);
+}
+
 #[test]
 fn a_second_sim_in_the_same_domain_fails_with_one_line_and_sigterm_exits_cleanly() {
     let domain = unique_domain("twice");
