@@ -22,7 +22,9 @@
 //!   until `~`), other bytes >= 0x80 dropped;
 //! - `ALARM:N` through [`GrblSim::trigger_alarm`]: motion stops, jog lines then answer
 //!   `error:8` and G-code lines `error:9` until `$X`, which answers
-//!   `[MSG:Caution: Unlocked]` and `ok`; `$H` answers `error:5` (homing disabled);
+//!   `[MSG:Caution: Unlocked]` and `ok`; for the critical alarms 1 and 2 (limits) GRBL
+//!   first prints `[MSG:Reset to continue]` and reads no line until a soft reset
+//!   (greeting, then `[MSG:'$H'|'$X' to unlock]`); `$H` answers `error:5` (no homing);
 //! - `$$` (a few settings), `$I`, `$G`, `$`; other `$` lines `error:3`.
 //!
 //! Not simulated: G-code programs (a G-code line answers `error:20` when not locked),
@@ -227,12 +229,18 @@ impl GrblSim {
         self.lock().counters.clone()
     }
 
-    /// Raises `ALARM:code` as GRBL does on a limit switch or an abort: motion stops and
-    /// the machine stays locked until `$X`.
+    /// Raises `ALARM:code`: motion stops and the machine stays locked until `$X`.
+    /// Codes 1 and 2 (hard and soft limit) are GRBL's critical events: it also prints
+    /// `[MSG:Reset to continue]` and processes no line (status reports still work)
+    /// until a soft reset (0x18), after which it is in alarm as for other codes.
     pub fn trigger_alarm(&self, code: u32) {
         let mut m = self.lock();
         m.advance(Instant::now());
         m.enter_alarm(code);
+        if matches!(code, 1 | 2) {
+            m.emit("[MSG:Reset to continue]");
+            m.critical = true;
+        }
     }
 
     pub fn set_behaviour(&self, behaviour: Behaviour) {
@@ -335,6 +343,8 @@ struct Machine {
     out: Vec<u8>,
     counters: Counters,
     reports: u64,
+    /// After a critical alarm: nothing but `?` and 0x18 until a reset.
+    critical: bool,
 }
 
 impl Machine {
@@ -353,6 +363,7 @@ impl Machine {
             out: Vec::new(),
             counters: Counters::default(),
             reports: 0,
+            critical: false,
         }
     }
 
@@ -461,6 +472,14 @@ impl Machine {
     }
 
     fn receive_byte(&mut self, b: u8, now: Instant) {
+        if self.critical && !matches!(b, STATUS_QUERY | SOFT_RESET) {
+            // GRBL blocks everything but status reports and reset; its receive interrupt
+            // still buffers the bytes, and the reset flushes them.
+            if b < 0x80 && self.rx.len() < RX_BUFFER_BYTES {
+                self.rx.push_back(b);
+            }
+            return;
+        }
         match b {
             STATUS_QUERY => self.status_report(),
             JOG_CANCEL => {
@@ -499,6 +518,7 @@ impl Machine {
                 self.rx.clear();
                 self.line.clear();
                 self.line_overflow = false;
+                self.critical = false;
                 if moving {
                     self.enter_alarm(3);
                 } else if self.state != MachineState::Alarm {
@@ -547,6 +567,9 @@ impl Machine {
 
     /// Reads buffered bytes into lines and executes them, as GRBL's main loop does.
     fn process_lines(&mut self, now: Instant) {
+        if self.critical {
+            return;
+        }
         loop {
             match self.pending.take() {
                 Some(Pending::Planner(j)) => {
@@ -746,6 +769,29 @@ mod tests {
             out(&mut m),
             "error:8\r\n[MSG:Caution: Unlocked]\r\nok\r\nok\r\n"
         );
+    }
+
+    #[test]
+    fn a_critical_alarm_needs_a_reset_before_unlock() {
+        let mut m = Machine::new(SimOptions::default());
+        m.enter_alarm(1);
+        m.emit("[MSG:Reset to continue]");
+        m.critical = true;
+        out(&mut m);
+        feed(&mut m, b"$X\n?");
+        let report = out(&mut m);
+        assert!(
+            report.starts_with("<Alarm|MPos:"),
+            "only the status report: {report}"
+        );
+        feed(&mut m, &[SOFT_RESET]);
+        assert_eq!(
+            out(&mut m),
+            "\r\nGrbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+        );
+        feed(&mut m, b"$X\n");
+        assert_eq!(out(&mut m), "[MSG:Caution: Unlocked]\r\nok\r\n");
+        assert_eq!(m.state, MachineState::Idle);
     }
 
     #[test]

@@ -21,6 +21,9 @@ use crate::{
 
 const STATUS_QUERY: u8 = b'?';
 const JOG_CANCEL: u8 = 0x85;
+const SOFT_RESET: u8 = 0x18;
+/// GRBL's feedback after a critical alarm (hard or soft limit): only a reset helps.
+const CRITICAL_EVENT: &str = "[MSG:Reset to continue]";
 /// GRBL's longest line (LINE_BUFFER_SIZE 80, newline included).
 const MAX_LINE: usize = 80;
 /// While waiting for Idle after a jog cancel: GRBL's manual asks for at most 5-10 Hz.
@@ -213,6 +216,8 @@ pub struct GrblStage {
     position: Option<MachinePosition>,
     /// `Some(code)` while the controller is locked by an alarm (0 = code unknown).
     alarm: Option<u32>,
+    /// A critical alarm: GRBL reads no line before a soft reset.
+    needs_reset: bool,
 }
 
 impl GrblStage {
@@ -225,7 +230,29 @@ impl GrblStage {
             options,
             position: None,
             alarm: None,
+            needs_reset: false,
         };
+        if let Err(e) = stage.handshake() {
+            // The port is open: whatever the controller is doing, ask it to stop.
+            stage.emergency_stop();
+            return Err(e);
+        }
+        tracing::info!(
+            "port {}: GRBL controller ready ({}, machine at {:?})",
+            stage.io.device(),
+            if stage.alarm.is_some() {
+                "in alarm"
+            } else {
+                "Idle"
+            },
+            stage.position.map(|p| (p.x.0, p.y.0))
+        );
+        Ok(stage)
+    }
+
+    fn handshake(&mut self) -> Result<(), StageError> {
+        let stage = self;
+        let options = stage.options;
         let window = BOOT_WINDOW.max(options.ack_timeout);
         let start = Instant::now();
         let status = loop {
@@ -265,17 +292,7 @@ impl GrblStage {
                 });
             }
         }
-        tracing::info!(
-            "port {}: GRBL controller ready ({:?}, machine at {:?})",
-            stage.io.device(),
-            if stage.alarm.is_some() {
-                State::Alarm
-            } else {
-                State::Idle
-            },
-            stage.position.map(|p| (p.x.0, p.y.0))
-        );
-        Ok(stage)
+        Ok(())
     }
 
     /// Whether the controller is locked by an alarm.
@@ -338,6 +355,9 @@ impl GrblStage {
                 Some(Reply::Status(s))
             }
             Reply::Info(text) => {
+                if text == CRITICAL_EVENT {
+                    self.needs_reset = true;
+                }
                 tracing::debug!("port {}: {text}", self.io.device());
                 None
             }
@@ -428,8 +448,30 @@ impl GrblStage {
         }
     }
 
-    /// `$X`: clears the alarm lock.
+    /// `$X` clears the alarm lock; after a critical alarm a soft reset (0x18) comes
+    /// first, as GRBL reads no line before it.
     fn unlock(&mut self) -> Result<(), StageError> {
+        if self.needs_reset {
+            tracing::warn!(
+                "port {}: soft reset (0x18) after a critical alarm",
+                self.io.device()
+            );
+            self.io.write(&[SOFT_RESET])?;
+            let deadline = Instant::now() + BOOT_WINDOW.max(self.options.ack_timeout);
+            loop {
+                let line = self.io.read_line(deadline)?.ok_or_else(|| {
+                    self.timeout(
+                        BOOT_WINDOW.max(self.options.ack_timeout),
+                        "the GRBL greeting after a soft reset",
+                    )
+                })?;
+                if let Some(Reply::Greeting(g)) = self.absorb(Reply::parse(&line)) {
+                    tracing::info!("port {}: {g}", self.io.device());
+                    break;
+                }
+            }
+            self.needs_reset = false;
+        }
         // A late answer to a line the alarm interrupted must not pass for $X's.
         for line in self.io.drain(Duration::from_millis(50))? {
             if let Some(Reply::Greeting(_)) = self.absorb(Reply::parse(&line)) {

@@ -80,7 +80,10 @@ impl LineStage {
         ack_timeout: std::time::Duration,
     ) -> Result<LineStage, StageError> {
         let mut stage = LineStage { io, ack_timeout };
-        stage.stop()?;
+        if let Err(e) = stage.stop() {
+            stage.emergency_stop();
+            return Err(e);
+        }
         tracing::info!("port {}: line-protocol controller ready", stage.io.device());
         Ok(stage)
     }

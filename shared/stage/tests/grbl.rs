@@ -148,7 +148,22 @@ fn alarm_with_unlock_recovers() {
     assert!((after[1] - before[1] - STEP.0).abs() < 2e-3);
     let c = sim.counters();
     assert_eq!(c.unlocks, 1);
+    // ALARM:2 (soft limit) is critical: GRBL reads no line before a soft reset.
+    assert_eq!(c.soft_resets, 1);
     assert!(c.lines.contains(&"$X".to_string()));
+}
+
+#[test]
+fn a_non_critical_alarm_is_unlocked_without_a_reset() {
+    let sim = sim(Behaviour::Normal);
+    let mut stage = open(&sim, 6000.0, true);
+    let mv = AxisMap::default().action_move(Action::SouthWest, STEP);
+    // Homing fail: $X alone unlocks.
+    sim.trigger_alarm(9);
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Alarm(9));
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Moved);
+    let c = sim.counters();
+    assert_eq!((c.unlocks, c.soft_resets), (1, 0));
 }
 
 #[test]
