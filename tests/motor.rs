@@ -194,7 +194,7 @@ fn commands_move_the_stage_and_reports_carry_the_serial_leg() {
     drop((tx, rx, node));
     let domain = m.domain();
     let log = m.interrupt();
-    assert!(log.contains("moved: 8"), "{log}");
+    assert!(log.contains("moved 8,"), "{log}");
     let left = domain.leftovers();
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
@@ -334,7 +334,7 @@ fn dry_run_needs_no_port() {
     }
     drop((tx, rx, node));
     let log = m.interrupt();
-    assert!(log.contains("dry_run: 3"), "{log}");
+    assert!(log.contains("dry run 3,"), "{log}");
 }
 
 /// Runs pushq-motor to its exit and returns (success, stderr).

@@ -11,7 +11,9 @@ use pushq_stage::motor::{MotorOptions, run};
 use pushq_stage::{AxisMap, MmPerMin, Protocol, StageSpec};
 use pushq_world::Millimetres;
 
-/// The paper's frame period (25 fps): the default feed covers one step in it.
+/// The paper's frame period (25 fps): at the default feed a diagonal step (the longest
+/// move, sqrt 2 x step, as GRBL's F is the feed along the path) takes one period, so
+/// the stage keeps up with one command per frame.
 const FRAME_PERIOD_S: f64 = 0.04;
 
 /// Drives the two-axis stage from `pushq/command` and reports each command on `pushq/motor`.
@@ -35,13 +37,14 @@ struct Args {
     /// Move per axis of one action (diagonals move this on both axes).
     #[arg(long, value_name = "MM", default_value_t = 1.4647)]
     step_mm: f64,
-    /// Jog feed rate; default: one step per frame period at 25 fps.
+    /// Jog feed rate along the path; default: a diagonal step per frame period at 25 fps.
     #[arg(long, value_name = "F")]
     feed_mm_min: Option<f64>,
     /// Stop the stage when no command arrived for this long.
     #[arg(long, value_name = "MS", default_value_t = 200)]
     deadline_ms: u64,
-    /// Send `$X` when the controller reports an alarm (otherwise commands report Alarm).
+    /// Unlock after an alarm: `$X` (after a soft reset for GRBL's critical limit alarms);
+    /// otherwise commands report Alarm and nothing is sent until someone clears it.
     #[arg(long)]
     unlock_on_alarm: bool,
     /// GRBL `?` status polls per second between commands (0 = none).
@@ -70,7 +73,7 @@ fn real_main() -> anyhow::Result<()> {
     }
     let feed = args
         .feed_mm_min
-        .unwrap_or(args.step_mm / FRAME_PERIOD_S * 60.0);
+        .unwrap_or(args.step_mm * std::f64::consts::SQRT_2 / FRAME_PERIOD_S * 60.0);
     if !(feed.is_finite() && feed > 0.0) {
         bail!("--feed-mm-min {feed}: expected a positive feed in mm/min");
     }

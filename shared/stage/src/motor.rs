@@ -42,6 +42,17 @@ pub struct Summary {
     pub gaps: u64,
     /// Longest write -> acknowledgement of a command.
     pub max_serial_ns: u64,
+    /// Sum of write -> acknowledgement over the commands that have both stamps.
+    pub total_serial_ns: u64,
+    pub serial_legs: u64,
+}
+
+impl Summary {
+    /// Mean write -> acknowledgement, if any command reached the controller.
+    pub fn mean_serial(&self) -> Option<Duration> {
+        (self.serial_legs > 0)
+            .then(|| Duration::from_nanos(self.total_serial_ns / self.serial_legs))
+    }
 }
 
 /// Failures of the motor loop.
@@ -146,6 +157,8 @@ impl Loop<'_> {
         stamps.acknowledged = ack.acknowledged_ns;
         if let Some(ns) = Timestamps::span(ack.written_ns, ack.acknowledged_ns) {
             self.summary.max_serial_ns = self.summary.max_serial_ns.max(ns);
+            self.summary.total_serial_ns += ns;
+            self.summary.serial_legs += 1;
         }
         self.count(ack.outcome);
         let (outcome, code) = motor_outcome(ack.outcome);
@@ -214,14 +227,19 @@ pub fn run(
     let mut failure: Option<MotorError> = None;
     let result = ws.wait_and_process(|id| {
         let step = (|| -> Result<(), MotorError> {
-            if id.has_event_from(&command_guard) {
+            let from_commands = id.has_event_from(&command_guard);
+            let silence = id.has_missed_deadline(&command_guard);
+            if from_commands || silence {
+                // Also on a missed deadline: a long stage wait (a full GRBL planner) can
+                // make the deadline pass while commands are queued; those are no silence.
                 batch.clear();
                 commands.drain(|c| batch.push((*c, monotonic_ns())))?;
                 for (c, received) in &batch {
                     lp.command(c, *received)?;
                 }
-            } else if id.has_missed_deadline(&command_guard) {
-                lp.watchdog()?;
+                if silence && batch.is_empty() {
+                    lp.watchdog()?;
+                }
             } else if let Some(g) = &status_guard
                 && id.has_event_from(g)
             {
@@ -246,6 +264,21 @@ pub fn run(
     let stop = lp.stage.stop();
     result?;
     stop?;
-    tracing::info!("pushq-motor: stage stopped; {:?}", lp.summary);
+    let s = lp.summary;
+    tracing::info!(
+        "pushq-motor: stage stopped; {} commands: moved {}, stopped {}, dry run {}, rejected {}, \
+         alarm {}, skipped {}; {} watchdog stops, {} sequence gaps; serial leg mean {:?}, max {:?}",
+        s.commands,
+        s.moved,
+        s.stopped,
+        s.dry_run,
+        s.rejected,
+        s.alarm,
+        s.skipped,
+        s.watchdog_stops,
+        s.gaps,
+        s.mean_serial().unwrap_or_default(),
+        Duration::from_nanos(s.max_serial_ns)
+    );
     Ok(lp.summary)
 }
