@@ -148,8 +148,7 @@ fn time_calls(w: usize, h: usize, n: usize, calls: usize) -> (f64, f64) {
     (ms[calls / 2], ms[calls * 99 / 100])
 }
 
-fn summary() {
-    let default_threads = opencv::core::get_num_threads().unwrap();
+fn summary(default_threads: i32) {
     println!();
     println!("tracker time per frame, ms (median / p99 of 400 single calls, same run)");
     println!(
@@ -188,8 +187,10 @@ fn summary() {
 }
 
 fn main() {
+    // Before the benches: the blob-stage bench leaves OpenCV on one thread.
+    let default_threads = opencv::core::get_num_threads().unwrap();
     // What criterion_main! expands to, plus the summary table.
     benches();
     Criterion::default().configure_from_args().final_summary();
-    summary();
+    summary(default_threads);
 }
