@@ -251,16 +251,15 @@ impl GrblStage {
     }
 
     fn handshake(&mut self) -> Result<(), StageError> {
-        let stage = self;
-        let options = stage.options;
+        let options = self.options;
         let window = BOOT_WINDOW.max(options.ack_timeout);
         let start = Instant::now();
         let status = loop {
             if start.elapsed() >= window {
-                return Err(stage.timeout(window, "a GRBL 1.1 status report to `?`"));
+                return Err(self.timeout(window, "a GRBL 1.1 status report to `?`"));
             }
-            stage.io.write(&[STATUS_QUERY])?;
-            if let Some(s) = stage.wait_status(Instant::now() + BOOT_POLL, true)? {
+            self.io.write(&[STATUS_QUERY])?;
+            if let Some(s) = self.wait_status(Instant::now() + BOOT_POLL, true)? {
                 break s;
             }
         };
@@ -269,22 +268,22 @@ impl GrblStage {
             State::Jog => {
                 tracing::warn!(
                     "port {}: controller was jogging; cancelling",
-                    stage.io.device()
+                    self.io.device()
                 );
-                stage.stop()?;
+                self.stop()?;
             }
             State::Alarm => {
-                if stage.alarm.is_none() {
-                    stage.alarm = Some(0);
-                    stage.report_alarm(0);
+                if self.alarm.is_none() {
+                    self.alarm = Some(0);
+                    self.report_alarm(0);
                 }
                 if options.unlock_on_alarm {
-                    stage.unlock()?;
+                    self.unlock()?;
                 }
             }
             other => {
                 return Err(StageError::State {
-                    device: stage.io.device().into(),
+                    device: self.io.device().into(),
                     detail: format!(
                         "controller is in state {other:?}, expected Idle, Jog or Alarm \
                          (resume or reset it first)"
