@@ -390,3 +390,101 @@ fn bad_ports_exit_with_one_line_naming_the_device() {
     assert!(!ok);
     assert_one_error_line(&err, &path, "expected a GRBL status report");
 }
+
+/// A controller speaking pushq's line protocol (pushq_stage::line): `OK` to every
+/// `M dx dy` and `S`; records the requests.
+struct LineController {
+    path: String,
+    requests: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    _slave: serialport::TTYPort,
+}
+
+impl LineController {
+    fn start() -> LineController {
+        use serialport::SerialPort;
+        use std::io::{Read, Write};
+        use std::sync::atomic::Ordering;
+        let (mut master, slave) = serialport::TTYPort::pair().unwrap();
+        master.set_timeout(Duration::from_millis(5)).unwrap();
+        let path = slave.name().unwrap();
+        let requests = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (r, s) = (requests.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            let (mut line, mut buf) = (Vec::new(), [0u8; 64]);
+            while !s.load(Ordering::SeqCst) {
+                let n = master.read(&mut buf).unwrap_or(0);
+                for &b in &buf[..n] {
+                    if b != b'\n' {
+                        line.push(b);
+                        continue;
+                    }
+                    let text = String::from_utf8_lossy(&line).to_string();
+                    line.clear();
+                    let ok = text == "S" || text.starts_with("M ");
+                    r.lock().unwrap().push(text);
+                    let answer: &[u8] = if ok { b"OK\r\n" } else { b"ERR unknown\r\n" };
+                    master.write_all(answer).unwrap();
+                }
+            }
+        });
+        LineController {
+            path,
+            requests,
+            stop,
+            thread: Some(thread),
+            _slave: slave,
+        }
+    }
+
+    fn requests(&self) -> Vec<String> {
+        self.requests.lock().unwrap().clone()
+    }
+}
+
+impl Drop for LineController {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+#[test]
+fn line_protocol_controller_is_driven_and_stopped() {
+    let ctl = LineController::start();
+    let domain = unique_domain("motor-line");
+    let m = Motor::start(
+        &domain,
+        &[
+            "--port",
+            &ctl.path,
+            "--protocol",
+            "line",
+            "--deadline-ms",
+            "60000",
+        ],
+    );
+    m.wait_ready();
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    // East, then North (plane y down: machine +Y with the default axes).
+    for (seq, action) in [(0, 0u8), (1, 2u8)] {
+        tx.send(command_msg(seq, action)).unwrap();
+        let r = next_report(&rx, &m);
+        assert_eq!(r.outcome(), Some(MotorOutcome::Moved), "log:\n{}", m.log());
+        assert!(r.stamps.serial_written <= r.stamps.acknowledged);
+        assert!(r.position_x_mm.is_nan(), "open loop: position unknown");
+    }
+    drop((tx, rx, node));
+    m.interrupt();
+    assert_eq!(
+        ctl.requests(),
+        ["S", "M 1.465 0.000", "M 0.000 1.465", "S"],
+        "handshake stop, two moves, the stop on SIGINT"
+    );
+}

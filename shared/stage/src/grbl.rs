@@ -17,6 +17,7 @@ use pushq_world::Millimetres;
 
 use crate::{
     Ack, MachineMove, MachinePosition, MmPerMin, Outcome, Protocol, SerialLines, Stage, StageError,
+    three_decimals,
 };
 
 const STATUS_QUERY: u8 = b'?';
@@ -505,7 +506,12 @@ impl GrblStage {
 /// `$J=G91 G21 X<dx> Y<dy> F<feed>`: relative, millimetres (for this line only, whatever
 /// the controller's modal state), three decimals as GRBL reports positions.
 pub fn jog_line(mv: MachineMove, feed: MmPerMin) -> Result<String, StageError> {
-    let line = format!("$J=G91 G21 X{:.3} Y{:.3} F{:.0}\n", mv.x.0, mv.y.0, feed.0);
+    let line = format!(
+        "$J=G91 G21 X{} Y{} F{:.0}\n",
+        three_decimals(mv.x.0),
+        three_decimals(mv.y.0),
+        feed.0
+    );
     if line.len() > MAX_LINE {
         return Err(StageError::LineTooLong(
             mv.x.0.abs().max(mv.y.0.abs()),

@@ -156,6 +156,13 @@ impl AxisMap {
     }
 }
 
+/// `v` mm with three decimals (GRBL's resolution), never `-0.000`.
+pub(crate) fn three_decimals(v: f64) -> String {
+    let r = (v * 1000.0).round() / 1000.0;
+    // -0.0 (a negated zero axis) would print as "-0.000".
+    format!("{:.3}", if r == 0.0 { 0.0 } else { r })
+}
+
 /// How a stage handled one move or stop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {

@@ -30,14 +30,14 @@ use std::time::Instant;
 
 use pushq_messages::monotonic_ns;
 
-use crate::{Ack, MachineMove, Outcome, Protocol, SerialLines, Stage, StageError};
+use crate::{Ack, MachineMove, Outcome, Protocol, SerialLines, Stage, StageError, three_decimals};
 
 /// Longest line either side sends.
 pub const MAX_LINE: usize = 64;
 
 /// `M <dx> <dy>\n` with three decimals.
 pub fn move_line(mv: MachineMove) -> Result<String, StageError> {
-    let line = format!("M {:.3} {:.3}\n", mv.x.0, mv.y.0);
+    let line = format!("M {} {}\n", three_decimals(mv.x.0), three_decimals(mv.y.0));
     if line.len() > MAX_LINE {
         return Err(StageError::LineTooLong(mv.x.0.abs().max(mv.y.0.abs()), 0.0));
     }
@@ -169,6 +169,11 @@ mod tests {
             y: Millimetres(-0.5),
         };
         assert_eq!(move_line(mv).unwrap(), "M 1.465 -0.500\n");
+        let negated_zero = MachineMove {
+            x: Millimetres(-0.0),
+            y: Millimetres(-0.0001),
+        };
+        assert_eq!(move_line(negated_zero).unwrap(), "M 0.000 0.000\n");
         assert_eq!(Answer::parse("OK\r"), Some(Answer::Ok));
         assert_eq!(
             Answer::parse("ERR out of travel"),
