@@ -24,9 +24,14 @@ struct LiveRow {
     frame: u64,
     kind: String,
     track_id: Option<u32>,
+    /// Tracker flags; `None` on a tool row: no state came for the frame.
+    flags: Option<u32>,
     tracked: Option<[f64; 2]>,
     truth: Option<[f64; 2]>,
 }
+
+/// Per seq the live tracker published a state for: the tracked tool and balls (pixels).
+type Positions = HashMap<u64, (Option<[f64; 2]>, Vec<[f64; 2]>)>;
 
 struct Recording {
     dir: tempfile::TempDir,
@@ -45,9 +50,15 @@ impl Recording {
     }
 
     /// Tracked positions per seq: (tool, balls).
-    fn tracked_by_seq(&self) -> HashMap<u64, (Option<[f64; 2]>, Vec<[f64; 2]>)> {
-        let mut map: HashMap<u64, (Option<[f64; 2]>, Vec<[f64; 2]>)> = HashMap::new();
-        for r in &self.rows {
+    fn tracked_by_seq(&self) -> Positions {
+        let mut map = Positions::new();
+        let tracked: std::collections::HashSet<u64> = self
+            .rows
+            .iter()
+            .filter(|r| r.kind == "tool" && r.flags.is_some())
+            .map(|r| r.frame)
+            .collect();
+        for r in self.rows.iter().filter(|r| tracked.contains(&r.frame)) {
             let e = map.entry(self.seqs[r.frame as usize]).or_default();
             match (r.kind.as_str(), r.tracked) {
                 ("tool", t) => e.0 = t,
@@ -71,7 +82,7 @@ fn read_live_csv(path: &Path) -> (Vec<LiveRow>, Vec<u64>) {
     let headers = reader.headers().unwrap().clone();
     assert_eq!(
         headers.iter().collect::<Vec<_>>().join(","),
-        "frame,seq,kind,truth_index,track_id,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm"
+        "frame,seq,kind,truth_index,track_id,flags,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm"
     );
     let (mut rows, mut seqs) = (Vec::new(), Vec::<u64>::new());
     for rec in reader.records() {
@@ -86,8 +97,9 @@ fn read_live_csv(path: &Path) -> (Vec<LiveRow>, Vec<u64>) {
             frame,
             kind: rec[2].to_string(),
             track_id: rec[4].parse().ok(),
-            truth: opt_pair(&rec, 5, 6),
-            tracked: opt_pair(&rec, 9, 10),
+            flags: rec[5].parse().ok(),
+            truth: opt_pair(&rec, 6, 7),
+            tracked: opt_pair(&rec, 10, 11),
         });
     }
     (rows, seqs)
@@ -204,21 +216,44 @@ fn recording() -> &'static Recording {
             .filter(|n| n.ends_with(".tmp.png"))
             .collect();
         assert!(leftovers.is_empty(), "{leftovers:?}");
-        // The recording is of a sim: every frame has truth and a tracked tool.
+        // The recording is of a sim: frames have truth and a tracked tool. Under load the
+        // live tracker may skip a frame (latest wins) and the recorder lose a truth (queue
+        // of 4): rare, and such frames are left out of the comparisons.
         let tools: Vec<&LiveRow> = rows.iter().filter(|r| r.kind == "tool").collect();
         assert_eq!(tools.len() as u64, RECORDED);
+        let partial: Vec<(u64, u64, bool, bool)> = tools
+            .iter()
+            .filter(|r| r.truth.is_none() || r.flags.is_none())
+            .map(|r| {
+                (
+                    r.frame,
+                    seqs[r.frame as usize],
+                    r.truth.is_some(),
+                    r.flags.is_some(),
+                )
+            })
+            .collect();
         assert!(
-            tools
-                .iter()
-                .all(|r| r.truth.is_some() && r.tracked.is_some())
+            partial.len() as u64 <= RECORDED / 10,
+            "frames without truth or state (frame, seq, truth, state): {partial:?}\n{rec_log}"
         );
-        for r in &tools {
-            let (t, s) = (r.truth.unwrap(), r.tracked.unwrap());
-            assert!(dist(t, s) < 1.0, "tool tracked {} px off", dist(t, s));
+        if !partial.is_empty() {
+            eprintln!("recording: frames without truth or state: {partial:?}");
+        }
+        let found: Vec<([f64; 2], [f64; 2])> = tools
+            .iter()
+            .filter_map(|r| Some((r.truth?, r.tracked?)))
+            .collect();
+        assert!(
+            found.len() as u64 >= RECORDED * 9 / 10,
+            "tool found in {} frames",
+            found.len()
+        );
+        for (t, s) in &found {
+            assert!(dist(*t, *s) < 1.0, "tool tracked {} px off", dist(*t, *s));
         }
         // The tool moves (the learner's commands reach the sim).
-        let first = tools[0].tracked.unwrap();
-        assert!(tools.iter().any(|r| dist(r.tracked.unwrap(), first) > 5.0));
+        assert!(found.iter().any(|(_, s)| dist(*s, found[0].1) > 5.0));
         Recording { dir, rows, seqs }
     })
 }
@@ -278,7 +313,7 @@ fn replay(tag: &str, capture_args: &[&str]) -> (Output, Vec<TrackedState>) {
 /// Checks replayed states against the live positions of the same seqs; returns how many
 /// frames were compared.
 fn assert_same_positions(
-    live: &HashMap<u64, (Option<[f64; 2]>, Vec<[f64; 2]>)>,
+    live: &Positions,
     replayed: &[TrackedState],
     seq_of: impl Fn(u64) -> u64,
 ) -> usize {
@@ -332,6 +367,7 @@ fn a_replayed_recording_tracks_like_the_live_run() {
     // Every replayed frame carries the seq it had live.
     assert!(states.iter().all(|s| rec.seqs.contains(&s.frame_seq)));
     let compared = assert_same_positions(&live, &states, |s| s);
+    eprintln!("replay: {compared} of {RECORDED} frames compared with the live run");
     // The test's own subscriber may miss a few states on a loaded machine; not many.
     assert!(
         compared as u64 >= RECORDED * 8 / 10,
@@ -401,10 +437,10 @@ fn the_offline_tracker_writes_the_live_positions() {
         let _mm: [f64; 2] = [r[5].parse().unwrap(), r[6].parse().unwrap()];
         rows += 1;
         frames.insert(frame);
-        if let Some(l) = live.get(&(frame, kind, id)) {
-            if dist(*l, p) <= SAME_PX {
-                same += 1;
-            }
+        if let Some(l) = live.get(&(frame, kind, id))
+            && dist(*l, p) <= SAME_PX
+        {
+            same += 1;
         }
     }
     assert_eq!(frames.len() as u64, RECORDED, "one or more rows per frame");
@@ -586,4 +622,120 @@ fn launch_replay_toml_runs_to_the_end_of_the_recording() {
     .is_empty()));
     let d = Domain::from_name(&domain).unwrap();
     assert!(d.leftovers().is_empty(), "{:?}", d.leftovers());
+}
+
+#[test]
+fn ctrl_c_finishes_an_ffv1_recording_that_replays_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = unique_domain("ffv1");
+    let log = |n: &str| dir.path().join(format!("{n}.log"));
+    let out = dir.path().join("rec");
+    // No tracker: rows carry truth only.
+    let recorder = spawn(
+        "pushq-record",
+        &domain,
+        &["--out", out.to_str().unwrap(), "--format", "ffv1"],
+        &log("record"),
+    );
+    wait_service(&domain, "pushq/truth");
+    std::thread::sleep(Duration::from_millis(200));
+    let sim = spawn(
+        "pushq-sim",
+        &domain,
+        &["--pace", "realtime", "--fps", "25"],
+        &log("sim"),
+    );
+    let csv_path = out.join("frames.csv");
+    assert!(
+        eventually(Duration::from_secs(60), || std::fs::read_to_string(
+            &csv_path
+        )
+        .map(|t| t.lines().filter(|l| l.contains(",tool,")).count() >= 40)
+        .unwrap_or(false)),
+        "no rows; {}",
+        std::fs::read_to_string(log("record")).unwrap_or_default()
+    );
+    stop(recorder, "recorder", &log("record"));
+    stop(sim, "sim", &log("sim"));
+    assert_domain_clean(&domain);
+    let rec_log = std::fs::read_to_string(log("record")).unwrap();
+    assert!(rec_log.contains("stop=Interrupt"), "{rec_log}");
+
+    let text = std::fs::read_to_string(&csv_path).unwrap();
+    assert!(text.ends_with('\n'), "whole rows only");
+    let (rows, seqs) = read_live_csv(&csv_path);
+    assert!(
+        rows.iter()
+            .all(|r| r.truth.is_some() && r.tracked.is_none())
+    );
+    // The video holds exactly the frames the CSV lists, and decodes to the same positions.
+    let positions = dir.path().join("positions.csv");
+    let o = command("pushq-tracker")
+        .args(["offline", "--input"])
+        .arg(out.join("frames.avi"))
+        .arg("--out")
+        .arg(&positions)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut tools: HashMap<u64, [f64; 2]> = HashMap::new();
+    for r in csv::Reader::from_path(&positions).unwrap().records() {
+        let r = r.unwrap();
+        if &r[2] == "tool" {
+            tools.insert(
+                r[0].parse().unwrap(),
+                [r[3].parse().unwrap(), r[4].parse().unwrap()],
+            );
+        }
+    }
+    assert_eq!(tools.len(), seqs.len(), "one tool per recorded frame");
+    for r in rows.iter().filter(|r| r.kind == "tool") {
+        let tracked = tools[&seqs[r.frame as usize]];
+        let truth = r.truth.unwrap();
+        assert!(
+            dist(tracked, truth) < 1.0,
+            "frame {}: {tracked:?} vs truth {truth:?}",
+            r.frame
+        );
+    }
+}
+
+#[test]
+fn fast_and_realtime_paces_publish_a_file_and_exit_0_at_its_end() {
+    let rec = recording();
+    let pattern = rec.pattern();
+    for (pace, extra) in [("fast", None), ("realtime", Some("100"))] {
+        let domain = unique_domain(pace);
+        let mut cmd = command("pushq-capture");
+        cmd.args(["--source", &pattern, "--pace", pace, "--frames", "30"])
+            .env("PUSHQ_DOMAIN", &domain);
+        if let Some(fps) = extra {
+            cmd.args(["--fps", fps]);
+        }
+        let o = cmd.output().unwrap();
+        let log = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{pace}: {log}");
+        assert!(
+            log.contains("frames=30") && log.contains("stop=FrameLimit"),
+            "{log}"
+        );
+        assert_domain_clean(&domain);
+    }
+    // With --loop the file starts again at its end, seqs counting on.
+    let domain = unique_domain("loop");
+    let frames = (RECORDED + 20).to_string();
+    let o = command("pushq-capture")
+        .args([
+            "--source", &pattern, "--pace", "fast", "--loop", "--frames", &frames,
+        ])
+        .env("PUSHQ_DOMAIN", &domain)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains(&format!("frames={frames}")) && log.contains("laps=1"),
+        "{log}"
+    );
+    assert_domain_clean(&domain);
 }

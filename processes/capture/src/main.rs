@@ -109,6 +109,7 @@ fn real_main() -> anyhow::Result<()> {
         unanswered = summary.unanswered,
         mean_frame_us = summary.mean_frame_ns / 1000,
         max_frame_us = summary.max_frame_ns / 1000,
+        mean_publish_us = summary.mean_publish_ns / 1000,
         stop = ?summary.stop,
         "pushq-capture stopped"
     );

@@ -35,6 +35,9 @@ struct Args {
     /// Frame rate written into an FFV1 file.
     #[arg(long, value_name = "F", default_value_t = 25.0)]
     fps: f64,
+    /// zlib level of the PNG files (0 = fastest, largest; 9 = smallest, slowest).
+    #[arg(long, value_name = "0-9", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=9))]
+    png_level: u8,
     /// Frames waiting for the encoder before new ones are dropped (and counted).
     #[arg(long, value_name = "N", default_value_t = 50)]
     queue: usize,
@@ -55,6 +58,7 @@ fn real_main() -> anyhow::Result<()> {
     opts.frames = args.frames;
     opts.fps = args.fps;
     opts.queue = args.queue;
+    opts.png_level = args.png_level;
     let s = run(&domain, &opts).with_context(|| format!("domain {}", domain.name()))?;
     tracing::info!(
         frames = s.frames,

@@ -55,9 +55,11 @@ pub struct CaptureSummary {
     /// Lock-step: frames the tracker did not answer within the timeout.
     pub unanswered: u64,
     /// Mean and worst time from the grab's start to the published frame (decode +
-    /// conversion into shared memory + send).
+    /// conversion into shared memory + send; for a live source also the wait for it).
     pub mean_frame_ns: u64,
     pub max_frame_ns: u64,
+    /// Mean time from the end of the grab (`captured`) to the published frame.
+    pub mean_publish_ns: u64,
     pub stop: StopReason,
 }
 
@@ -94,6 +96,7 @@ struct Loop<'a> {
     answered_once: bool,
     frame_ns_sum: u64,
     frame_ns_max: u64,
+    publish_ns_sum: u64,
 }
 
 impl Loop<'_> {
@@ -142,7 +145,9 @@ impl Loop<'_> {
         self.source
             .convert_into(self.opts.format, loan.pixels_mut())?;
         loan.send()?;
-        let ns = monotonic_ns().saturating_sub(start);
+        let sent = monotonic_ns();
+        let ns = sent.saturating_sub(start);
+        self.publish_ns_sum += sent.saturating_sub(g.captured_ns);
         self.frame_ns_sum += ns;
         self.frame_ns_max = self.frame_ns_max.max(ns);
         tracing::debug!(
@@ -179,6 +184,7 @@ impl Loop<'_> {
             unanswered: self.unanswered,
             mean_frame_ns: self.frame_ns_sum.checked_div(self.published).unwrap_or(0),
             max_frame_ns: self.frame_ns_max,
+            mean_publish_ns: self.publish_ns_sum.checked_div(self.published).unwrap_or(0),
             stop,
         }
     }
@@ -239,6 +245,7 @@ pub fn run(
         answered_once: false,
         frame_ns_sum: 0,
         frame_ns_max: 0,
+        publish_ns_sum: 0,
     };
     let wait_err = |e| MessagesError::WaitSet(format!("wait: {e:?}"));
     let mut error: Option<CaptureError> = None;
@@ -334,7 +341,11 @@ pub fn run(
         }
         _ => {
             // Fast, or a live source that blocks in grab until its next frame: the
-            // WaitSet is polled between frames only for the termination signals.
+            // WaitSet is polled between frames only for the termination signals (it needs
+            // an attachment to wait on at all: an interval that never fires in practice).
+            let _idle = ws
+                .attach_interval(Duration::from_secs(3600))
+                .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
             loop {
                 let r = ws
                     .wait_and_process_once_with_timeout(

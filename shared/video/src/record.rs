@@ -25,8 +25,12 @@ use pushq_messages::{
 use crate::FRAMES_CSV;
 
 /// The CSV header of `frames.csv`: `frame` is the index of the image in the recording
-/// (the PNG's number, the video frame), `seq` the pipeline's frame seq.
-pub const CSV_HEADER: &str = "frame,seq,kind,truth_index,track_id,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm";
+/// (the PNG's number, the video frame), `seq` the pipeline's frame seq, `kind` tool or
+/// ball, `truth_index` the sim's ball index, `track_id` the tracker's ball id, `flags` the
+/// tracker's flags (`TrackedState::flags` on tool rows, `TrackedBall::flags` on ball rows;
+/// empty when no state came for the frame), then the true and the tracked positions
+/// (empty when unknown).
+pub const CSV_HEADER: &str = "frame,seq,kind,truth_index,track_id,flags,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm";
 
 /// Image file names of a PNG recording (OpenCV's image-sequence pattern).
 pub const PNG_PATTERN: &str = "frames_%06d.png";
@@ -43,7 +47,7 @@ const LIMIT_GRACE: Duration = Duration::from_secs(2);
 /// How frames are stored; both are lossless.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RecordFormat {
-    /// `frames_%06d.png`, PNG compression level 1 (fastest).
+    /// `frames_%06d.png`.
     Png,
     /// `frames.avi`, FFV1 through OpenCV's FFmpeg writer.
     Ffv1,
@@ -61,6 +65,9 @@ pub struct RecordOptions {
     pub queue: usize,
     /// Warn when no frame came for this long.
     pub deadline: Duration,
+    /// zlib level of PNG files, 0-9: 1 (the default) takes about 11 ms per 768×576 sim
+    /// frame and halves the size; 0 about 5 ms (see benches/codec.rs).
+    pub png_level: u8,
 }
 
 impl RecordOptions {
@@ -72,6 +79,7 @@ impl RecordOptions {
             fps: 25.0,
             queue: 50,
             deadline: Duration::from_secs(1),
+            png_level: 1,
         }
     }
 }
@@ -138,12 +146,16 @@ fn writer_thread(
     dir: PathBuf,
     format: RecordFormat,
     fps: f64,
+    png_level: u8,
     jobs: ChannelRx<Job>,
     spare: SyncSender<Vec<u8>>,
 ) -> Result<EncodeStats, RecordError> {
     let mut stats = EncodeStats::default();
     let mut video: Option<VideoWriter> = None;
-    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_PNG_COMPRESSION, 1]);
+    let params = Vector::<i32>::from_slice(&[
+        imgcodecs::IMWRITE_PNG_COMPRESSION,
+        i32::from(png_level.min(9)),
+    ]);
     for job in jobs {
         let t0 = Instant::now();
         let typ = if job.channels == 1 { CV_8UC1 } else { CV_8UC3 };
@@ -245,6 +257,7 @@ fn rows_of(index: u64, seq: u64, e: &Entry, out: &mut String) -> u64 {
     let mut row = |kind: &str,
                    ti: Option<usize>,
                    id: Option<u32>,
+                   flags: Option<u32>,
                    t: Option<([f64; 2], [f64; 2])>,
                    s: Option<([f64; 2], [f64; 2])>| {
         let _ = write!(out, "{index},{seq},{kind},");
@@ -254,6 +267,10 @@ fn rows_of(index: u64, seq: u64, e: &Entry, out: &mut String) -> u64 {
         out.push(',');
         if let Some(id) = id {
             let _ = write!(out, "{id}");
+        }
+        out.push(',');
+        if let Some(f) = flags {
+            let _ = write!(out, "{f}");
         }
         fmt_opt(out, t.map(|t| t.0));
         fmt_opt(out, t.map(|t| t.1));
@@ -266,6 +283,7 @@ fn rows_of(index: u64, seq: u64, e: &Entry, out: &mut String) -> u64 {
         "tool",
         None,
         None,
+        state.map(|s| s.flags),
         truth.map(|t| (t.tool_px, t.tool_mm)),
         state.and_then(|s| s.tool()).map(|p| (p.px, p.mm)),
     );
@@ -296,6 +314,7 @@ fn rows_of(index: u64, seq: u64, e: &Entry, out: &mut String) -> u64 {
                 "ball",
                 Some(i),
                 s.map(|s| s.id),
+                s.map(|s| s.flags),
                 Some((*px, *mm)),
                 s.map(|s| (s.px, s.mm)),
             );
@@ -303,7 +322,14 @@ fn rows_of(index: u64, seq: u64, e: &Entry, out: &mut String) -> u64 {
     }
     for (j, s) in tracked.iter().enumerate() {
         if !used[j] {
-            row("ball", None, Some(s.id), None, Some((s.px, s.mm)));
+            row(
+                "ball",
+                None,
+                Some(s.id),
+                Some(s.flags),
+                None,
+                Some((s.px, s.mm)),
+            );
         }
     }
     rows
@@ -391,10 +417,10 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     let (job_tx, job_rx) = mpsc::sync_channel::<Job>(opts.queue.max(1));
     let (spare_tx, spare_rx) = mpsc::sync_channel::<Vec<u8>>(opts.queue.max(1) + 2);
     let writer: JoinHandle<Result<EncodeStats, RecordError>> = {
-        let (dir, format, fps) = (opts.out.clone(), opts.format, opts.fps);
+        let (dir, format, fps, level) = (opts.out.clone(), opts.format, opts.fps, opts.png_level);
         std::thread::Builder::new()
             .name("pushq-record-writer".into())
-            .spawn(move || writer_thread(dir, format, fps, job_rx, spare_tx))
+            .spawn(move || writer_thread(dir, format, fps, level, job_rx, spare_tx))
             .map_err(|e| RecordError::Io(opts.out.clone(), e))?
     };
     let mut job_tx = Some(job_tx);
@@ -426,11 +452,11 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             return Ok(());
         };
         let h = *frame.header();
-        if let Some(last) = rec.last_seq {
-            if h.seq > last + 1 {
-                rec.missed += h.seq - last - 1;
-                tracing::debug!(from = last + 1, to = h.seq - 1, "frames missed");
-            }
+        if let Some(last) = rec.last_seq
+            && h.seq > last + 1
+        {
+            rec.missed += h.seq - last - 1;
+            tracing::debug!(from = last + 1, to = h.seq - 1, "frames missed");
         }
         rec.last_seq = Some(h.seq);
         rec.newest = rec.newest.max(h.seq);
@@ -515,10 +541,10 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
                 job_tx = None;
             }
             rec.flush(false)?;
-            if let Some(at) = limit_at {
-                if !rec.pending_recorded() || at.elapsed() > LIMIT_GRACE {
-                    return Ok(false);
-                }
+            if let Some(at) = limit_at
+                && (!rec.pending_recorded() || at.elapsed() > LIMIT_GRACE)
+            {
+                return Ok(false);
             }
             Ok(true)
         };
