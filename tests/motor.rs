@@ -2,14 +2,8 @@
 //! own per test) driving the GRBL 1.1 simulator on a real pseudo-terminal; the
 //! simulator runs in this test process and the motor opens its slave path.
 
-// The simulator is compiled in by path: pushq-grbl-sim depends on `serialport` only,
-// which this crate already has (tests/Cargo.toml belongs to another owner).
-#[allow(dead_code)]
-#[path = "../shared/grbl-sim/src/lib.rs"]
-mod grbl_sim;
-
-use grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
 use pushq_e2e::{command, eventually, signal, stderr, unique_domain, wait_with_limit};
+use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
 use pushq_messages::{
     CommandSender, Domain, MotorCommand, MotorOutcome, MotorReport, MotorReportReceiver,
     Timestamps, monotonic_ns,
@@ -276,7 +270,7 @@ fn a_killed_publisher_stops_the_stage() {
         m.log()
     );
     let before = sim.counters();
-    let stops = |c: &grbl_sim::Counters| c.jog_cancels + c.jog_cancels_ignored;
+    let stops = |c: &pushq_grbl_sim::Counters| c.jog_cancels + c.jog_cancels_ignored;
     publisher.kill().unwrap();
     publisher.wait().unwrap();
     let stopped = eventually(LONG, || stops(&sim.counters()) > stops(&before));
