@@ -2,7 +2,7 @@
 //! frame → command latency (capture stamp to the learner's publish stamp) at 768 × 576 with 10
 //! balls, repeated over several runs (median reported), with and without `pushq-profile` attached.
 //! `cargo bench -p pushq-e2e --bench closed_loop [-- SECONDS [RUNS]] [--pin SPEC] [--no-profile]
-//! [--poll-us N]]`
+//! [--poll-us N] [--keep-awake]]`
 //!
 //! `--pin` sets the CPU affinity of every thread of the pipeline's processes once they are up:
 //! `none` (default: leave it to the scheduler), or `sim=C,tracker=C,learner=C` with CPU numbers
@@ -31,6 +31,7 @@ struct Options {
     pin: Vec<(&'static str, usize)>,
     profile: bool,
     poll: Duration,
+    keep_awake: bool,
 }
 
 fn options() -> Options {
@@ -38,6 +39,7 @@ fn options() -> Options {
     let mut pin = Vec::new();
     let mut profile = true;
     let mut poll = POLL;
+    let mut keep_awake = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -46,6 +48,7 @@ fn options() -> Options {
                 pin = parse_pin(&spec);
             }
             "--no-profile" => profile = false,
+            "--keep-awake" => keep_awake = true,
             "--poll-us" => {
                 let us: u64 = args
                     .next()
@@ -67,6 +70,7 @@ fn options() -> Options {
         pin,
         profile,
         poll,
+        keep_awake,
     }
 }
 
@@ -92,6 +96,32 @@ fn parse_pin(spec: &str) -> Vec<(&'static str, usize)> {
         out.extend(names.iter().map(|&n| (n, cpu)));
     }
     out
+}
+
+/// One SCHED_IDLE spinning thread per CPU: it runs only when nothing else wants that CPU, so
+/// the (virtual) CPU never halts. Diagnoses how much of the loop's time is waking idle vCPUs.
+fn keep_cpus_awake(
+    stop: &'static std::sync::atomic::AtomicBool,
+) -> Vec<std::thread::JoinHandle<()>> {
+    // SAFETY: sysconf has no preconditions.
+    let cpus = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    (0..cpus)
+        .map(|cpu| {
+            std::thread::spawn(move || {
+                // SAFETY: tid 0 = this thread; the param struct is only read.
+                unsafe {
+                    let mut set: libc::cpu_set_t = std::mem::zeroed();
+                    libc::CPU_SET(cpu, &mut set);
+                    libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
+                    let param = libc::sched_param { sched_priority: 0 };
+                    assert_eq!(libc::sched_setscheduler(0, libc::SCHED_IDLE, &param), 0);
+                }
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::hint::spin_loop();
+                }
+            })
+        })
+        .collect()
 }
 
 /// Pins every thread of `pid` to `cpu` (sched_setaffinity is per thread).
@@ -423,6 +453,13 @@ fn main() {
         "samples",
         "steal"
     );
+    static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    let spinners = if opts.keep_awake {
+        println!("  --keep-awake: one SCHED_IDLE spinner per CPU (counted in neither column)");
+        keep_cpus_awake(&STOP)
+    } else {
+        Vec::new()
+    };
     let mut runs = Vec::new();
     for i in 0..opts.runs {
         for profiled in [false, true] {
@@ -451,6 +488,10 @@ fn main() {
             );
             runs.push(r);
         }
+    }
+    STOP.store(true, std::sync::atomic::Ordering::Relaxed);
+    for s in spinners {
+        s.join().unwrap();
     }
     let pick = |profiled: bool, f: fn(&Run) -> f64| {
         median(
