@@ -23,6 +23,11 @@ pub const SUMMARY_FILE: &str = "summary.json";
 pub const SAMPLES_FILE: &str = "samples.csv";
 pub const PLOT_FILE: &str = "latency.png";
 const TABLE_EVERY: Duration = Duration::from_secs(1);
+/// States and reports are read when a command wakes the profiler (one wake-up per frame
+/// instead of three: every wake-up takes CPU from the loop being measured) and by this
+/// sweep when no commands flow. The state queue (4 deep) thus covers a tracker of up to
+/// 400 states/s without a learner; with a learner, each command drains its own state.
+const SWEEP_EVERY: Duration = Duration::from_millis(10);
 
 /// Where the live table goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -152,10 +157,11 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     let attach_err = |what: &str, e: &dyn std::fmt::Debug| {
         MessagesError::WaitSet(format!("attach {what}: {e:?}"))
     };
-    let g_states = ports.states.attach(&ws)?;
     // The learner's sends to a full command queue fail: wake on every command.
     let g_commands = ports.commands.attach(&ws)?;
-    let g_reports = ports.reports.attach(&ws)?;
+    let sweep = ws
+        .attach_interval(SWEEP_EVERY)
+        .map_err(|e| attach_err("sweep interval", &e))?;
     let tick = ws
         .attach_interval(TABLE_EVERY)
         .map_err(|e| attach_err("table interval", &e))?;
@@ -181,10 +187,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
         let mut failure: Option<ProfileError> = None;
         let result = ws.wait_and_process(|id| {
             let mut step = || -> Result<bool, ProfileError> {
-                if id.has_event_from(&g_states)
-                    || id.has_event_from(&g_commands)
-                    || id.has_event_from(&g_reports)
-                {
+                if id.has_event_from(&g_commands) || id.has_event_from(&sweep) {
                     ports.drain(&mut c)?;
                     csv.write(&c.take_rows())?;
                 }
@@ -228,7 +231,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     // What was queued when the signal came belongs to the run.
     ports.drain(&mut c)?;
     // Leave the domain before the slow part (the PNG): guards, then ports, then node.
-    drop((end, tick, g_reports, g_commands, g_states));
+    drop((end, tick, sweep, g_commands));
     drop(ws);
     drop(ports);
     drop(node);
