@@ -130,7 +130,7 @@ fn supervise(
     let mut monitor = match StatusMonitor::open(domain) {
         Ok(monitor) => {
             info!(
-                "status every {:.1} s from pushq/state, pushq/stats, pushq/command",
+                "status every {:.1} s from pushq/state, pushq/stats, pushq/command, pushq/motor",
                 launch.status_interval.as_secs_f64()
             );
             Some(monitor)
