@@ -614,7 +614,11 @@ fn launch_replay_toml_runs_to_the_end_of_the_recording() {
         "every frame answered; log:\n{text}"
     );
     if with_motor {
-        assert!(text.contains("motor"), "{text}");
+        // The dry-run motor ran to the end and stopped cleanly with the rest.
+        assert!(
+            text.contains("[motor]") && text.contains("motor stopped: status 0"),
+            "{text}"
+        );
     }
     assert!(eventually(Duration::from_secs(5), || pids_in_domain(
         &domain
