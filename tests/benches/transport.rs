@@ -163,6 +163,35 @@ fn raw_config(prefix: &str) -> Config {
     config
 }
 
+/// Removes the 16-byte node counter iceoryx2 leaves for a prefix (it never removes it), once
+/// nothing else of the prefix is left, as `Domain::remove_marker` does for pushq domains.
+fn remove_raw_marker(prefix: &str) {
+    let root = raw_config(prefix).global.root_path().to_string();
+    let mut others = false;
+    let mut markers = Vec::new();
+    for dir in [
+        "/dev/shm".to_string(),
+        root.clone(),
+        format!("{root}/nodes"),
+    ] {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(prefix) {
+                if name.ends_with(".global_mgmt") {
+                    markers.push(e.path());
+                } else {
+                    others = true;
+                }
+            }
+        }
+    }
+    if !others {
+        for m in markers {
+            let _ = std::fs::remove_file(m);
+        }
+    }
+}
+
 fn raw_node(prefix: &str) -> Node<ipc::Service> {
     NodeBuilder::new()
         .config(&raw_config(prefix))
@@ -899,6 +928,7 @@ fn main() {
             row.r.send_ns.extend(r.send_ns);
         }
     }
+    remove_raw_marker(&Names::new(0).raw_prefix);
     for row in &mut rows {
         row.r.one_way_ns.sort_unstable();
         row.r.send_ns.sort_unstable();
