@@ -25,7 +25,10 @@ fn python() -> std::path::PathBuf {
 /// The first ```python block of docs/messages.md.
 fn documented_snippet() -> String {
     let doc = include_str!("../docs/messages.md");
-    let start = doc.find("```python\n").expect("a python block in docs/messages.md") + 10;
+    let start = doc
+        .find("```python\n")
+        .expect("a python block in docs/messages.md")
+        + 10;
     let len = doc[start..].find("```").expect("end of the python block");
     doc[start..start + len].to_string()
 }
@@ -87,6 +90,9 @@ fn the_documented_python_client_reads_live_states() {
         })
         .collect();
     assert!(rows.len() >= 10, "{stdout}");
-    assert!(rows.windows(2).all(|w| w[1].0 > w[0].0), "seq increases: {stdout}");
+    assert!(
+        rows.windows(2).all(|w| w[1].0 > w[0].0),
+        "seq increases: {stdout}"
+    );
     assert!(rows.iter().all(|r| r.1 == 10), "10 balls tracked: {stdout}");
 }
