@@ -5,8 +5,10 @@
 //! [--poll-us N] [--keep-awake]]`
 //!
 //! `--pin` sets the CPU affinity of every thread of the pipeline's processes once they are up:
-//! `none` (default: leave it to the scheduler), or `sim=C,tracker=C,learner=C` with CPU numbers
-//! (`all=C` for all three). Runs with and without the profiler alternate so drift hits both.
+//! `sim=C,tracker=C,learner=C` with CPU numbers, `all=C` for all three, or `none` (leave it to
+//! the scheduler). Default `all=1`: the lock-step chain then hands over on one CPU instead of
+//! waking a halted vCPU at every hop, which measured 1.7–1.9× faster and far steadier on this
+//! VM (docs/performance.md). Runs with and without the profiler alternate so drift hits both.
 
 use pushq_e2e::{command, pids_in_domain, signal, unique_domain, wait_with_limit};
 use pushq_messages::{CommandReceiver, Domain};
@@ -19,6 +21,8 @@ const WARM_UP: Duration = Duration::from_secs(2);
 /// and the loop runs < 4,000 frames/s, so 2 ms never overflows; polling faster only steals CPU
 /// from the loop.
 const POLL: Duration = Duration::from_millis(2);
+/// See the module docs: the whole chain on one CPU, the bench and the profiler on the other.
+const DEFAULT_PIN: &str = "all=1";
 const GOAL_FPS: f64 = 1_000.0;
 const GOAL_P50_MS: f64 = 1.0;
 const GOAL_P99_MS: f64 = 5.0;
@@ -36,7 +40,7 @@ struct Options {
 
 fn options() -> Options {
     let mut numbers = Vec::new();
-    let mut pin = Vec::new();
+    let mut pin = parse_pin(DEFAULT_PIN);
     let mut profile = true;
     let mut poll = POLL;
     let mut keep_awake = false;
