@@ -60,10 +60,10 @@ enum Kind {
     OursFrameLatest,
     /// Plain iceoryx2 `TrackedState` service, same QoS as `pushq/state`.
     RawState,
-    /// As `RawState` but stamped before the loan, as `StateSender::send(value)` has to be:
-    /// shows what the by-value send costs (loan + copy inside the timed hop).
+    /// As `RawState` but stamped before the loan, as a by-value `StateSender::send(value)`
+    /// is: shows what loaning and copying inside the timed hop costs.
     RawStateStampFirst,
-    /// `StateSender` → `StateReceiver`.
+    /// `StateSender::loan`, stamp, `send` → `StateReceiver`.
     OursState,
     /// Unix stream socket, the payload copied in and out of the kernel.
     Uds,
@@ -451,19 +451,23 @@ impl Fwd {
                 if *stamp_first {
                     st.stamps.captured = stamp();
                 }
-                let s = publisher.loan_uninit().unwrap();
+                // Loan and fill first, stamp right before the send: how a process
+                // publishes a state it built in shared memory.
+                let mut s = publisher.loan_uninit().unwrap().write_payload(st);
                 if !*stamp_first {
-                    st.stamps.captured = stamp();
+                    s.payload_mut().stamps.captured = stamp();
                 }
-                s.write_payload(st).send().unwrap();
+                s.send().unwrap();
                 if let Some(n) = notifier {
                     n.notify().unwrap();
                 }
             }
             Fwd::OursState { sender } => {
-                let mut st = TrackedState::empty(seq, Timestamps::default());
+                let mut st = sender
+                    .loan(TrackedState::empty(seq, Timestamps::default()))
+                    .unwrap();
                 st.stamps.captured = stamp();
-                sender.send(st).unwrap();
+                st.send().unwrap();
             }
         }
     }

@@ -160,7 +160,6 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
     );
 
     let mut tracker: Option<(Tracker, u32, u32)> = None;
-    let mut state = TrackedState::empty(0, Default::default());
     let mut summary = RunSummary::default();
     let mut stalled = false;
     let mut failure: Option<anyhow::Error> = None;
@@ -200,6 +199,9 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
                 return Ok(());
             }
         };
+        // The state is written straight into its shared-memory sample, before the
+        // `tracker_published` stamp: the hop to the learner is then the transport alone.
+        let mut state = states.loan(TrackedState::empty(h.seq, h.stamps))?;
         let dropped = to_state(result, &h, received, &mut state);
         if dropped > 0 {
             warn!(
@@ -209,13 +211,18 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
         }
         drop(frame);
         state.stamps.tracker_published = monotonic_ns();
-        states.send(state)?;
+        let (balls, flags, published) = (
+            state.ball_count,
+            state.flags,
+            state.stamps.tracker_published,
+        );
+        state.send()?;
         summary.frames += 1;
         debug!(
             seq = h.seq,
-            balls = state.ball_count,
-            flags = state.flags,
-            track_us = (state.stamps.tracker_published - received) / 1000,
+            balls,
+            flags,
+            track_us = (published - received) / 1000,
             "state published"
         );
         Ok(())

@@ -64,12 +64,13 @@ pub const FRAMES_QOS: Qos = Qos {
     safe_overflow: true,
 };
 
-/// One tracker; a few states of slack so a recorder keeps up with short hiccups,
-/// while the learner reads the newest with [`Receiver::latest`].
+/// One tracker; 16 states of slack so a recorder keeps up with short hiccups and a
+/// monitor polling every 2 ms keeps up with 8,000 frames/s, while the learner reads the
+/// newest with [`Receiver::latest`].
 pub const STATE_QOS: Qos = Qos {
     max_publishers: 1,
     max_subscribers: 8,
-    buffer: 4,
+    buffer: 16,
     borrowed: 2,
     history: 0,
     safe_overflow: true,
@@ -110,11 +111,12 @@ pub const TRUTH_QOS: Qos = Qos {
 };
 
 /// One motor (or sim) reports each command; monitors (profiler, recorder) want every
-/// report but must never slow the motor, so a slow monitor loses its oldest.
+/// report but must never slow the motor, so a slow monitor loses its oldest. 64 cover a
+/// monitor polling every few milliseconds at lock-step rates.
 pub const MOTOR_QOS: Qos = Qos {
     max_publishers: 1,
     max_subscribers: 8,
-    buffer: 16,
+    buffer: 64,
     borrowed: 2,
     history: 0,
     safe_overflow: true,
@@ -440,6 +442,13 @@ impl<T: Message> Sender<T> {
     /// Publishes `value` and wakes the receivers. With [`COMMAND_QOS`] a receiver with a
     /// full queue makes this fail with [`MessagesError::Undelivered`] (the others got it).
     pub fn send(&self, value: T) -> Result<(), MessagesError> {
+        self.loan(value)?.send()
+    }
+
+    /// Loans a sample holding `init` (copied into shared memory once). Fill it in place
+    /// through `DerefMut` and stamp it right before [`MessageLoan::send`]: loaning before
+    /// the work keeps the loan and the copy out of the stamped hop.
+    pub fn loan(&self, init: T) -> Result<MessageLoan<'_, T>, MessagesError> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -447,9 +456,39 @@ impl<T: Message> Sender<T> {
                 service: T::SERVICE,
                 detail: format!("{e:?}"),
             })?;
-        let sent = sample.write_payload(value).send();
+        Ok(MessageLoan {
+            sample: sample.write_payload(init),
+            notifier: &self.notifier,
+        })
+    }
+}
+
+/// A message being written in shared memory; [`MessageLoan::send`] publishes it. Dropping
+/// it without sending returns the memory.
+pub struct MessageLoan<'a, T: Message> {
+    sample: SampleMut<ipc::Service, T, ()>,
+    notifier: &'a Notifier<ipc::Service>,
+}
+
+impl<T: Message> core::ops::Deref for MessageLoan<'_, T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Message> core::ops::DerefMut for MessageLoan<'_, T> {
+    fn deref_mut(&mut self) -> &mut T {
+        self.sample.payload_mut()
+    }
+}
+
+impl<T: Message> MessageLoan<'_, T> {
+    /// Publishes the message and wakes the receivers; errors as [`Sender::send`].
+    pub fn send(self) -> Result<(), MessagesError> {
+        let sent = self.sample.send();
         // Wake receivers even after a partial delivery: the others did get it.
-        wake(&self.notifier, T::SERVICE)?;
+        wake(self.notifier, T::SERVICE)?;
         match sent {
             Ok(_) => Ok(()),
             Err(iceoryx2::port::SendError::UnableToDeliver) => Err(MessagesError::Undelivered {

@@ -212,6 +212,42 @@ fn state_round_trip() {
 }
 
 #[test]
+fn a_state_filled_in_its_loan_arrives_as_written_and_a_dropped_loan_sends_nothing() {
+    let domain = unique_domain("loan");
+    {
+        let trk = domain.node("tracker").unwrap();
+        let lrn = domain.node("learner").unwrap();
+        let tx = StateSender::new(&trk).unwrap();
+        let rx = StateReceiver::new(&lrn).unwrap();
+        let unsent = tx.loan(TrackedState::empty(1, Timestamps::NONE)).unwrap();
+        drop(unsent);
+        assert!(
+            rx.receive().unwrap().is_none(),
+            "a dropped loan is not sent"
+        );
+
+        let mut s = tx
+            .loan(TrackedState::empty(7, Timestamps::captured_at(3)))
+            .unwrap();
+        s.push_ball(TrackedBall {
+            id: 9,
+            flags: 0,
+            px: [1.5, 2.5],
+            mm: [0.1, 0.2],
+        })
+        .unwrap();
+        s.stamps.tracker_published = 11;
+        s.send().unwrap();
+        let got = rx.latest().unwrap().expect("the loaned state");
+        assert_eq!(got.frame_seq, 7);
+        assert_eq!(got.stamps.captured, 3);
+        assert_eq!(got.stamps.tracker_published, 11);
+        assert_eq!(got.balls()[0].id, 9);
+    }
+    assert_clean(&domain);
+}
+
+#[test]
 fn commands_arrive_in_order_and_a_full_queue_is_reported_not_dropped() {
     let domain = unique_domain("cmd");
     {
