@@ -11,9 +11,11 @@ use clap::{Args, Parser, Subcommand};
 use pushq_latency::{ProfileOptions, TableOutput, plot, profile, read_csv};
 use pushq_messages::{DOMAIN_ENV, Domain};
 
-/// Per-stage latency of a running pushq pipeline: a passive subscriber of pushq/state,
-/// pushq/command and pushq/motor. Prints a table every second; on exit (--duration over,
-/// SIGINT or SIGTERM) writes DIR/summary.json, DIR/samples.csv and DIR/latency.png.
+/// Per-stage latency of a running pushq pipeline: a passive subscriber of pushq/state and
+/// pushq/motor (each motor report carries its command's stamps), polled every 2 ms. Without
+/// motor reports (sim --no-motor-report, no pushq-motor) only the tracker-side stages are
+/// measured. Prints a table every second; on exit (--duration over, SIGINT or SIGTERM)
+/// writes DIR/summary.json, DIR/samples.csv and DIR/latency.png.
 #[derive(Debug, Parser)]
 #[command(version, args_conflicts_with_subcommands = true)]
 struct Cli {

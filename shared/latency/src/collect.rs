@@ -1,12 +1,11 @@
-//! Joins states, commands and motor reports into one chain per frame (by `frame_seq`),
-//! records each stage once per chain as soon as its two stamps are known, and counts
-//! what went missing: frames the tracker dropped, states the learner skipped, commands
-//! lost before the motor, and, apart from those, what the profiler itself missed.
+//! Joins states and motor reports into one chain per frame (by `frame_seq`): a report
+//! carries its command's whole stamp trail, so it closes the loop on its own. Records each
+//! stage once per chain as soon as its two stamps are known, and counts what went missing.
 
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::time::Duration;
 
-use pushq_messages::{MotorCommand, MotorReport, Timestamps, TrackedState};
+use pushq_messages::{MotorOutcome, MotorReport, Timestamps, TrackedState};
 
 use crate::histogram::StageHistogram;
 use crate::stage::{Stage, Stamp};
@@ -21,14 +20,12 @@ const REMEMBER_CLOSED: usize = 8192;
 /// A state this many frames below the newest means the source started counting again.
 const RESTART_GAP: u64 = 10_000;
 
-/// How far a frame's chain got.
+/// How far a frame's chain got, as far as the profiler can see it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Reached {
-    /// A state (tracker output) is its newest message.
+    /// A state (tracker output) is its newest message: no report came for it.
     State,
-    /// A command was published for it.
-    Command,
     /// The motor reported its command.
     Motor,
 }
@@ -37,7 +34,6 @@ impl Reached {
     pub fn name(self) -> &'static str {
         match self {
             Reached::State => "state",
-            Reached::Command => "command",
             Reached::Motor => "motor",
         }
     }
@@ -48,7 +44,7 @@ impl Reached {
 pub struct ChainRow {
     pub frame_seq: u64,
     pub reached: Reached,
-    /// Of the command answering the frame, once seen.
+    /// Of the command answering the frame, once reported.
     pub command_seq: Option<u64>,
     /// `MotorReport::outcome` byte, once reported.
     pub outcome: Option<u8>,
@@ -61,49 +57,50 @@ impl ChainRow {
     }
 }
 
-/// Messages as they arrived at the profiler.
+/// Messages as they arrived at the profiler (`pushq/state` and `pushq/motor`; the
+/// profiler does not subscribe to `pushq/command`, whose sends to a full queue fail).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Received {
     pub states: u64,
-    pub commands: u64,
+    /// Every report, watchdog stops included.
     pub motor_reports: u64,
-    /// Commands and reports without a `captured` stamp (e.g. the learner's STOP on
-    /// exit, a manual driver's commands): counted for the seq gaps, not chained.
+    /// Reports of pushq-motor's watchdog (`Stopped` with no `motor_received`): they
+    /// repeat the last command's seqs, so they are neither chained nor seq-counted.
+    pub watchdog_stops: u64,
+    /// States and reports without a `captured` stamp (e.g. the report of the learner's
+    /// STOP on exit, of a manual driver's commands): counted for the seq gaps, not chained.
     pub unstamped: u64,
-    /// A second state or command for a frame that already had one (a second publisher).
+    /// A second state for a frame that already had one (a second publisher).
     pub duplicates: u64,
     /// Messages for a frame whose chain had already been closed.
     pub late: u64,
 }
 
-/// Losses in the pipeline, from sequence gaps.
+/// Losses in the pipeline, from sequence gaps. The two after the tracker need motor
+/// reports: in a pipeline without any (sim `--no-motor-report` and no pushq-motor) they
+/// are `None` (JSON `null`) and only the tracker-side stages are measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct PipelineDrops {
     /// Frame seqs between the first and the newest frame seen that no message ever
     /// mentioned: frames the tracker skipped (latest frame wins), assuming the frame
     /// source numbers its frames without gaps.
     pub tracker_dropped_frames: u64,
-    /// Closed chains with a state but no command: states the learner skipped.
-    pub learner_skipped_states: u64,
+    /// Closed chains with a state but no motor report: states the learner skipped
+    /// (latest state wins). A frame whose command or report was lost on the way counts
+    /// here too, as well as in `commands_lost_before_motor`.
+    pub learner_skipped_states: Option<u64>,
     /// `command_seq` gaps between consecutive motor reports: commands that never
-    /// reached the motor (or whose report this profiler missed, see below).
-    pub commands_lost_before_motor: u64,
+    /// reached the motor, or whose report this profiler's 64-deep queue lost.
+    pub commands_lost_before_motor: Option<u64>,
 }
 
 /// What the profiler itself failed to receive; not losses of the pipeline.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ProfilerMissed {
-    /// States not received although a later message of the frame shows the tracker
-    /// published them (its 4-deep queue overflowed while the profiler was not
-    /// scheduled). States missed for frames the learner skipped cannot be told apart
-    /// and count as tracker drops.
+    /// States not received although the frame's report shows the tracker published them
+    /// (the state queue overflowed while the profiler was not scheduled). States missed
+    /// for frames the learner skipped cannot be told apart and count as tracker drops.
     pub states: u64,
-    /// `command_seq` gaps in the commands received (the learner's sends to this
-    /// subscriber failed: its 16-deep queue was full).
-    pub commands: u64,
-    /// Motor reports cannot be counted as missed: a report lost in this subscriber's
-    /// queue shows in `commands_lost_before_motor`. Always 0; kept for the schema.
-    pub motor_reports: u64,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -112,7 +109,6 @@ struct Chain {
     /// Bit `i`: stage `Stage::ALL[i]` has been recorded for this chain.
     recorded: u16,
     has_state: bool,
-    has_command: bool,
     command_seq: Option<u64>,
     outcome: Option<u8>,
     updated_ns: u64,
@@ -124,7 +120,6 @@ impl Chain {
             stamps: Timestamps::NONE,
             recorded: 0,
             has_state: false,
-            has_command: false,
             command_seq: None,
             outcome: None,
             updated_ns: now_ns,
@@ -134,8 +129,6 @@ impl Chain {
     fn reached(&self) -> Reached {
         if self.outcome.is_some() {
             Reached::Motor
-        } else if self.stamps.learner_published != 0 || self.has_command {
-            Reached::Command
         } else {
             Reached::State
         }
@@ -196,7 +189,6 @@ pub struct Collector {
     missing_before: u64,
     skipped: u64,
     missed_states: u64,
-    commands: SeqGaps,
     reports: SeqGaps,
     rows: Vec<ChainRow>,
     chains: u64,
@@ -220,7 +212,6 @@ impl Collector {
             missing_before: 0,
             skipped: 0,
             missed_states: 0,
-            commands: SeqGaps::default(),
             reports: SeqGaps::default(),
             rows: Vec::new(),
             chains: 0,
@@ -253,26 +244,16 @@ impl Collector {
         }
     }
 
-    pub fn on_command(&mut self, c: &MotorCommand, now_ns: u64) {
-        self.received.commands += 1;
-        self.commands.see(c.command_seq);
-        if c.stamps.captured == 0 {
-            self.received.unstamped += 1;
-            return;
-        }
-        if let Some(chain) = self.chain(c.frame_seq, now_ns) {
-            if chain.has_command {
-                self.received.duplicates += 1;
-                return;
-            }
-            chain.has_command = true;
-            chain.command_seq = Some(c.command_seq);
-            self.merge(c.frame_seq, &c.stamps, now_ns);
-        }
-    }
-
+    /// A report: the command's trail up to `learner_published` plus the motor stamps;
+    /// the last message of its frame's chain, so it closes it.
     pub fn on_report(&mut self, r: &MotorReport, now_ns: u64) {
         self.received.motor_reports += 1;
+        // The watchdog's stop repeats the last command's seqs (and maybe its stamps);
+        // a stop commanded by the learner or the sim has `motor_received` set.
+        if r.outcome() == Some(MotorOutcome::Stopped) && r.stamps.motor_received == 0 {
+            self.received.watchdog_stops += 1;
+            return;
+        }
         self.reports.see(r.command_seq);
         if r.stamps.captured == 0 {
             self.received.unstamped += 1;
@@ -282,9 +263,13 @@ impl Collector {
             chain.command_seq = Some(r.command_seq);
             chain.outcome = Some(r.outcome);
             self.merge(r.frame_seq, &r.stamps, now_ns);
-            // The last message of a chain.
             self.close(r.frame_seq);
         }
+    }
+
+    /// Whether any report came (else only the tracker-side stages can be measured).
+    pub fn has_reports(&self) -> bool {
+        self.received.motor_reports > 0
     }
 
     /// Closes the chains that saw nothing new for [`CHAIN_TIMEOUT`].
@@ -336,16 +321,14 @@ impl Collector {
     pub fn drops(&self) -> PipelineDrops {
         PipelineDrops {
             tracker_dropped_frames: self.missing_before + self.range.missing(),
-            learner_skipped_states: self.skipped,
-            commands_lost_before_motor: self.reports.gaps,
+            learner_skipped_states: self.has_reports().then_some(self.skipped),
+            commands_lost_before_motor: self.has_reports().then_some(self.reports.gaps),
         }
     }
 
     pub fn missed(&self) -> ProfilerMissed {
         ProfilerMissed {
             states: self.missed_states,
-            commands: self.commands.gaps,
-            motor_reports: 0,
         }
     }
 
@@ -405,7 +388,7 @@ impl Collector {
             return;
         };
         let s = &chain.stamps;
-        if s.tracker_published != 0 && s.learner_published == 0 {
+        if chain.has_state && chain.outcome.is_none() {
             self.skipped += 1;
         }
         if !chain.has_state && s.tracker_published != 0 {
@@ -432,11 +415,10 @@ impl Collector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pushq_messages::MotorOutcome;
 
     const MS: u64 = 1_000_000;
 
-    /// The full trail of frame `seq`: each stage takes `stage_us` µs, learner `learner_us`.
+    /// The full trail of frame `seq`: each stage takes 10 µs, the learner `learner_us`.
     fn trail(seq: u64, learner_us: u64) -> Timestamps {
         let t0 = 1_000 * MS + seq * 100 * MS;
         let mut s = Timestamps::NONE;
@@ -465,27 +447,22 @@ mod tests {
         TrackedState::empty(seq, only(trail(seq, 50), Stamp::TrackerPublished))
     }
 
-    fn command(seq: u64, command_seq: u64) -> MotorCommand {
-        MotorCommand::new(
-            seq,
-            command_seq,
-            only(trail(seq, 50), Stamp::LearnerPublished),
-            None,
-        )
+    fn report(seq: u64, command_seq: u64) -> MotorReport {
+        MotorReport::new(seq, command_seq, trail(seq, 50), MotorOutcome::Moved)
     }
 
-    fn report(seq: u64, command_seq: u64) -> MotorReport {
-        MotorReport::new(seq, command_seq, trail(seq, 50), MotorOutcome::Stopped)
+    /// pushq-motor's watchdog: the last command's seqs and stamps, no motor stamps.
+    fn watchdog(seq: u64, command_seq: u64) -> MotorReport {
+        let stamps = only(trail(seq, 50), Stamp::LearnerPublished);
+        MotorReport::new(seq, command_seq, stamps, MotorOutcome::Stopped)
     }
 
     #[test]
-    fn a_full_chain_records_every_stage_once_and_closes_on_the_report() {
+    fn a_state_then_its_report_record_every_stage_once_and_close_the_chain() {
         let mut c = Collector::new();
         c.on_state(&state(7), 0);
         assert_eq!(c.histogram(Stage::FramesTransit).count(), 1);
         assert_eq!(c.histogram(Stage::LearnerCompute).count(), 0);
-        c.on_command(&command(7, 1), 0);
-        assert_eq!(c.histogram(Stage::EndToEndCommand).count(), 1);
         c.on_report(&report(7, 1), 0);
         for stage in Stage::ALL {
             assert_eq!(c.histogram(stage).count(), 1, "{stage:?}");
@@ -504,6 +481,7 @@ mod tests {
         assert_eq!(rows[0].command_seq, Some(1));
         assert_eq!(rows[0].stamps, trail(7, 50));
         assert_eq!(c.open_chains(), 0);
+        assert_eq!(c.missed(), ProfilerMissed::default());
         // A straggler for the closed frame is neither a new chain nor a new sample.
         c.on_state(&state(7), 0);
         assert_eq!(c.received().late, 1);
@@ -518,11 +496,18 @@ mod tests {
             assert_eq!(c.histogram(stage).count(), 1, "{stage:?}");
         }
         assert_eq!(c.missed().states, 1);
-        assert_eq!(c.drops(), PipelineDrops::default());
+        assert_eq!(
+            c.drops(),
+            PipelineDrops {
+                tracker_dropped_frames: 0,
+                learner_skipped_states: Some(0),
+                commands_lost_before_motor: Some(0),
+            }
+        );
     }
 
     #[test]
-    fn frame_gaps_are_tracker_drops_and_unanswered_states_learner_skips() {
+    fn frame_gaps_are_tracker_drops_and_unreported_states_learner_skips() {
         let mut c = Collector::new();
         // Frames 10..=20; the tracker dropped 12 and 13; the learner skipped 15 and 16.
         let mut command_seq = 0;
@@ -535,7 +520,6 @@ mod tests {
                 continue;
             }
             command_seq += 1;
-            c.on_command(&command(seq, command_seq), 0);
             c.on_report(&report(seq, command_seq), 0);
         }
         assert_eq!(c.open_chains(), 2);
@@ -547,8 +531,8 @@ mod tests {
             c.drops(),
             PipelineDrops {
                 tracker_dropped_frames: 2,
-                learner_skipped_states: 2,
-                commands_lost_before_motor: 0,
+                learner_skipped_states: Some(2),
+                commands_lost_before_motor: Some(0),
             }
         );
         assert_eq!(c.missed(), ProfilerMissed::default());
@@ -565,31 +549,75 @@ mod tests {
     }
 
     #[test]
-    fn command_seq_gaps_tell_lost_commands_from_the_profilers_own_misses() {
+    fn command_seq_gaps_in_reports_are_commands_lost_before_the_motor() {
         let mut c = Collector::new();
-        // Commands 1..=6 published; the profiler got 1, 2, 5, 6 of them (missed 3, 4).
-        for (seq, cs) in [(1, 1), (2, 2), (5, 5), (6, 6)] {
+        for seq in 1..=6 {
             c.on_state(&state(seq), 0);
-            c.on_command(&command(seq, cs), 0);
         }
-        c.on_state(&state(3), 0);
-        c.on_state(&state(4), 0);
-        // The motor got 1, 3, 4, 6: 2 and 5 were lost on the way.
-        for (seq, cs) in [(1, 1), (3, 3), (4, 4), (6, 6)] {
-            c.on_report(&report(seq, cs), 0);
+        // Commands 1..=6 published; the motor reported 1, 3, 4, 6.
+        for cs in [1, 3, 4, 6] {
+            c.on_report(&report(cs, cs), 0);
         }
-        assert_eq!(c.missed().commands, 2);
-        assert_eq!(c.drops().commands_lost_before_motor, 2);
-        // Frames 3 and 4 were answered (the reports say so): not skipped.
         c.close_all();
-        assert_eq!(c.drops().learner_skipped_states, 0);
+        let d = c.drops();
+        assert_eq!(d.commands_lost_before_motor, Some(2));
+        // Frames 2 and 5 got no report: counted as skipped too (documented overlap).
+        assert_eq!(d.learner_skipped_states, Some(2));
         assert_eq!(c.missed().states, 0);
-        // The learner's STOP on exit carries no stamps: counted, not chained.
+        // The learner's STOP on exit carries no capture stamp: counted, not chained.
         let chains = c.chains();
-        c.on_command(&MotorCommand::new(0, 7, Timestamps::NONE, None), 0);
+        let mut stop = MotorReport::new(0, 7, Timestamps::NONE, MotorOutcome::Stopped);
+        stop.stamps.motor_received = 5;
+        c.on_report(&stop, 0);
         assert_eq!(c.received().unstamped, 1);
-        assert_eq!(c.missed().commands, 2);
+        assert_eq!(c.drops().commands_lost_before_motor, Some(2));
         assert_eq!((c.open_chains(), c.chains()), (0, chains));
+    }
+
+    #[test]
+    fn watchdog_stops_are_neither_duplicates_nor_losses() {
+        let mut c = Collector::new();
+        c.on_state(&state(1), 0);
+        c.on_report(&report(1, 1), 0);
+        // The learner went quiet: the watchdog stops twice, repeating command 1.
+        c.on_report(&watchdog(1, 1), 0);
+        c.on_report(&watchdog(1, 1), 0);
+        c.on_state(&state(2), 0);
+        c.on_report(&report(2, 2), 0);
+        let r = c.received();
+        assert_eq!((r.motor_reports, r.watchdog_stops), (4, 2));
+        assert_eq!((r.late, r.duplicates, r.unstamped), (0, 0, 0));
+        assert_eq!(c.drops().commands_lost_before_motor, Some(0));
+        assert_eq!(c.chains(), 2);
+        assert_eq!(c.histogram(Stage::EndToEndAck).count(), 2);
+        // A commanded stop (the sim's, motor_received set) is an ordinary report.
+        c.on_state(&state(3), 0);
+        c.on_report(
+            &MotorReport::new(3, 3, trail(3, 50), MotorOutcome::Stopped),
+            0,
+        );
+        assert_eq!(c.received().watchdog_stops, 2);
+        assert_eq!(c.chains(), 3);
+    }
+
+    #[test]
+    fn without_any_report_the_losses_after_the_tracker_are_unknown() {
+        let mut c = Collector::new();
+        for seq in [1, 2, 4] {
+            c.on_state(&state(seq), 0);
+        }
+        c.close_all();
+        assert!(!c.has_reports());
+        assert_eq!(
+            c.drops(),
+            PipelineDrops {
+                tracker_dropped_frames: 1,
+                learner_skipped_states: None,
+                commands_lost_before_motor: None,
+            }
+        );
+        assert_eq!(c.histogram(Stage::TrackerCompute).count(), 3);
+        assert_eq!(c.histogram(Stage::LearnerCompute).count(), 0);
     }
 
     #[test]
@@ -607,11 +635,11 @@ mod tests {
     }
 
     #[test]
-    fn a_duplicate_command_is_counted_not_recorded() {
+    fn a_duplicate_state_is_counted_not_recorded() {
         let mut c = Collector::new();
-        c.on_command(&command(4, 1), 0);
-        c.on_command(&command(4, 2), 0);
+        c.on_state(&state(4), 0);
+        c.on_state(&state(4), 0);
         assert_eq!(c.received().duplicates, 1);
-        assert_eq!(c.histogram(Stage::LearnerCompute).count(), 1);
+        assert_eq!(c.histogram(Stage::TrackerCompute).count(), 1);
     }
 }

@@ -1,7 +1,7 @@
 //! pushq's per-stage latency profiler. Every message carries its frame's stamp trail
 //! ([`pushq_messages::Timestamps`]); this crate cuts it into transit, compute and
-//! end-to-end [`Stage`]s, joins states, commands and motor reports into one chain per
-//! frame ([`Collector`]), keeps an HDR histogram per stage, counts losses from sequence
+//! end-to-end [`Stage`]s, joins states and motor reports (each carrying its command's
+//! trail) into one chain per frame ([`Collector`]), keeps an HDR histogram per stage, counts losses from sequence
 //! gaps, and writes `summary.json`, `samples.csv` and `latency.png` ([`profile`]).
 
 mod collect;

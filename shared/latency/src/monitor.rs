@@ -1,6 +1,6 @@
-//! The profiler as a passive subscriber of a running pipeline: one WaitSet loop over
-//! `pushq/state`, `pushq/command` and `pushq/motor` (never `pushq/frames`: the trail in
-//! every later message already carries `captured`), a table every second, files at the end.
+//! The profiler as a passive subscriber of a running pipeline: one WaitSet loop that
+//! polls `pushq/state` and `pushq/motor` every 2 ms (a report carries its command's whole
+//! trail, so neither `pushq/frames` nor `pushq/command` is read), a table every second.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
-    CommandReceiver, Domain, DomainError, MessagesError, MotorReportReceiver, StateReceiver,
+    Domain, DomainError, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
     monotonic_ns, waitset,
 };
 
@@ -23,11 +23,11 @@ pub const SUMMARY_FILE: &str = "summary.json";
 pub const SAMPLES_FILE: &str = "samples.csv";
 pub const PLOT_FILE: &str = "latency.png";
 const TABLE_EVERY: Duration = Duration::from_secs(1);
-/// States and reports are read when a command wakes the profiler (one wake-up per frame
-/// instead of three: every wake-up takes CPU from the loop being measured) and by this
-/// sweep when no commands flow. The state queue (4 deep) thus covers a tracker of up to
-/// 400 states/s without a learner; with a learner, each command drains its own state.
-const SWEEP_EVERY: Duration = Duration::from_millis(10);
+/// States and reports are read in batches this often instead of waking per message
+/// (each wake-up takes CPU and a context switch from the loop being measured). The
+/// queues (16 states, 64 reports, both latest-wins) cover 8,000 frames/s at this period;
+/// a stalled profiler loses its own oldest samples and never blocks or fails a sender.
+const POLL_EVERY: Duration = Duration::from_millis(2);
 
 /// Where the live table goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,21 +97,30 @@ impl Outputs {
     }
 }
 
-/// The subscribers, drained in causal order (states, then commands, then reports):
-/// a frame's state was sent before its command, so it is queued here by the time
-/// the command or the report is read, and the chain closes only after both.
+/// The subscribers. Never attached to the WaitSet: [`Receiver::drain`] consumes their
+/// wake-up events with the samples, so the pending events cannot make anything spin.
+///
+/// [`Receiver::drain`]: pushq_messages::Receiver::drain
 struct Ports {
     states: StateReceiver,
-    commands: CommandReceiver,
     reports: MotorReportReceiver,
+    /// Reports copied out before the states are read (reused between polls).
+    batch: Vec<MotorReport>,
 }
 
 impl Ports {
-    fn drain(&self, c: &mut Collector) -> Result<(), MessagesError> {
+    /// Reports first, then states, then the reports are applied: a report read here had
+    /// its frame's state published before it, so that state is read in this same poll and
+    /// the chain does not close (on the report) without it.
+    fn drain(&mut self, c: &mut Collector) -> Result<(), MessagesError> {
+        let batch = &mut self.batch;
+        batch.clear();
+        self.reports.drain(|r| batch.push(*r))?;
         let now = monotonic_ns();
         self.states.drain(|s| c.on_state(s, now))?;
-        self.commands.drain(|m| c.on_command(m, now))?;
-        self.reports.drain(|r| c.on_report(r, now))?;
+        for r in batch.iter() {
+            c.on_report(r, now);
+        }
         Ok(())
     }
 }
@@ -148,20 +157,18 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     let mut csv = CsvWriter::create(&files.samples)?;
 
     let node = domain.node(PROFILER_NODE)?;
-    let ports = Ports {
+    let mut ports = Ports {
         states: StateReceiver::new(&node)?,
-        commands: CommandReceiver::new(&node)?,
         reports: MotorReportReceiver::new(&node)?,
+        batch: Vec::with_capacity(pushq_messages::MOTOR_QOS.buffer),
     };
     let ws = waitset()?;
     let attach_err = |what: &str, e: &dyn std::fmt::Debug| {
         MessagesError::WaitSet(format!("attach {what}: {e:?}"))
     };
-    // The learner's sends to a full command queue fail: wake on every command.
-    let g_commands = ports.commands.attach(&ws)?;
-    let sweep = ws
-        .attach_interval(SWEEP_EVERY)
-        .map_err(|e| attach_err("sweep interval", &e))?;
+    let poll = ws
+        .attach_interval(POLL_EVERY)
+        .map_err(|e| attach_err("poll interval", &e))?;
     let tick = ws
         .attach_interval(TABLE_EVERY)
         .map_err(|e| attach_err("table interval", &e))?;
@@ -176,7 +183,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
         domain = domain.name(),
         duration_s = opts.duration.map(|d| d.as_secs_f64()),
         out = %opts.out.display(),
-        "profiling pushq/state, pushq/command, pushq/motor"
+        "profiling pushq/state, pushq/motor"
     );
 
     let start = Instant::now();
@@ -187,7 +194,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
         let mut failure: Option<ProfileError> = None;
         let result = ws.wait_and_process(|id| {
             let mut step = || -> Result<bool, ProfileError> {
-                if id.has_event_from(&g_commands) || id.has_event_from(&sweep) {
+                if id.has_event_from(&poll) {
                     ports.drain(&mut c)?;
                     csv.write(&c.take_rows())?;
                 }
@@ -231,7 +238,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     // What was queued when the signal came belongs to the run.
     ports.drain(&mut c)?;
     // Leave the domain before the slow part (the PNG): guards, then ports, then node.
-    drop((end, tick, sweep, g_commands));
+    drop((end, tick, poll));
     drop(ws);
     drop(ports);
     drop(node);

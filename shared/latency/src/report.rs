@@ -12,8 +12,10 @@ use crate::collect::{ChainRow, Collector, PipelineDrops, ProfilerMissed, Receive
 use crate::histogram::Percentiles;
 use crate::stage::{Stage, StageKind, Stamp};
 
-/// Version of the JSON layout; bumped on incompatible changes.
-pub const SUMMARY_VERSION: u32 = 1;
+/// Version of the JSON layout; bumped on incompatible changes. 2: no `pushq/command`
+/// subscription (`received.commands` and `profiler_missed.commands`/`motor_reports` gone,
+/// `received.watchdog_stops` new), the losses after the tracker `null` without reports.
+pub const SUMMARY_VERSION: u32 = 2;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
@@ -58,6 +60,9 @@ pub struct Summary {
     /// Why it stopped: `duration`, `interrupt` or `terminate`.
     pub stop: String,
     pub received: Received,
+    /// Whether any motor report came. Without (sim `--no-motor-report` and no
+    /// pushq-motor) only the tracker-side stages have figures.
+    pub motor_reports_seen: bool,
     /// Frame chains (CSV rows).
     pub chains: u64,
     pub stages: Vec<StageSummary>,
@@ -74,6 +79,7 @@ impl Summary {
             duration_s: duration.as_secs_f64(),
             stop: stop.to_string(),
             received: collector.received(),
+            motor_reports_seen: collector.has_reports(),
             chains: collector.chains(),
             stages: Stage::ALL
                 .iter()

@@ -21,11 +21,11 @@ pub fn render(collector: &Collector, domain: &str, elapsed: Duration) -> String 
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "pushq-profile  domain {domain}  {:.0} s  received: {} states, {} commands, {} motor reports",
+        "pushq-profile  domain {domain}  {:.0} s  received: {} states, {} motor reports ({} watchdog stops)",
         elapsed.as_secs_f64(),
         r.states,
-        r.commands,
-        r.motor_reports
+        r.motor_reports,
+        r.watchdog_stops
     );
     let _ = writeln!(
         t,
@@ -47,16 +47,26 @@ pub fn render(collector: &Collector, domain: &str, elapsed: Duration) -> String 
         );
     }
     let d = collector.drops();
-    let m = collector.missed();
+    match (d.learner_skipped_states, d.commands_lost_before_motor) {
+        (Some(skipped), Some(lost)) => {
+            let _ = writeln!(
+                t,
+                "pipeline losses: tracker dropped {} frames, {skipped} states got no motor report (learner skipped them or their command was lost), {lost} commands lost before the motor",
+                d.tracker_dropped_frames
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                t,
+                "pipeline losses: tracker dropped {} frames; NO MOTOR REPORTS on pushq/motor (sim --no-motor-report, no pushq-motor?): only the tracker-side stages are measured, learner/motor stages and losses unknown",
+                d.tracker_dropped_frames
+            );
+        }
+    }
     let _ = writeln!(
         t,
-        "pipeline losses: tracker dropped {} frames, learner skipped {} states, {} commands lost before the motor",
-        d.tracker_dropped_frames, d.learner_skipped_states, d.commands_lost_before_motor
-    );
-    let _ = writeln!(
-        t,
-        "profiler's own misses (not the pipeline's): {} states, {} commands",
-        m.states, m.commands
+        "profiler's own misses (not the pipeline's): {} states",
+        collector.missed().states
     );
     t
 }
@@ -88,5 +98,9 @@ mod tests {
         assert!(frames.contains(" 0.052 "), "{frames}");
         let learner = lines[2 + Stage::LearnerCompute.index()];
         assert!(learner.trim_end().ends_with('-'), "{learner}");
+        assert!(
+            lines[lines.len() - 2].contains("NO MOTOR REPORTS"),
+            "{text}"
+        );
     }
 }
