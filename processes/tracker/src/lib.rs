@@ -24,6 +24,16 @@ pub enum Calibration {
 }
 
 impl Calibration {
+    /// The sim's default world fitted into each frame: what a sim run without a
+    /// calibration file shows.
+    pub fn default_plane() -> Calibration {
+        let world = pushq_world::WorldConfig::default();
+        Calibration::Plane {
+            width_mm: world.width.0,
+            height_mm: world.height.0,
+        }
+    }
+
     /// The model for frames of `width × height` pixels.
     pub fn model(&self, width: usize, height: usize) -> CameraModel {
         match self {
@@ -127,10 +137,7 @@ pub struct RunOptions {
 impl Default for RunOptions {
     fn default() -> RunOptions {
         RunOptions {
-            calibration: Calibration::Plane {
-                width_mm: 141.34,
-                height_mm: 106.0,
-            },
+            calibration: Calibration::default_plane(),
             tracker: TrackerConfig::default(),
             deadline: Duration::from_secs(1),
             frames: None,
@@ -386,20 +393,21 @@ pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
 /// For `main`: the default calibration file path is none; kept here so `main` stays thin.
 pub fn calibration_from_args(
     file: Option<PathBuf>,
-    plane: (f64, f64),
+    plane: Option<(f64, f64)>,
 ) -> anyhow::Result<(Calibration, Option<TrackerConfig>)> {
-    match file {
-        Some(path) => {
+    match (file, plane) {
+        (Some(path), _) => {
             let (model, tracker) = load_calibration(&path)?;
             Ok((Calibration::Camera(model), tracker))
         }
-        None => Ok((
+        (None, Some((width_mm, height_mm))) => Ok((
             Calibration::Plane {
-                width_mm: plane.0,
-                height_mm: plane.1,
+                width_mm,
+                height_mm,
             },
             None,
         )),
+        (None, None) => Ok((Calibration::default_plane(), None)),
     }
 }
 

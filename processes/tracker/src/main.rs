@@ -37,9 +37,10 @@ struct CalibrationArgs {
     /// `[tracker]` table; without it, the sim's geometry (`--plane-mm`) is used.
     #[arg(long, value_name = "FILE")]
     calibration: Option<PathBuf>,
-    /// Plane size fitted exactly into each frame when there is no calibration file.
-    #[arg(long, value_name = "WxH", default_value = "141.34x106.0", value_parser = parse_plane)]
-    plane_mm: (f64, f64),
+    /// Plane size fitted exactly into each frame when there is no calibration file
+    /// [default: the sim's default world, 141.34x106.005].
+    #[arg(long, value_name = "WxH", value_parser = parse_plane)]
+    plane_mm: Option<(f64, f64)>,
     /// OpenCV worker threads (0: OpenCV's default). One is fastest at these frame sizes.
     #[arg(long, value_name = "N", default_value_t = 1)]
     opencv_threads: i32,
