@@ -64,8 +64,9 @@ pub struct Received {
     pub states: u64,
     /// Every report, watchdog stops included.
     pub motor_reports: u64,
-    /// Reports of pushq-motor's watchdog (`Stopped` with no `motor_received`): they
-    /// repeat the last command's seqs, so they are neither chained nor seq-counted.
+    /// Reports of pushq-motor's watchdog (`Stopped`, or a refused stop, with no
+    /// `motor_received`): they repeat the last command's seqs, so they are neither
+    /// chained nor seq-counted.
     pub watchdog_stops: u64,
     /// States and reports without a `captured` stamp (e.g. the report of the learner's
     /// STOP on exit, of a manual driver's commands): counted for the seq gaps, not chained.
@@ -175,6 +176,17 @@ impl SeqRange {
     }
 }
 
+/// pushq-motor's watchdog stop: it answers no command, so it has no `motor_received`
+/// (a stop commanded by the learner or the sim has), and it repeats the last command's
+/// seqs. Its outcome is `Stopped`, or `Rejected` / `Alarm` if the controller refused it.
+fn is_watchdog_stop(r: &MotorReport) -> bool {
+    r.stamps.motor_received == 0
+        && matches!(
+            r.outcome(),
+            Some(MotorOutcome::Stopped | MotorOutcome::Rejected | MotorOutcome::Alarm)
+        )
+}
+
 /// The profiler's state: open chains, histograms, counters. Pure: time comes in as
 /// CLOCK_MONOTONIC nanoseconds, so it is tested without iceoryx2.
 #[derive(Debug)]
@@ -248,9 +260,7 @@ impl Collector {
     /// the last message of its frame's chain, so it closes it.
     pub fn on_report(&mut self, r: &MotorReport, now_ns: u64) {
         self.received.motor_reports += 1;
-        // The watchdog's stop repeats the last command's seqs (and maybe its stamps);
-        // a stop commanded by the learner or the sim has `motor_received` set.
-        if r.outcome() == Some(MotorOutcome::Stopped) && r.stamps.motor_received == 0 {
+        if is_watchdog_stop(r) {
             self.received.watchdog_stops += 1;
             return;
         }
@@ -579,9 +589,13 @@ mod tests {
         let mut c = Collector::new();
         c.on_state(&state(1), 0);
         c.on_report(&report(1, 1), 0);
-        // The learner went quiet: the watchdog stops twice, repeating command 1.
+        // The learner went quiet: the watchdog stops twice (the second time the
+        // controller is in alarm), repeating command 1.
         c.on_report(&watchdog(1, 1), 0);
-        c.on_report(&watchdog(1, 1), 0);
+        let mut refused = watchdog(1, 1);
+        refused.outcome = MotorOutcome::Alarm as u8;
+        refused.stamps = Timestamps::NONE;
+        c.on_report(&refused, 0);
         c.on_state(&state(2), 0);
         c.on_report(&report(2, 2), 0);
         let r = c.received();
