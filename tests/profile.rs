@@ -1,7 +1,8 @@
 //! pushq-profile against the real loop: sim (lock-step) -> tracker -> learner, each a
 //! process in a domain of its own, with the profiler attached as a passive subscriber.
 //! Its figures must agree with what the sim published, its JSON with its CSV, its PNG
-//! must be a PNG, and a stage slowed on purpose must show up in that stage only.
+//! must be a PNG, a stage slowed on purpose must show up in that stage only, and a
+//! stalled profiler must not disturb the loop.
 
 use pushq_e2e::{bin, command, eventually, signal, unique_domain, wait_with_limit};
 use pushq_messages::Domain;
@@ -109,6 +110,16 @@ impl Profiled {
 /// Profiler first (it must see frame 0), then learner, tracker and a lock-step sim of
 /// `frames` frames; once the sim is done, SIGINT stops the profiler, then the rest.
 fn profile_a_run(tag: &str, frames: u64, learner_extra: &[&str]) -> Profiled {
+    profile_a_run_with(tag, frames, learner_extra, |_, _| {})
+}
+
+/// [`profile_a_run`], calling `meanwhile(dir, profiler)` once the sim is running.
+fn profile_a_run_with(
+    tag: &str,
+    frames: u64,
+    learner_extra: &[&str],
+    meanwhile: impl FnOnce(&Path, &Child),
+) -> Profiled {
     let dir = tempfile::tempdir().unwrap();
     let name = unique_domain(tag);
     let domain = Domain::from_name(&name).unwrap();
@@ -154,6 +165,7 @@ fn profile_a_run(tag: &str, frames: u64, learner_extra: &[&str]) -> Profiled {
             &frames_arg,
         ]),
     );
+    meanwhile(d, &profile);
     let status = wait_with_limit(&mut sim, PATIENCE);
     assert!(status.success(), "sim: {status}\n{}", log(d, "sim"));
 
@@ -265,6 +277,8 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     let s = &p.summary;
     let logs = p.logs();
     assert_eq!(s["stop"], "interrupt", "{s}");
+    assert_eq!(s["version"], 2, "{s}");
+    assert_eq!(s["motor_reports_seen"], true, "{s}");
     let frames = p.sim["frames"];
     let reports = p.sim["reports"];
     assert_eq!(frames, 400);
@@ -290,6 +304,12 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     assert!(got_reports + lost <= reports, "{s}");
     assert!(got_reports + lost + 16 >= reports, "{s}\n{logs}");
     assert!(received["states"].as_u64().unwrap() <= frames);
+    // The sim's reports are commanded (no watchdog), and the profiler reads no commands.
+    assert_eq!(received["watchdog_stops"], 0, "{s}");
+    assert!(received.get("commands").is_none(), "{s}");
+    // States without a report, at most the frames the learner did not answer.
+    let skipped = drops["learner_skipped_states"].as_u64().unwrap();
+    assert!(skipped + p.sim["commands"] <= frames + 16, "{s}");
 
     // Each stage at most its end-to-end span.
     for (inner, outer) in UP_TO_COMMAND
@@ -458,4 +478,51 @@ fn a_duration_ends_the_profiler_by_itself_and_bad_input_is_one_line() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--duration"));
     assert!(bin("pushq-profile").exists());
+}
+
+/// The latest "received: N states" of the profiler's table.
+fn states_in_table(text: &str) -> u64 {
+    text.lines()
+        .rev()
+        .find_map(|l| {
+            let rest = l.split_once("received: ")?.1;
+            rest.split_whitespace().next()?.parse().ok()
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_stalled_profiler_does_not_disturb_the_learner() {
+    let frames = 30_000;
+    let p = profile_a_run_with("stall", frames, &[], |d, profiler| {
+        // Frames flow (the profiler's table counts states), then the profiler stops
+        // reading for a second while the loop goes on.
+        assert!(
+            eventually(PATIENCE, || states_in_table(&log(d, "profile")) > 0),
+            "no states in the profiler's table\n{}",
+            log(d, "profile")
+        );
+        signal(profiler, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs(1));
+        signal(profiler, libc::SIGCONT);
+    });
+    let logs = p.logs();
+    let learner = log(p.dir.path(), "learner");
+    for bad in ["not delivered", "queue is full", "Undelivered"] {
+        assert!(!learner.contains(bad), "learner logged {bad:?}\n{logs}");
+    }
+    // The stall did overlap the loop: more frames went by unseen than a 16-deep queue
+    // holds (twice, for the few reports a publisher takes along when it exits).
+    let chains = p.summary["chains"].as_u64().unwrap();
+    assert_eq!(p.sim["frames"], frames);
+    assert!(
+        chains + 32 <= frames,
+        "{chains} chains of {frames} frames: the stall missed nothing\n{}",
+        p.summary
+    );
+    // The profiler's losses are its own and the pipeline's figures stay sane.
+    assert_eq!(p.summary["stop"], "interrupt");
+    for stage in STAGES {
+        assert!(p.count(stage) > 0, "{stage}\n{}", p.summary);
+    }
 }
