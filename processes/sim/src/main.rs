@@ -1,4 +1,4 @@
-//! `pushq-sim`: command line over [`pushq_sim::run`].
+//! `pushq-sim`: command line over [`pushq_simulation::run`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain};
-use pushq_sim::{Pace, RunOptions, SimSettings, Simulator, run};
+use pushq_simulation::{Pace, RunOptions, SimSettings, Simulator, run};
 use pushq_world::WorldConfig;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]

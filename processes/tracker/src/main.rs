@@ -1,5 +1,5 @@
-//! `pushq-tracker`: command line over [`pushq_tracker::run`] (live, the default) and
-//! [`pushq_tracker::offline`] (a video or image sequence to a positions CSV).
+//! `pushq-tracker`: command line over [`pushq_tracking::run`] (live, the default) and
+//! [`pushq_tracking::offline`] (a video or image sequence to a positions CSV).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use pushq_messages::{DOMAIN_ENV, Domain};
-use pushq_tracker::{OfflineOptions, RunOptions, calibration_from_args, offline, parse_plane, run};
+use pushq_tracking::{
+    OfflineOptions, RunOptions, calibration_from_args, offline, parse_plane, run,
+};
 
 /// Finds the tool and balls in every frame of `pushq/frames` and publishes them on
 /// `pushq/state` (the default, `live`), or tracks a recorded video offline.

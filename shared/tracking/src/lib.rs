@@ -1,5 +1,6 @@
-//! The tracker process's work, under a thin `main`: calibration loading, conversion of a
-//! `pushq_vision::TrackResult` into a `TrackedState`, and the frame loop over iceoryx2.
+//! The tracker as a pipeline stage (the library under `pushq-tracker`): calibration
+//! loading, conversion of a `pushq_vision::TrackResult` into a `TrackedState`, the live
+//! frame loop over iceoryx2, and the offline mode (a video or image sequence to a CSV).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -13,6 +14,39 @@ use pushq_messages::{
 use pushq_vision::{TrackResult, Tracker, TrackerConfig};
 use serde::Deserialize;
 use tracing::{debug, info, warn};
+
+/// Why the tracker could not start or go on. Each message is one line naming the file,
+/// source or service at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackingError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {message} (in `{text}`)")]
+    CalibrationFile {
+        path: PathBuf,
+        line: usize,
+        message: String,
+        text: String,
+    },
+    #[error("--input {0}: expected a video file or an image-sequence pattern")]
+    LiveInput(String),
+    #[error(transparent)]
+    Domain(#[from] pushq_messages::DomainError),
+    #[error(transparent)]
+    Messages(#[from] pushq_messages::MessagesError),
+    #[error(transparent)]
+    Source(#[from] pushq_video::SourceError),
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
 
 /// Where pixels are on the plane.
 #[derive(Clone, Debug, PartialEq)]
@@ -73,15 +107,23 @@ struct CalibrationFile {
 }
 
 /// Reads `path`: the camera model and, when present, tracker settings.
-pub fn load_calibration(path: &Path) -> anyhow::Result<(CameraModel, Option<TrackerConfig>)> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+pub fn load_calibration(
+    path: &Path,
+) -> Result<(CameraModel, Option<TrackerConfig>), TrackingError> {
+    let text = std::fs::read_to_string(path).map_err(|source| TrackingError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
     let file: CalibrationFile = toml::from_str(&text).map_err(|e| {
         // One line: file, line number, the offending line and what was wrong with it.
         let at = e.span().map(|s| s.start).unwrap_or(0).min(text.len());
         let line = text[..at].matches('\n').count() + 1;
-        let source = text.lines().nth(line - 1).unwrap_or("").trim();
-        anyhow::anyhow!("{}:{line}: {} (in `{source}`)", path.display(), e.message())
+        TrackingError::CalibrationFile {
+            path: path.to_owned(),
+            line,
+            message: e.message().to_string(),
+            text: text.lines().nth(line - 1).unwrap_or("").trim().to_string(),
+        }
     })?;
     Ok((file.camera, file.tracker))
 }
@@ -155,7 +197,7 @@ pub struct RunSummary {
 
 /// Subscribes to `pushq/frames` in `domain`, tracks every frame in place and publishes a
 /// `TrackedState` on `pushq/state`, until SIGINT / SIGTERM or `options.frames`.
-pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> {
+pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, TrackingError> {
     let node = domain.node(&options.node_name)?;
     let frames = FrameReceiver::new(&node)?;
     let states = StateSender::new(&node)?;
@@ -169,8 +211,8 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
     let mut tracker: Option<(Tracker, u32, u32)> = None;
     let mut summary = RunSummary::default();
     let mut stalled = false;
-    let mut failure: Option<anyhow::Error> = None;
-    let mut on_frame = |summary: &mut RunSummary| -> anyhow::Result<()> {
+    let mut failure: Option<TrackingError> = None;
+    let mut on_frame = |summary: &mut RunSummary| -> Result<(), TrackingError> {
         let Some(frame) = frames.latest()? else {
             return Ok(());
         };
@@ -263,7 +305,7 @@ pub fn run(domain: &Domain, options: &RunOptions) -> anyhow::Result<RunSummary> 
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    .map_err(|e| TrackingError::WaitSet(format!("{e:?}")))?;
     if let Some(e) = failure {
         return Err(e);
     }
@@ -303,11 +345,11 @@ pub struct OfflineSummary {
 /// Runs the live tracker's code over every frame of `options.input` and writes
 /// [`OFFLINE_HEADER`] rows to `options.out` (written aside and renamed when complete, so a
 /// failed run leaves no file).
-pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
+pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError> {
     use std::io::Write as _;
     let spec = pushq_video::SourceSpec::parse(&options.input);
     if spec.is_live() {
-        anyhow::bail!("--input {spec}: expected a video file or an image-sequence pattern");
+        return Err(TrackingError::LiveInput(spec.to_string()));
     }
     let mut source = pushq_video::VideoSource::open(&spec)?;
     let (w, h) = (source.width(), source.height());
@@ -324,13 +366,18 @@ pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
     let mut name = options.out.file_name().unwrap_or_default().to_os_string();
     name.push(".partial");
     let partial = options.out.with_file_name(name);
-    let file = std::fs::File::create(&partial)
-        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", partial.display()))?;
+    let file = std::fs::File::create(&partial).map_err(|source| TrackingError::Write {
+        path: partial.clone(),
+        source,
+    })?;
     let mut csv = std::io::BufWriter::new(file);
     let mut summary = OfflineSummary::default();
     let mut track_ns = 0u64;
-    let io = |e: std::io::Error| anyhow::anyhow!("{}: cannot write: {e}", partial.display());
-    let result = (|| -> anyhow::Result<()> {
+    let io = |source: std::io::Error| TrackingError::Write {
+        path: partial.clone(),
+        source,
+    };
+    let result = (|| -> Result<(), TrackingError> {
         writeln!(csv, "{OFFLINE_HEADER}").map_err(io)?;
         while let Some(g) = source.next_into(PixelFormat::GREY8, &mut pixels)? {
             let t0 = monotonic_ns();
@@ -369,9 +416,12 @@ pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
     })();
     drop(csv);
     match result {
-        Ok(()) => std::fs::rename(&partial, &options.out).map_err(|e| {
+        Ok(()) => std::fs::rename(&partial, &options.out).map_err(|source| {
             let _ = std::fs::remove_file(&partial);
-            anyhow::anyhow!("{}: cannot write: {e}", options.out.display())
+            TrackingError::Write {
+                path: options.out.clone(),
+                source,
+            }
         })?,
         Err(e) => {
             let _ = std::fs::remove_file(&partial);
@@ -394,7 +444,7 @@ pub fn offline(options: &OfflineOptions) -> anyhow::Result<OfflineSummary> {
 pub fn calibration_from_args(
     file: Option<PathBuf>,
     plane: Option<(f64, f64)>,
-) -> anyhow::Result<(Calibration, Option<TrackerConfig>)> {
+) -> Result<(Calibration, Option<TrackerConfig>), TrackingError> {
     match (file, plane) {
         (Some(path), _) => {
             let (model, tracker) = load_calibration(&path)?;

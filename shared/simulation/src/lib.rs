@@ -1,4 +1,4 @@
-//! `pushq-sim`: the physical world as a process. It steps a `pushq_world::World`,
+//! The physical world as a pipeline stage (the library under `pushq-sim`). It steps a `pushq_world::World`,
 //! renders each frame straight into shared memory for `pushq/frames`, publishes the
 //! ground truth on `pushq/truth`, and plays the motor by applying `pushq/command`.
 
