@@ -21,8 +21,8 @@ fn every_launch_file_loads_and_its_arguments_parse() {
         if path.extension().is_none_or(|e| e != "toml") {
             continue;
         }
-        let launch = LaunchFile::load(&path, &lookup)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let launch =
+            LaunchFile::load(&path, &lookup).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         for p in &launch.processes {
             let out = std::process::Command::new(&p.program)
                 .args(&p.args)
