@@ -7,10 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
-use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     Domain, DomainError, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
-    monotonic_ns, waitset,
+    Termination, monotonic_ns, pending_termination, waitset,
 };
 
 use crate::collect::Collector;
@@ -136,13 +135,17 @@ fn show(table: TableOutput, text: &str) {
     let _ = out.flush();
 }
 
-/// iceoryx2 installs its SIGINT/SIGTERM handlers on the first wait: waiting once
-/// without blocking makes a signal right after start end the run with its files.
+/// A signal right after start must end the run with its files.
 fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<Stop> {
-    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
-        Ok(WaitSetRunResult::Interrupt) => Some(Stop::Interrupt),
-        Ok(WaitSetRunResult::TerminationRequest) => Some(Stop::Terminate),
-        _ => None,
+    pending_termination(ws).map(Stop::from)
+}
+
+impl From<Termination> for Stop {
+    fn from(t: Termination) -> Stop {
+        match t {
+            Termination::Interrupt => Stop::Interrupt,
+            Termination::Terminate => Stop::Terminate,
+        }
     }
 }
 
@@ -225,12 +228,13 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
             return Err(e);
         }
         stop = Some(match result {
-            Ok(WaitSetRunResult::Interrupt) => Stop::Interrupt,
-            Ok(WaitSetRunResult::TerminationRequest) => Stop::Terminate,
-            Ok(_) if timed_out => Stop::Duration,
-            Ok(r) => {
-                return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
-            }
+            Ok(r) => match Termination::of(r) {
+                Some(t) => Stop::from(t),
+                None if timed_out => Stop::Duration,
+                None => {
+                    return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
+                }
+            },
             Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
         });
     }

@@ -853,6 +853,34 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, MessagesError> {
         .map_err(|e| MessagesError::WaitSet(format!("create: {e:?}")))
 }
 
+/// A SIGINT or SIGTERM that ended (or would end) a [`waitset`]'s wait.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Termination {
+    Interrupt,
+    Terminate,
+}
+
+impl Termination {
+    /// The termination request a WaitSet run returned with, if that is why it returned.
+    pub fn of(result: iceoryx2::waitset::WaitSetRunResult) -> Option<Termination> {
+        use iceoryx2::waitset::WaitSetRunResult as R;
+        match result {
+            R::Interrupt => Some(Termination::Interrupt),
+            R::TerminationRequest => Some(Termination::Terminate),
+            R::StopRequest | R::AllEventsHandled => None,
+        }
+    }
+}
+
+/// iceoryx2 installs its SIGINT/SIGTERM handlers on a WaitSet's first wait: one wait
+/// without blocking, before a process starts publishing, makes a signal sent right after
+/// start end its loop cleanly instead of killing it. Events seen here stay pending.
+pub fn pending_termination(ws: &WaitSet<ipc::Service>) -> Option<Termination> {
+    ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO)
+        .ok()
+        .and_then(Termination::of)
+}
+
 /// State senders/receivers by role, for readability at call sites.
 pub type StateSender = Sender<TrackedState>;
 pub type StateReceiver = Receiver<TrackedState>;

@@ -5,10 +5,10 @@
 use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
-use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, MotorOutcome,
-    MotorReport, MotorReportSender, Timestamps, TruthSender, monotonic_ns, waitset,
+    MotorReport, MotorReportSender, Termination, Timestamps, TruthSender, monotonic_ns,
+    pending_termination, waitset,
 };
 
 use crate::sim::{SimError, Simulator};
@@ -248,15 +248,18 @@ fn progression(r: Result<bool, RunError>, error: &mut Option<RunError>) -> Callb
     }
 }
 
-/// iceoryx2 installs its SIGINT/SIGTERM handlers on the first wait: waiting once
-/// without blocking, before the first frame, makes a signal sent as soon as frames
-/// flow stop the sim cleanly instead of killing it. Events seen here stay pending.
-fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
-    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
-        Ok(WaitSetRunResult::Interrupt) => Some(StopReason::Interrupt),
-        Ok(WaitSetRunResult::TerminationRequest) => Some(StopReason::Terminate),
-        _ => None,
+impl From<Termination> for StopReason {
+    fn from(t: Termination) -> StopReason {
+        match t {
+            Termination::Interrupt => StopReason::Interrupt,
+            Termination::Terminate => StopReason::Terminate,
+        }
     }
+}
+
+/// A signal sent as soon as frames flow must stop the sim cleanly, not kill it.
+fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
+    pending_termination(ws).map(StopReason::from)
 }
 
 /// Runs the sim in `domain` until the frame limit or a termination signal.
@@ -365,9 +368,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         return Err(e);
     }
     let stop = match result {
-        Ok(WaitSetRunResult::Interrupt) => StopReason::Interrupt,
-        Ok(WaitSetRunResult::TerminationRequest) => StopReason::Terminate,
-        Ok(_) => StopReason::FrameLimit,
+        Ok(r) => Termination::of(r).map_or(StopReason::FrameLimit, StopReason::from),
         Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
     };
     Ok(lp.summary(stop))

@@ -8,7 +8,7 @@ use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     Domain, DomainError, FrameHeader, FrameSender, MessagesError, PixelFormat, StateReceiver,
-    Timestamps, monotonic_ns, waitset,
+    Termination, Timestamps, monotonic_ns, pending_termination, waitset,
 };
 
 use crate::source::{Grabbed, SourceError, SourceSpec, VideoSource};
@@ -190,22 +190,22 @@ impl Loop<'_> {
     }
 }
 
-/// iceoryx2 installs its signal handlers on the first wait: wait once without blocking
-/// before the first frame so that an early SIGINT stops the loop cleanly.
-fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
-    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO) {
-        Ok(WaitSetRunResult::Interrupt) => Some(StopReason::Interrupt),
-        Ok(WaitSetRunResult::TerminationRequest) => Some(StopReason::Terminate),
-        _ => None,
+impl From<Termination> for StopReason {
+    fn from(t: Termination) -> StopReason {
+        match t {
+            Termination::Interrupt => StopReason::Interrupt,
+            Termination::Terminate => StopReason::Terminate,
+        }
     }
 }
 
+/// An early SIGINT must stop the loop cleanly, before the first frame.
+fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
+    pending_termination(ws).map(StopReason::from)
+}
+
 fn stop_of(r: WaitSetRunResult) -> Option<StopReason> {
-    match r {
-        WaitSetRunResult::Interrupt => Some(StopReason::Interrupt),
-        WaitSetRunResult::TerminationRequest => Some(StopReason::Terminate),
-        _ => None,
-    }
+    Termination::of(r).map(StopReason::from)
 }
 
 /// Publishes `source`'s frames on `pushq/frames` in `domain` until the end of the file,

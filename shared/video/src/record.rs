@@ -16,10 +16,9 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pushq_messages::iceoryx2::prelude::CallbackProgression;
-use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     Domain, DomainError, FrameReceiver, GroundTruth, MessagesError, PixelFormat, StateReceiver,
-    TrackedState, TruthReceiver, waitset,
+    Termination, TrackedState, TruthReceiver, waitset,
 };
 
 use crate::FRAMES_CSV;
@@ -576,9 +575,11 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         .sync_all()
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
     let stop = match result {
-        Ok(WaitSetRunResult::Interrupt) => StopReason::Interrupt,
-        Ok(WaitSetRunResult::TerminationRequest) => StopReason::Terminate,
-        Ok(_) => StopReason::FrameLimit,
+        Ok(r) => match Termination::of(r) {
+            Some(Termination::Interrupt) => StopReason::Interrupt,
+            Some(Termination::Terminate) => StopReason::Terminate,
+            None => StopReason::FrameLimit,
+        },
         Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
     };
     Ok(RecordSummary {
