@@ -6,10 +6,10 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
+use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
     Domain, DomainError, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
-    Termination, monotonic_ns, pending_termination, waitset,
+    Termination, monotonic_ns, pending_termination, progression, waitset,
 };
 
 use crate::collect::Collector;
@@ -215,14 +215,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
                 }
                 Ok(true)
             };
-            match step() {
-                Ok(true) => CallbackProgression::Continue,
-                Ok(false) => CallbackProgression::Stop,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
-                }
-            }
+            progression(step(), &mut failure)
         });
         if let Some(e) = failure {
             return Err(e);

@@ -872,6 +872,19 @@ impl Termination {
     }
 }
 
+/// A WaitSet callback's answer for one step that says whether to go on (`Ok(true)`),
+/// stop (`Ok(false)`) or failed; the first failure is kept in `error` for after the wait.
+pub fn progression<E>(step: Result<bool, E>, error: &mut Option<E>) -> CallbackProgression {
+    match step {
+        Ok(true) => CallbackProgression::Continue,
+        Ok(false) => CallbackProgression::Stop,
+        Err(e) => {
+            *error = Some(e);
+            CallbackProgression::Stop
+        }
+    }
+}
+
 /// iceoryx2 installs its SIGINT/SIGTERM handlers on a WaitSet's first wait: one wait
 /// without blocking, before a process starts publishing, makes a signal sent right after
 /// start end its loop cleanly instead of killing it. Events seen here stay pending.

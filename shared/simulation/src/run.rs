@@ -4,11 +4,11 @@
 
 use std::time::{Duration, Instant};
 
-use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
+use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
     CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, MotorOutcome,
     MotorReport, MotorReportSender, Termination, Timestamps, TruthSender, monotonic_ns,
-    pending_termination, waitset,
+    pending_termination, progression, waitset,
 };
 
 use crate::sim::{SimError, Simulator};
@@ -232,18 +232,6 @@ impl Loop<'_> {
             mean_loop_ns: self.loop_ns_sum.checked_div(self.applied).unwrap_or(0),
             max_loop_ns: self.loop_ns_max,
             stop,
-        }
-    }
-}
-
-/// Turns a step's outcome into the WaitSet's answer, keeping the first error.
-fn progression(r: Result<bool, RunError>, error: &mut Option<RunError>) -> CallbackProgression {
-    match r {
-        Ok(true) => CallbackProgression::Continue,
-        Ok(false) => CallbackProgression::Stop,
-        Err(e) => {
-            *error = Some(e);
-            CallbackProgression::Stop
         }
     }
 }

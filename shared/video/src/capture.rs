@@ -8,7 +8,7 @@ use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     Domain, DomainError, FrameHeader, FrameSender, MessagesError, PixelFormat, StateReceiver,
-    Termination, Timestamps, monotonic_ns, pending_termination, waitset,
+    Termination, Timestamps, monotonic_ns, pending_termination, progression, waitset,
 };
 
 use crate::source::{Grabbed, SourceError, SourceSpec, VideoSource};
@@ -290,14 +290,7 @@ pub fn run(
                         }
                         lp.publish_next()
                     };
-                    match step() {
-                        Ok(true) => CallbackProgression::Continue,
-                        Ok(false) => CallbackProgression::Stop,
-                        Err(e) => {
-                            error = Some(e);
-                            CallbackProgression::Stop
-                        }
-                    }
+                    progression(step(), &mut error)
                 })
                 .map_err(wait_err)?;
             if let Some(e) = error {
@@ -324,14 +317,7 @@ pub fn run(
                         ended = StopReason::FrameLimit;
                         return CallbackProgression::Stop;
                     }
-                    match lp.publish_next() {
-                        Ok(true) => CallbackProgression::Continue,
-                        Ok(false) => CallbackProgression::Stop,
-                        Err(e) => {
-                            error = Some(e);
-                            CallbackProgression::Stop
-                        }
-                    }
+                    progression(lp.publish_next(), &mut error)
                 })
                 .map_err(wait_err)?;
             if let Some(e) = error {

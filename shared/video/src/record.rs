@@ -15,10 +15,9 @@ use opencv::core::{CV_8UC1, CV_8UC3, Mat, Size, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
-use pushq_messages::iceoryx2::prelude::CallbackProgression;
 use pushq_messages::{
     Domain, DomainError, FrameReceiver, GroundTruth, MessagesError, PixelFormat, StateReceiver,
-    Termination, TrackedState, TruthReceiver, waitset,
+    Termination, TrackedState, TruthReceiver, progression, waitset,
 };
 
 use crate::FRAMES_CSV;
@@ -547,14 +546,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             }
             Ok(true)
         };
-        match step() {
-            Ok(true) => CallbackProgression::Continue,
-            Ok(false) => CallbackProgression::Stop,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
+        progression(step(), &mut failure)
     });
     // Whatever stopped the loop, finish the files: queued frames, every known row.
     drop(job_tx);
