@@ -663,7 +663,7 @@ fn ctrl_c_finishes_an_ffv1_recording_that_replays_whole() {
     stop(sim, "sim", &log("sim"));
     assert_domain_clean(&domain);
     let rec_log = std::fs::read_to_string(log("record")).unwrap();
-    assert!(rec_log.contains("stop=Interrupt"), "{rec_log}");
+    assert!(rec_log.contains("stop=Signal"), "{rec_log}");
 
     let text = std::fs::read_to_string(&csv_path).unwrap();
     assert!(text.ends_with('\n'), "whole rows only");

@@ -276,7 +276,7 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     let p = profile_a_run("figures", 400, &[]);
     let s = &p.summary;
     let logs = p.logs();
-    assert_eq!(s["stop"], "interrupt", "{s}");
+    assert_eq!(s["stop"], "signal", "{s}");
     assert_eq!(s["version"], 2, "{s}");
     assert_eq!(s["motor_reports_seen"], true, "{s}");
     let frames = p.sim["frames"];
@@ -521,7 +521,7 @@ fn a_stalled_profiler_does_not_disturb_the_learner() {
         p.summary
     );
     // The profiler's losses are its own and the pipeline's figures stay sane.
-    assert_eq!(p.summary["stop"], "interrupt");
+    assert_eq!(p.summary["stop"], "signal");
     for stage in STAGES {
         assert!(p.count(stage) > 0, "{stage}\n{}", p.summary);
     }

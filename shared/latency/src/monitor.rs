@@ -64,16 +64,15 @@ pub enum ProfileError {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stop {
     Duration,
-    Interrupt,
-    Terminate,
+    /// SIGINT or SIGTERM (iceoryx2 does not say which).
+    Signal,
 }
 
 impl Stop {
     pub fn name(self) -> &'static str {
         match self {
             Stop::Duration => "duration",
-            Stop::Interrupt => "interrupt",
-            Stop::Terminate => "terminate",
+            Stop::Signal => "signal",
         }
     }
 }
@@ -141,11 +140,8 @@ fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<Stop> {
 }
 
 impl From<Termination> for Stop {
-    fn from(t: Termination) -> Stop {
-        match t {
-            Termination::Interrupt => Stop::Interrupt,
-            Termination::Terminate => Stop::Terminate,
-        }
+    fn from(_: Termination) -> Stop {
+        Stop::Signal
     }
 }
 
@@ -231,7 +227,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
             Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
         });
     }
-    let stop = stop.unwrap_or(Stop::Interrupt);
+    let stop = stop.unwrap_or(Stop::Signal);
     // What was queued when the signal came belongs to the run.
     ports.drain(&mut c)?;
     // Leave the domain before the slow part (the PNG): guards, then ports, then node.

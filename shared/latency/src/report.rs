@@ -57,7 +57,7 @@ pub struct Summary {
     pub domain: String,
     /// Seconds the profiler listened.
     pub duration_s: f64,
-    /// Why it stopped: `duration`, `interrupt` or `terminate`.
+    /// Why it stopped: `duration`, or `signal` (SIGINT or SIGTERM: iceoryx2 does not say which).
     pub stop: String,
     pub received: Received,
     /// Whether any motor report came. Without (sim `--no-motor-report` and no

@@ -853,20 +853,18 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, MessagesError> {
         .map_err(|e| MessagesError::WaitSet(format!("create: {e:?}")))
 }
 
-/// A SIGINT or SIGTERM that ended (or would end) a [`waitset`]'s wait.
+/// SIGINT or SIGTERM ended (or would end) a [`waitset`]'s wait. Which of the two is
+/// not known: iceoryx2's `Interrupt` means a signal broke a blocking wait and its
+/// `TerminationRequest` that a signal's flag was found set, for either signal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Termination {
-    Interrupt,
-    Terminate,
-}
+pub struct Termination;
 
 impl Termination {
-    /// The termination request a WaitSet run returned with, if that is why it returned.
+    /// `Some` when a WaitSet run returned because of SIGINT or SIGTERM.
     pub fn of(result: iceoryx2::waitset::WaitSetRunResult) -> Option<Termination> {
         use iceoryx2::waitset::WaitSetRunResult as R;
         match result {
-            R::Interrupt => Some(Termination::Interrupt),
-            R::TerminationRequest => Some(Termination::Terminate),
+            R::Interrupt | R::TerminationRequest => Some(Termination),
             R::StopRequest | R::AllEventsHandled => None,
         }
     }

@@ -38,8 +38,8 @@ pub struct RunOptions {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StopReason {
     FrameLimit,
-    Interrupt,
-    Terminate,
+    /// SIGINT or SIGTERM.
+    Signal,
 }
 
 /// What a run did, for the exit log and tests.
@@ -237,11 +237,8 @@ impl Loop<'_> {
 }
 
 impl From<Termination> for StopReason {
-    fn from(t: Termination) -> StopReason {
-        match t {
-            Termination::Interrupt => StopReason::Interrupt,
-            Termination::Terminate => StopReason::Terminate,
-        }
+    fn from(_: Termination) -> StopReason {
+        StopReason::Signal
     }
 }
 

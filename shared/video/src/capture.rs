@@ -41,8 +41,8 @@ pub struct CaptureOptions {
 pub enum StopReason {
     EndOfFile,
     FrameLimit,
-    Interrupt,
-    Terminate,
+    /// SIGINT or SIGTERM.
+    Signal,
 }
 
 /// What a run did, for the exit log and tests.
@@ -191,11 +191,8 @@ impl Loop<'_> {
 }
 
 impl From<Termination> for StopReason {
-    fn from(t: Termination) -> StopReason {
-        match t {
-            Termination::Interrupt => StopReason::Interrupt,
-            Termination::Terminate => StopReason::Terminate,
-        }
+    fn from(_: Termination) -> StopReason {
+        StopReason::Signal
     }
 }
 

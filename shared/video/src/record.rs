@@ -85,8 +85,8 @@ impl RecordOptions {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StopReason {
     FrameLimit,
-    Interrupt,
-    Terminate,
+    /// SIGINT or SIGTERM.
+    Signal,
 }
 
 /// What a recording holds and what it missed.
@@ -568,8 +568,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
     let stop = match result {
         Ok(r) => match Termination::of(r) {
-            Some(Termination::Interrupt) => StopReason::Interrupt,
-            Some(Termination::Terminate) => StopReason::Terminate,
+            Some(Termination) => StopReason::Signal,
             None => StopReason::FrameLimit,
         },
         Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
