@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
     Domain, DomainError, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
-    Termination, monotonic_ns, pending_termination, progression, waitset,
+    ended_by_signal, monotonic_ns, progression, signal_pending, waitset,
 };
 
 use crate::collect::Collector;
@@ -136,13 +136,7 @@ fn show(table: TableOutput, text: &str) {
 
 /// A signal right after start must end the run with its files.
 fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<Stop> {
-    pending_termination(ws).map(Stop::from)
-}
-
-impl From<Termination> for Stop {
-    fn from(_: Termination) -> Stop {
-        Stop::Signal
-    }
+    signal_pending(ws).then_some(Stop::Signal)
 }
 
 /// Profiles `domain` until the duration is over or a signal comes, then writes
@@ -217,13 +211,11 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
             return Err(e);
         }
         stop = Some(match result {
-            Ok(r) => match Termination::of(r) {
-                Some(t) => Stop::from(t),
-                None if timed_out => Stop::Duration,
-                None => {
-                    return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
-                }
-            },
+            Ok(r) if ended_by_signal(r) => Stop::Signal,
+            Ok(_) if timed_out => Stop::Duration,
+            Ok(r) => {
+                return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
+            }
             Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
         });
     }

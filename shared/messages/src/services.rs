@@ -853,21 +853,12 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, MessagesError> {
         .map_err(|e| MessagesError::WaitSet(format!("create: {e:?}")))
 }
 
-/// SIGINT or SIGTERM ended (or would end) a [`waitset`]'s wait. Which of the two is
-/// not known: iceoryx2's `Interrupt` means a signal broke a blocking wait and its
+/// Whether a [`waitset`]'s run returned because of SIGINT or SIGTERM. Which of the two
+/// is not known: iceoryx2's `Interrupt` means a signal broke a blocking wait and its
 /// `TerminationRequest` that a signal's flag was found set, for either signal.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Termination;
-
-impl Termination {
-    /// `Some` when a WaitSet run returned because of SIGINT or SIGTERM.
-    pub fn of(result: iceoryx2::waitset::WaitSetRunResult) -> Option<Termination> {
-        use iceoryx2::waitset::WaitSetRunResult as R;
-        match result {
-            R::Interrupt | R::TerminationRequest => Some(Termination),
-            R::StopRequest | R::AllEventsHandled => None,
-        }
-    }
+pub fn ended_by_signal(result: iceoryx2::waitset::WaitSetRunResult) -> bool {
+    use iceoryx2::waitset::WaitSetRunResult as R;
+    matches!(result, R::Interrupt | R::TerminationRequest)
 }
 
 /// A WaitSet callback's answer for one step that says whether to go on (`Ok(true)`),
@@ -886,10 +877,9 @@ pub fn progression<E>(step: Result<bool, E>, error: &mut Option<E>) -> CallbackP
 /// iceoryx2 installs its SIGINT/SIGTERM handlers on a WaitSet's first wait: one wait
 /// without blocking, before a process starts publishing, makes a signal sent right after
 /// start end its loop cleanly instead of killing it. Events seen here stay pending.
-pub fn pending_termination(ws: &WaitSet<ipc::Service>) -> Option<Termination> {
+pub fn signal_pending(ws: &WaitSet<ipc::Service>) -> bool {
     ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO)
-        .ok()
-        .and_then(Termination::of)
+        .is_ok_and(ended_by_signal)
 }
 
 /// State senders/receivers by role, for readability at call sites.

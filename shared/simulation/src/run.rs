@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
     CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, MotorOutcome,
-    MotorReport, MotorReportSender, Termination, Timestamps, TruthSender, monotonic_ns,
-    pending_termination, progression, waitset,
+    MotorReport, MotorReportSender, Timestamps, TruthSender, ended_by_signal, monotonic_ns,
+    progression, signal_pending, waitset,
 };
 
 use crate::sim::{SimError, Simulator};
@@ -236,15 +236,9 @@ impl Loop<'_> {
     }
 }
 
-impl From<Termination> for StopReason {
-    fn from(_: Termination) -> StopReason {
-        StopReason::Signal
-    }
-}
-
 /// A signal sent as soon as frames flow must stop the sim cleanly, not kill it.
 fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
-    pending_termination(ws).map(StopReason::from)
+    signal_pending(ws).then_some(StopReason::Signal)
 }
 
 /// Runs the sim in `domain` until the frame limit or a termination signal.
@@ -329,11 +323,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
             ws.wait_and_process(|id| {
                 let mut step = || -> Result<bool, RunError> {
                     if id.has_event_from(&cmd_guard) {
-                        let mut queued = Vec::new();
-                        commands.drain(|c| queued.push(*c))?;
-                        for c in &queued {
-                            lp.apply(c);
-                        }
+                        commands.drain(|c| lp.apply(c))?;
                     } else if id.has_event_from(&tick) {
                         if lp.limit_reached() {
                             return Ok(false);
@@ -353,7 +343,8 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         return Err(e);
     }
     let stop = match result {
-        Ok(r) => Termination::of(r).map_or(StopReason::FrameLimit, StopReason::from),
+        Ok(r) if ended_by_signal(r) => StopReason::Signal,
+        Ok(_) => StopReason::FrameLimit,
         Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
     };
     Ok(lp.summary(stop))

@@ -8,7 +8,7 @@ use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
 use pushq_messages::{
     Domain, DomainError, FrameHeader, FrameSender, MessagesError, PixelFormat, StateReceiver,
-    Termination, Timestamps, monotonic_ns, pending_termination, progression, waitset,
+    Timestamps, ended_by_signal, monotonic_ns, progression, signal_pending, waitset,
 };
 
 use crate::source::{Grabbed, SourceError, SourceSpec, VideoSource};
@@ -190,19 +190,13 @@ impl Loop<'_> {
     }
 }
 
-impl From<Termination> for StopReason {
-    fn from(_: Termination) -> StopReason {
-        StopReason::Signal
-    }
-}
-
 /// An early SIGINT must stop the loop cleanly, before the first frame.
 fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
-    pending_termination(ws).map(StopReason::from)
+    signal_pending(ws).then_some(StopReason::Signal)
 }
 
 fn stop_of(r: WaitSetRunResult) -> Option<StopReason> {
-    Termination::of(r).map(StopReason::from)
+    ended_by_signal(r).then_some(StopReason::Signal)
 }
 
 /// Publishes `source`'s frames on `pushq/frames` in `domain` until the end of the file,

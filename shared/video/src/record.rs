@@ -17,7 +17,7 @@ use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pushq_messages::{
     Domain, DomainError, FrameReceiver, GroundTruth, MessagesError, PixelFormat, StateReceiver,
-    Termination, TrackedState, TruthReceiver, progression, waitset,
+    TrackedState, TruthReceiver, ended_by_signal, progression, waitset,
 };
 
 use crate::FRAMES_CSV;
@@ -567,10 +567,8 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         .sync_all()
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
     let stop = match result {
-        Ok(r) => match Termination::of(r) {
-            Some(Termination) => StopReason::Signal,
-            None => StopReason::FrameLimit,
-        },
+        Ok(r) if ended_by_signal(r) => StopReason::Signal,
+        Ok(_) => StopReason::FrameLimit,
         Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
     };
     Ok(RecordSummary {
