@@ -2,7 +2,10 @@
 //! replayed by pushq-capture into a fresh pushq-tracker (same positions, seq by seq), the
 //! offline tracker over the same images, bad sources, and launch/replay.toml end to end.
 
-use pushq_e2e::{bin, command, eventually, pids_in_domain, signal, unique_domain, wait_with_limit};
+use pushq_e2e::{
+    bin, command, eventually, pids_in_domain, signal, spawn_in_domain, unique_domain,
+    wait_with_limit,
+};
 use pushq_messages::{Domain, StateReceiver, TrackedBall, TrackedState};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -105,20 +108,6 @@ fn read_live_csv(path: &Path) -> (Vec<LiveRow>, Vec<u64>) {
     (rows, seqs)
 }
 
-/// Spawns a pushq process in `domain`, its stderr to `log`.
-fn spawn(name: &str, domain: &str, args: &[&str], log: &Path) -> Child {
-    let out = std::fs::File::create(log).unwrap();
-    command(name)
-        .args(args)
-        .env("PUSHQ_DOMAIN", domain)
-        .env("RUST_LOG", "info")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(out)
-        .spawn()
-        .unwrap()
-}
-
 fn wait_service(domain: &str, service: &str) {
     let d = Domain::from_name(domain).unwrap();
     assert!(
@@ -165,10 +154,10 @@ fn recording() -> &'static Recording {
         let dir = tempfile::tempdir().unwrap();
         let domain = unique_domain("rec");
         let log = |n: &str| dir.path().join(format!("{n}.log"));
-        let tracker = spawn("pushq-tracker", &domain, &[], &log("tracker"));
+        let tracker = spawn_in_domain("pushq-tracker", &domain, &[], &log("tracker"));
         wait_service(&domain, "pushq/state");
         let learner_out = dir.path().join("learner");
-        let learner = spawn(
+        let learner = spawn_in_domain(
             "pushq-learner",
             &domain,
             &["run", "--fresh", "--out", learner_out.to_str().unwrap()],
@@ -177,7 +166,7 @@ fn recording() -> &'static Recording {
         wait_service(&domain, "pushq/stats");
         let rec_dir = dir.path().join("rec");
         let frames = RECORDED.to_string();
-        let mut recorder = spawn(
+        let mut recorder = spawn_in_domain(
             "pushq-record",
             &domain,
             &["--out", rec_dir.to_str().unwrap(), "--frames", &frames],
@@ -186,7 +175,7 @@ fn recording() -> &'static Recording {
         wait_service(&domain, "pushq/truth");
         // The recorder subscribes to truth last: once truth exists it listens to all.
         std::thread::sleep(Duration::from_millis(200));
-        let sim = spawn(
+        let sim = spawn_in_domain(
             "pushq-sim",
             &domain,
             &["--pace", "realtime", "--fps", "25"],
@@ -268,13 +257,13 @@ fn replay(tag: &str, capture_args: &[&str]) -> (Output, Vec<TrackedState>) {
     let dir = tempfile::tempdir().unwrap();
     let domain = unique_domain(tag);
     let tlog = dir.path().join("tracker.log");
-    let tracker = spawn("pushq-tracker", &domain, &[], &tlog);
+    let tracker = spawn_in_domain("pushq-tracker", &domain, &[], &tlog);
     wait_service(&domain, "pushq/state");
     let d = Domain::from_name(&domain).unwrap();
     let node = d.node("e2e-replay").unwrap();
     let states = StateReceiver::new(&node).unwrap();
     let clog = dir.path().join("capture.log");
-    let mut capture = spawn("pushq-capture", &domain, capture_args, &clog);
+    let mut capture = spawn_in_domain("pushq-capture", &domain, capture_args, &clog);
     let mut got = Vec::new();
     let start = Instant::now();
     let status = loop {
@@ -635,7 +624,7 @@ fn ctrl_c_finishes_an_ffv1_recording_that_replays_whole() {
     let log = |n: &str| dir.path().join(format!("{n}.log"));
     let out = dir.path().join("rec");
     // No tracker: rows carry truth only.
-    let recorder = spawn(
+    let recorder = spawn_in_domain(
         "pushq-record",
         &domain,
         &["--out", out.to_str().unwrap(), "--format", "ffv1"],
@@ -643,7 +632,7 @@ fn ctrl_c_finishes_an_ffv1_recording_that_replays_whole() {
     );
     wait_service(&domain, "pushq/truth");
     std::thread::sleep(Duration::from_millis(200));
-    let sim = spawn(
+    let sim = spawn_in_domain(
         "pushq-sim",
         &domain,
         &["--pace", "realtime", "--fps", "25"],

@@ -2,7 +2,9 @@
 //! own per test) driving the GRBL 1.1 simulator on a real pseudo-terminal; the
 //! simulator runs in this test process and the motor opens its slave path.
 
-use pushq_e2e::{command, eventually, signal, stderr, unique_domain, wait_with_limit};
+use pushq_e2e::{
+    command, eventually, signal, spawn_in_domain, stderr, unique_domain, wait_with_limit,
+};
 use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
 use pushq_messages::{
     CommandSender, Domain, MotorCommand, MotorOutcome, MotorReport, MotorReportReceiver,
@@ -47,16 +49,7 @@ impl Motor {
     fn start(domain: &str, args: &[&str]) -> Motor {
         let dir = tempfile::tempdir().unwrap();
         let log = dir.path().join("motor.log");
-        let out = std::fs::File::create(&log).unwrap();
-        let child = command("pushq-motor")
-            .args(args)
-            .env("PUSHQ_DOMAIN", domain)
-            .env("RUST_LOG", "info")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(out)
-            .spawn()
-            .unwrap();
+        let child = spawn_in_domain("pushq-motor", domain, args, &log);
         Motor {
             domain: domain.to_string(),
             child,

@@ -25,6 +25,21 @@ pub fn command(name: &str) -> Command {
     Command::new(bin(name))
 }
 
+/// Starts pushq binary `name` with `args` in `domain`, logging at info to the file `log`
+/// (stderr; stdin and stdout closed).
+pub fn spawn_in_domain(name: &str, domain: &str, args: &[&str], log: &std::path::Path) -> Child {
+    let out = std::fs::File::create(log).expect("create log file");
+    command(name)
+        .args(args)
+        .env("PUSHQ_DOMAIN", domain)
+        .env("RUST_LOG", "info")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(out)
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {name}: {e}"))
+}
+
 /// Runs to completion, returning the output; panics with stderr if it cannot start.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("start process")
