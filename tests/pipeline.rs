@@ -17,6 +17,16 @@ struct Pipeline {
 
 /// Writes a launch file for sim (lock-step) + tracker + learner and starts the supervisor.
 fn start(tag: &str, learner_args: &[&str], tracker_restart: &str) -> Pipeline {
+    start_paced(tag, &["--pace", "lockstep"], learner_args, tracker_restart)
+}
+
+/// [`start`] with the sim's pace arguments given.
+fn start_paced(
+    tag: &str,
+    sim_args: &[&str],
+    learner_args: &[&str],
+    tracker_restart: &str,
+) -> Pipeline {
     let dir = tempfile::tempdir().unwrap();
     let domain = unique_domain(tag);
     let mut args: Vec<String> = vec![
@@ -26,6 +36,7 @@ fn start(tag: &str, learner_args: &[&str], tracker_restart: &str) -> Pipeline {
     ];
     args.extend(learner_args.iter().map(|s| s.to_string()));
     let quoted: Vec<String> = args.iter().map(|a| format!("{a:?}")).collect();
+    let sim_quoted: Vec<String> = sim_args.iter().map(|a| format!("{a:?}")).collect();
     let launch = format!(
         r#"domain = "{domain}"
 status_interval_s = 1.0
@@ -34,7 +45,7 @@ grace_period_s = 3.0
 [[process]]
 name = "sim"
 program = "pushq-sim"
-args = ["--pace", "lockstep"]
+args = [{}]
 ready = ["pushq/frames"]
 
 [[process]]
@@ -51,6 +62,7 @@ name = "learner"
 program = "pushq-learner"
 args = [{}]
 "#,
+        sim_quoted.join(", "),
         quoted.join(", ")
     );
     let file = dir.path().join("launch.toml");
@@ -300,6 +312,55 @@ fn sigterm_leaves_no_process_and_no_file() {
     let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
     assert!(states.len() >= 50, "log:\n{}", p.log());
     p.stop(libc::SIGTERM);
+}
+
+/// SIGSTOP for 3 s, then SIGCONT (Ctrl-Z, then `fg`) of each process in turn: the
+/// resumed process goes on (a continued wait returns EINTR, which is no signal to stop),
+/// and states flow again within a second.
+fn pause_each_process(tag: &str, sim_args: &[&str]) {
+    let p = start_paced(tag, sim_args, &[], "never");
+    let (before, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 20);
+    assert!(before.len() >= 20, "log:\n{}", p.log());
+    let mut last_seq = before.last().unwrap().frame_seq;
+    for name in ["pushq-sim", "pushq-tracker", "pushq-learner"] {
+        let (pid, _) = pids_in_domain(&p.domain)
+            .into_iter()
+            .find(|(_, n)| name.starts_with(n.as_str()))
+            .unwrap_or_else(|| panic!("{name} not running; log:\n{}", p.log()));
+        // SAFETY: kill(2) on a process this test's pipeline started.
+        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) }, 0);
+        std::thread::sleep(Duration::from_secs(3));
+        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGCONT) }, 0);
+        let resumed = Instant::now();
+        let (after, _) = watch(&p, Duration::from_secs(10), false, |s, _| {
+            s.iter().any(|s| s.frame_seq > last_seq)
+        });
+        let back = resumed.elapsed();
+        let newest = after.iter().map(|s| s.frame_seq).max().unwrap_or(0);
+        assert!(
+            newest > last_seq && back < Duration::from_secs(1),
+            "{name}: states back after {back:?} (newest seq {newest}, before {last_seq}); log:\n{}",
+            p.log()
+        );
+        assert!(
+            pids_in_domain(&p.domain).iter().any(|(q, _)| *q == pid),
+            "{name} exited after SIGCONT; log:\n{}",
+            p.log()
+        );
+        let (more, _) = watch(&p, Duration::from_secs(10), false, |s, _| s.len() >= 10);
+        last_seq = more.iter().map(|s| s.frame_seq).max().unwrap_or(newest);
+    }
+    p.stop(libc::SIGINT);
+}
+
+#[test]
+fn a_paused_process_resumes_in_lockstep() {
+    pause_each_process("pause-lock", &["--pace", "lockstep"]);
+}
+
+#[test]
+fn a_paused_process_resumes_at_camera_pace() {
+    pause_each_process("pause-cam", &["--pace", "realtime", "--fps", "25"]);
 }
 
 #[test]

@@ -6,7 +6,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pushq_learning::table_file::{self, TableMeta};
 use pushq_learning::{Agent, Config, Grid, OnlineConfig, OnlineLearner, QTable, SeenBall};
-use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::{
     CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
     TrackedState, monotonic_ns, waitset,
@@ -129,7 +128,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let mut seen: Vec<SeenBall> = Vec::with_capacity(pushq_messages::MAX_BALLS);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
-    let mut failure: Option<anyhow::Error> = None;
     let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
         let meta = TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed);
         table_file::save(&args.out, learner.agent().table(), &meta)?;
@@ -140,17 +138,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         Ok(())
     };
 
-    ws.wait_and_process(|id| {
+    let ended = pushq_messages::run(&ws, |id| -> Result<bool> {
         if id.has_event_from(&state_guard) {
             // Only the newest state: after a stall, answering older frames would make
             // the sim (or the motors) replay moves that no longer fit what it sees.
-            let s = match states.latest() {
-                Ok(Some(s)) => s,
-                Ok(None) => return CallbackProgression::Continue,
-                Err(e) => {
-                    failure = Some(e.into());
-                    return CallbackProgression::Stop;
-                }
+            let Some(s) = states.latest()? else {
+                return Ok(true);
             };
             let mut l = learner.borrow_mut();
             let command = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
@@ -168,17 +161,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         } else if id.has_event_from(&tick) {
             let l = learner.borrow();
             if l.is_learning() && prior_steps + l.steps() != last_saved {
-                if let Err(e) = save(&l, &mut checkpoint) {
-                    failure = Some(e);
-                    return CallbackProgression::Stop;
-                }
+                save(&l, &mut checkpoint)?;
                 last_saved = prior_steps + l.steps();
             }
         }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| anyhow::anyhow!("learner wait loop: {e:?}"))?;
-
+        Ok(true)
+    });
     // Stop the motors before anything else, then keep what was learned.
     let _ = commands.send(MotorCommand::new(
         0,
@@ -191,7 +179,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         save(&l, &mut checkpoint).context("final checkpoint")?;
         info!(steps = l.steps(), out = %args.out.display(), "table saved");
     }
-    failure.map_or(Ok(()), Err)
+    ended.map(|_| ())
 }
 
 struct CheckpointState {

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
-    Domain, DomainError, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
-    ended_by_signal, monotonic_ns, progression, signal_pending, waitset,
+    Domain, DomainError, LoopEnd, MessagesError, MotorReport, MotorReportReceiver, StateReceiver,
+    monotonic_ns, signal_pending, waitset,
 };
 
 use crate::collect::Collector;
@@ -183,40 +183,25 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     let mut c = Collector::new();
     let mut stop = early_stop(&ws);
     if stop.is_none() {
-        let mut timed_out = false;
-        let mut failure: Option<ProfileError> = None;
-        let result = ws.wait_and_process(|id| {
-            let mut step = || -> Result<bool, ProfileError> {
-                if id.has_event_from(&poll) {
-                    ports.drain(&mut c)?;
-                    csv.write(&c.take_rows())?;
-                }
-                if id.has_event_from(&tick) {
-                    c.expire(monotonic_ns());
-                    csv.write(&c.take_rows())?;
-                    show(
-                        opts.table,
-                        &table::render(&c, domain.name(), start.elapsed()),
-                    );
-                }
-                if end.as_ref().is_some_and(|g| id.has_event_from(g)) {
-                    timed_out = true;
-                    return Ok(false);
-                }
-                Ok(true)
-            };
-            progression(step(), &mut failure)
-        });
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        stop = Some(match result {
-            Ok(r) if ended_by_signal(r) => Stop::Signal,
-            Ok(_) if timed_out => Stop::Duration,
-            Ok(r) => {
-                return Err(MessagesError::WaitSet(format!("wait ended: {r:?}")).into());
+        let ended = pushq_messages::run(&ws, |id| -> Result<bool, ProfileError> {
+            if id.has_event_from(&poll) {
+                ports.drain(&mut c)?;
+                csv.write(&c.take_rows())?;
             }
-            Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
+            if id.has_event_from(&tick) {
+                c.expire(monotonic_ns());
+                csv.write(&c.take_rows())?;
+                show(
+                    opts.table,
+                    &table::render(&c, domain.name(), start.elapsed()),
+                );
+            }
+            // The duration is the loop's only own stop.
+            Ok(!end.as_ref().is_some_and(|g| id.has_event_from(g)))
+        })?;
+        stop = Some(match ended {
+            LoopEnd::Signal => Stop::Signal,
+            LoopEnd::Stopped => Stop::Duration,
         });
     }
     let stop = stop.unwrap_or(Stop::Signal);

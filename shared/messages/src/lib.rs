@@ -5,22 +5,21 @@
 //! A subscriber loop sleeps on a WaitSet and gives up after a deadline:
 //!
 //! ```no_run
-//! use pushq_messages::{Domain, StateReceiver, waitset};
-//! use iceoryx2::prelude::*;
+//! use pushq_messages::{Domain, MessagesError, StateReceiver, waitset};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let node = Domain::from_env_or("pushq")?.node("pushq-learner")?;
 //! let states = StateReceiver::new(&node)?;
 //! let ws = waitset()?;
 //! let guard = states.attach_deadline(&ws, core::time::Duration::from_secs(1))?;
-//! ws.wait_and_process(|id| {
+//! pushq_messages::run(&ws, |id| {
 //!     if id.has_event_from(&guard) {
 //!         // Consumes the wake-up AND the samples; otherwise the WaitSet spins.
-//!         states.drain(|s| println!("frame {} balls {}", s.frame_seq, s.balls().len())).ok();
+//!         states.drain(|s| println!("frame {} balls {}", s.frame_seq, s.balls().len()))?;
 //!     } else if id.has_missed_deadline(&guard) {
 //!         eprintln!("no state for 1 s");
 //!     }
-//!     CallbackProgression::Continue
-//! })?; // returns on SIGINT / SIGTERM
+//!     Ok::<_, MessagesError>(true)
+//! })?; // returns on SIGINT / SIGTERM, never on a pause (SIGSTOP, SIGCONT)
 //! # Ok(()) }
 //! ```
 
@@ -29,6 +28,7 @@ mod command;
 mod domain;
 mod frame;
 mod motor;
+mod process_loop;
 mod services;
 mod state;
 mod stats;
@@ -40,6 +40,7 @@ pub use command::{InvalidAction, MotorCommand, decode_action, encode_action};
 pub use domain::{DOMAIN_ENV, Domain, DomainError, MAX_DOMAIN_LEN, NodeCounts};
 pub use frame::{FrameError, FrameHeader, PixelFormat};
 pub use motor::{MotorOutcome, MotorReport};
+pub use process_loop::{LoopEnd, run, signal_pending, waitset};
 pub use services::*;
 pub use state::{MAX_BALLS, TooManyBalls, TrackedBall, TrackedPoint, TrackedState};
 pub use stats::LearningStats;

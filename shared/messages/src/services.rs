@@ -845,43 +845,6 @@ impl FileDescriptorBased for FrameReceiver {
 
 impl SynchronousMultiplexing for FrameReceiver {}
 
-/// A WaitSet for the current thread that returns on SIGINT / SIGTERM.
-pub fn waitset() -> Result<WaitSet<ipc::Service>, MessagesError> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<ipc::Service>()
-        .map_err(|e| MessagesError::WaitSet(format!("create: {e:?}")))
-}
-
-/// Whether a [`waitset`]'s run returned because of SIGINT or SIGTERM. Which of the two
-/// is not known: iceoryx2's `Interrupt` means a signal broke a blocking wait and its
-/// `TerminationRequest` that a signal's flag was found set, for either signal.
-pub fn ended_by_signal(result: iceoryx2::waitset::WaitSetRunResult) -> bool {
-    use iceoryx2::waitset::WaitSetRunResult as R;
-    matches!(result, R::Interrupt | R::TerminationRequest)
-}
-
-/// A WaitSet callback's answer for one step that says whether to go on (`Ok(true)`),
-/// stop (`Ok(false)`) or failed; the first failure is kept in `error` for after the wait.
-pub fn progression<E>(step: Result<bool, E>, error: &mut Option<E>) -> CallbackProgression {
-    match step {
-        Ok(true) => CallbackProgression::Continue,
-        Ok(false) => CallbackProgression::Stop,
-        Err(e) => {
-            *error = Some(e);
-            CallbackProgression::Stop
-        }
-    }
-}
-
-/// iceoryx2 installs its SIGINT/SIGTERM handlers on a WaitSet's first wait: one wait
-/// without blocking, before a process starts publishing, makes a signal sent right after
-/// start end its loop cleanly instead of killing it. Events seen here stay pending.
-pub fn signal_pending(ws: &WaitSet<ipc::Service>) -> bool {
-    ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO)
-        .is_ok_and(ended_by_signal)
-}
-
 /// State senders/receivers by role, for readability at call sites.
 pub type StateSender = Sender<TrackedState>;
 pub type StateReceiver = Receiver<TrackedState>;

@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
-    CommandReceiver, Domain, DomainError, FrameSender, MessagesError, MotorCommand, MotorOutcome,
-    MotorReport, MotorReportSender, Timestamps, TruthSender, ended_by_signal, monotonic_ns,
-    progression, signal_pending, waitset,
+    CommandReceiver, Domain, DomainError, FrameSender, LoopEnd, MessagesError, MotorCommand,
+    MotorOutcome, MotorReport, MotorReportSender, Timestamps, TruthSender, monotonic_ns,
+    signal_pending, waitset,
 };
 
 use crate::sim::{SimError, Simulator};
@@ -278,37 +278,32 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         loop_ns_sum: 0,
         loop_ns_max: 0,
     };
-    let mut error = None;
-
-    let result = match opts.pace {
+    let end = match opts.pace {
         Pace::Lockstep { timeout } => {
             let guard = commands.attach_deadline(&ws, timeout)?;
             if let Some(stop) = early_stop(&ws) {
                 return Ok(lp.summary(stop));
             }
             lp.publish()?;
-            ws.wait_and_process(|id| {
-                let mut step = || -> Result<bool, RunError> {
-                    let answered = if id.has_event_from(&guard) {
-                        lp.take_answer(&commands)?
-                    } else {
-                        false
-                    };
-                    if !answered {
-                        // A deadline, or only stale commands: has the frame timed out?
-                        if lp.published_at.elapsed() < timeout {
-                            return Ok(true);
-                        }
-                        lp.on_timeout(timeout);
-                    }
-                    if lp.limit_reached() {
-                        return Ok(false);
-                    }
-                    lp.publish()?;
-                    Ok(true)
+            pushq_messages::run(&ws, |id| -> Result<bool, RunError> {
+                let answered = if id.has_event_from(&guard) {
+                    lp.take_answer(&commands)?
+                } else {
+                    false
                 };
-                progression(step(), &mut error)
-            })
+                if !answered {
+                    // A deadline, or only stale commands: has the frame timed out?
+                    if lp.published_at.elapsed() < timeout {
+                        return Ok(true);
+                    }
+                    lp.on_timeout(timeout);
+                }
+                if lp.limit_reached() {
+                    return Ok(false);
+                }
+                lp.publish()?;
+                Ok(true)
+            })?
         }
         Pace::Realtime { fps } => {
             let period = Duration::from_secs_f64(1.0 / fps);
@@ -320,32 +315,25 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
                 return Ok(lp.summary(stop));
             }
             lp.publish()?;
-            ws.wait_and_process(|id| {
-                let mut step = || -> Result<bool, RunError> {
-                    if id.has_event_from(&cmd_guard) {
-                        commands.drain(|c| lp.apply(c))?;
-                    } else if id.has_event_from(&tick) {
-                        if lp.limit_reached() {
-                            return Ok(false);
-                        }
-                        lp.publish()?;
-                        if lp.limit_reached() {
-                            return Ok(false);
-                        }
+            pushq_messages::run(&ws, |id| -> Result<bool, RunError> {
+                if id.has_event_from(&cmd_guard) {
+                    commands.drain(|c| lp.apply(c))?;
+                } else if id.has_event_from(&tick) {
+                    if lp.limit_reached() {
+                        return Ok(false);
                     }
-                    Ok(true)
-                };
-                progression(step(), &mut error)
-            })
+                    lp.publish()?;
+                    if lp.limit_reached() {
+                        return Ok(false);
+                    }
+                }
+                Ok(true)
+            })?
         }
     };
-    if let Some(e) = error {
-        return Err(e);
-    }
-    let stop = match result {
-        Ok(r) if ended_by_signal(r) => StopReason::Signal,
-        Ok(_) => StopReason::FrameLimit,
-        Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
+    let stop = match end {
+        LoopEnd::Signal => StopReason::Signal,
+        LoopEnd::Stopped => StopReason::FrameLimit,
     };
     Ok(lp.summary(stop))
 }

@@ -5,7 +5,6 @@
 
 use std::time::Duration;
 
-use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::{
     CommandReceiver, Domain, DomainError, MessagesError, MotorCommand, MotorOutcome, MotorReport,
     MotorReportSender, Timestamps, monotonic_ns, waitset,
@@ -224,42 +223,35 @@ pub fn run(
         last: None,
     };
     let mut batch: Vec<(MotorCommand, u64)> = Vec::with_capacity(16);
-    let mut failure: Option<MotorError> = None;
-    let result = ws.wait_and_process(|id| {
-        let step = (|| -> Result<(), MotorError> {
-            let from_commands = id.has_event_from(&command_guard);
-            let silence = id.has_missed_deadline(&command_guard);
-            if from_commands || silence {
-                // Also on a missed deadline: a long stage wait (a full GRBL planner) can
-                // make the deadline pass while commands are queued; those are no silence.
-                batch.clear();
-                commands.drain(|c| batch.push((*c, monotonic_ns())))?;
-                for (c, received) in &batch {
-                    lp.command(c, *received)?;
-                }
-                if silence && batch.is_empty() {
-                    lp.watchdog()?;
-                }
-            } else if let Some(g) = &status_guard
-                && id.has_event_from(g)
-            {
-                lp.stage.poll_status()?;
+    let result = pushq_messages::run(&ws, |id| -> Result<bool, MotorError> {
+        let from_commands = id.has_event_from(&command_guard);
+        let silence = id.has_missed_deadline(&command_guard);
+        if from_commands || silence {
+            // Also on a missed deadline: a long stage wait (a full GRBL planner) can
+            // make the deadline pass while commands are queued; those are no silence.
+            batch.clear();
+            commands.drain(|c| batch.push((*c, monotonic_ns())))?;
+            for (c, received) in &batch {
+                lp.command(c, *received)?;
             }
-            Ok(())
-        })();
-        match step {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
+            if silence && batch.is_empty() {
+                lp.watchdog()?;
             }
+        } else if let Some(g) = &status_guard
+            && id.has_event_from(g)
+        {
+            lp.stage.poll_status()?;
         }
+        Ok(true)
     });
-    if let Some(e) = failure {
-        lp.stage.emergency_stop();
-        return Err(e);
-    }
-    let result = result.map_err(|e| MessagesError::WaitSet(format!("wait: {e:?}")));
+    let result = match result {
+        Err(MotorError::Messages(e)) => Err(e),
+        Err(e) => {
+            lp.stage.emergency_stop();
+            return Err(e);
+        }
+        Ok(_) => Ok(()),
+    };
     // Stop before the port closes, whatever the reason the loop ended.
     let stop = lp.stage.stop();
     result?;

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use pushq_camera::CameraModel;
-use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::{
     Domain, FrameHeader, FrameReceiver, MAX_BALLS, PixelFormat, StateSender, TrackedBall,
     TrackedPoint, TrackedState, monotonic_ns, waitset,
@@ -44,8 +43,6 @@ pub enum TrackingError {
     Messages(#[from] pushq_messages::MessagesError),
     #[error(transparent)]
     Source(#[from] pushq_video::SourceError),
-    #[error("waitset: {0}")]
-    WaitSet(String),
 }
 
 /// Where pixels are on the plane.
@@ -211,7 +208,6 @@ pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, Tracking
     let mut tracker: Option<(Tracker, u32, u32)> = None;
     let mut summary = RunSummary::default();
     let mut stalled = false;
-    let mut failure: Option<TrackingError> = None;
     let mut on_frame = |summary: &mut RunSummary| -> Result<(), TrackingError> {
         let Some(frame) = frames.latest()? else {
             return Ok(());
@@ -276,25 +272,19 @@ pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, Tracking
         );
         Ok(())
     };
-    ws.wait_and_process(|id| {
+    pushq_messages::run(&ws, |id| -> Result<bool, TrackingError> {
         if id.has_event_from(&guard) {
             if stalled {
                 info!("tracker: frames are back");
                 stalled = false;
             }
-            if let Err(e) = on_frame(&mut summary) {
-                failure = Some(e);
-                return CallbackProgression::Stop;
-            }
+            on_frame(&mut summary)?;
             if options.frames.is_some_and(|n| summary.frames >= n) {
-                return CallbackProgression::Stop;
+                return Ok(false);
             }
         } else if id.has_missed_deadline(&guard) {
             // Consume any stray wake-up so the WaitSet does not spin.
-            if let Err(e) = on_frame(&mut summary) {
-                failure = Some(e);
-                return CallbackProgression::Stop;
-            }
+            on_frame(&mut summary)?;
             if !stalled {
                 warn!(
                     deadline_ms = options.deadline.as_millis() as u64,
@@ -303,12 +293,8 @@ pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, Tracking
                 stalled = true;
             }
         }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| TrackingError::WaitSet(format!("{e:?}")))?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
+        Ok(true)
+    })?;
     info!(
         frames = summary.frames,
         skipped = summary.skipped,

@@ -4,11 +4,10 @@
 
 use std::time::{Duration, Instant};
 
-use pushq_messages::iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
-use pushq_messages::iceoryx2::waitset::WaitSetRunResult;
+use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
 use pushq_messages::{
-    Domain, DomainError, FrameHeader, FrameSender, MessagesError, PixelFormat, StateReceiver,
-    Timestamps, ended_by_signal, monotonic_ns, progression, signal_pending, waitset,
+    Domain, DomainError, FrameHeader, FrameSender, LoopEnd, MessagesError, PixelFormat,
+    StateReceiver, Timestamps, monotonic_ns, signal_pending, waitset,
 };
 
 use crate::source::{Grabbed, SourceError, SourceSpec, VideoSource};
@@ -195,8 +194,13 @@ fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
     signal_pending(ws).then_some(StopReason::Signal)
 }
 
-fn stop_of(r: WaitSetRunResult) -> Option<StopReason> {
-    ended_by_signal(r).then_some(StopReason::Signal)
+/// The stop of a loop that [`pushq_messages::run`] ended; `ended` is what a step's own
+/// stop meant (end of file or frame limit).
+fn stop_of(end: LoopEnd, ended: StopReason) -> StopReason {
+    match end {
+        LoopEnd::Signal => StopReason::Signal,
+        LoopEnd::Stopped => ended,
+    }
 }
 
 /// Publishes `source`'s frames on `pushq/frames` in `domain` until the end of the file,
@@ -238,8 +242,6 @@ pub fn run(
         frame_ns_max: 0,
         publish_ns_sum: 0,
     };
-    let wait_err = |e| MessagesError::WaitSet(format!("wait: {e:?}"));
-    let mut error: Option<CaptureError> = None;
     let mut ended = StopReason::EndOfFile;
 
     match (opts.pace, &states) {
@@ -251,43 +253,35 @@ pub fn run(
             if !lp.publish_next()? {
                 return Ok(lp.summary(StopReason::EndOfFile));
             }
-            let result = ws
-                .wait_and_process(|id| {
-                    let mut step = || -> Result<bool, CaptureError> {
-                        let mut answered = false;
-                        if id.has_event_from(&guard) {
-                            let awaited = lp.current_seq;
-                            states.drain(|s| answered |= s.frame_seq == awaited)?;
-                        }
-                        if !answered {
-                            if lp.published_at.elapsed() < timeout {
-                                return Ok(true);
-                            }
-                            if !lp.answered_once {
-                                lp.resend()?;
-                                return Ok(true);
-                            }
-                            lp.unanswered += 1;
-                            tracing::warn!(
-                                seq = lp.current_seq,
-                                ?timeout,
-                                "no tracked state for the frame in time; going on"
-                            );
-                        }
-                        lp.answered_once |= answered;
-                        if lp.limit_reached() {
-                            ended = StopReason::FrameLimit;
-                            return Ok(false);
-                        }
-                        lp.publish_next()
-                    };
-                    progression(step(), &mut error)
-                })
-                .map_err(wait_err)?;
-            if let Some(e) = error {
-                return Err(e);
-            }
-            Ok(lp.summary(stop_of(result).unwrap_or(ended)))
+            let end = pushq_messages::run(&ws, |id| -> Result<bool, CaptureError> {
+                let mut answered = false;
+                if id.has_event_from(&guard) {
+                    let awaited = lp.current_seq;
+                    states.drain(|s| answered |= s.frame_seq == awaited)?;
+                }
+                if !answered {
+                    if lp.published_at.elapsed() < timeout {
+                        return Ok(true);
+                    }
+                    if !lp.answered_once {
+                        lp.resend()?;
+                        return Ok(true);
+                    }
+                    lp.unanswered += 1;
+                    tracing::warn!(
+                        seq = lp.current_seq,
+                        ?timeout,
+                        "no tracked state for the frame in time; going on"
+                    );
+                }
+                lp.answered_once |= answered;
+                if lp.limit_reached() {
+                    ended = StopReason::FrameLimit;
+                    return Ok(false);
+                }
+                lp.publish_next()
+            })?;
+            Ok(lp.summary(stop_of(end, ended)))
         }
         (Pace::Realtime { fps }, _) => {
             let tick = ws
@@ -299,22 +293,17 @@ pub fn run(
             if !lp.publish_next()? {
                 return Ok(lp.summary(StopReason::EndOfFile));
             }
-            let result = ws
-                .wait_and_process(|id| {
-                    if !id.has_event_from(&tick) {
-                        return CallbackProgression::Continue;
-                    }
-                    if lp.limit_reached() {
-                        ended = StopReason::FrameLimit;
-                        return CallbackProgression::Stop;
-                    }
-                    progression(lp.publish_next(), &mut error)
-                })
-                .map_err(wait_err)?;
-            if let Some(e) = error {
-                return Err(e);
-            }
-            Ok(lp.summary(stop_of(result).unwrap_or(ended)))
+            let end = pushq_messages::run(&ws, |id| -> Result<bool, CaptureError> {
+                if !id.has_event_from(&tick) {
+                    return Ok(true);
+                }
+                if lp.limit_reached() {
+                    ended = StopReason::FrameLimit;
+                    return Ok(false);
+                }
+                lp.publish_next()
+            })?;
+            Ok(lp.summary(stop_of(end, ended)))
         }
         _ => {
             // Fast, or a live source that blocks in grab until its next frame: the
@@ -324,14 +313,8 @@ pub fn run(
                 .attach_interval(Duration::from_secs(3600))
                 .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
             loop {
-                let r = ws
-                    .wait_and_process_once_with_timeout(
-                        |_| CallbackProgression::Continue,
-                        Duration::ZERO,
-                    )
-                    .map_err(wait_err)?;
-                if let Some(stop) = stop_of(r) {
-                    return Ok(lp.summary(stop));
+                if signal_pending(&ws) {
+                    return Ok(lp.summary(StopReason::Signal));
                 }
                 if lp.limit_reached() {
                     return Ok(lp.summary(StopReason::FrameLimit));

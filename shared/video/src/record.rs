@@ -16,8 +16,8 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pushq_messages::{
-    Domain, DomainError, FrameReceiver, GroundTruth, MessagesError, PixelFormat, StateReceiver,
-    TrackedState, TruthReceiver, ended_by_signal, progression, waitset,
+    Domain, DomainError, FrameReceiver, GroundTruth, LoopEnd, MessagesError, PixelFormat,
+    StateReceiver, TrackedState, TruthReceiver, waitset,
 };
 
 use crate::FRAMES_CSV;
@@ -442,7 +442,6 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         "recording pushq/frames, pushq/truth, pushq/state"
     );
     let mut limit_at: Option<Instant> = None;
-    let mut failure: Option<RecordError> = None;
     let mut stalled = false;
 
     let on_frame = |rec: &mut Recorder, tx: &SyncSender<Job>| -> Result<(), RecordError> {
@@ -502,51 +501,48 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         Ok(())
     };
 
-    let result = ws.wait_and_process(|id| {
-        let mut step = || -> Result<bool, RecordError> {
-            if id.has_event_from(&truth_guard) {
-                let mut got = Vec::new();
-                truths.drain(|t| got.push(Box::new(*t)))?;
-                for t in got {
-                    rec.truth_seen = true;
-                    let seq = t.frame_seq;
-                    rec.entry(seq).truth = Some(t);
-                }
+    let result = pushq_messages::run(&ws, |id| -> Result<bool, RecordError> {
+        if id.has_event_from(&truth_guard) {
+            let mut got = Vec::new();
+            truths.drain(|t| got.push(Box::new(*t)))?;
+            for t in got {
+                rec.truth_seen = true;
+                let seq = t.frame_seq;
+                rec.entry(seq).truth = Some(t);
             }
-            if id.has_event_from(&state_guard) {
-                let mut got = Vec::new();
-                states.drain(|s| got.push(Box::new(*s)))?;
-                for s in got {
-                    let seq = s.frame_seq;
-                    rec.entry(seq).state = Some(s);
-                }
+        }
+        if id.has_event_from(&state_guard) {
+            let mut got = Vec::new();
+            states.drain(|s| got.push(Box::new(*s)))?;
+            for s in got {
+                let seq = s.frame_seq;
+                rec.entry(seq).state = Some(s);
             }
-            if id.has_event_from(&frame_guard) || id.has_missed_deadline(&frame_guard) {
-                match (&job_tx, limit_at) {
-                    (Some(tx), None) => on_frame(&mut rec, tx)?,
-                    // Past the limit: consume the wake-up, keep no frame.
-                    _ => drop(frames.latest()?),
-                }
-                if id.has_missed_deadline(&frame_guard) && !stalled {
-                    tracing::warn!("recorder: no frame within the deadline");
-                    stalled = true;
-                } else if id.has_event_from(&frame_guard) {
-                    stalled = false;
-                }
+        }
+        if id.has_event_from(&frame_guard) || id.has_missed_deadline(&frame_guard) {
+            match (&job_tx, limit_at) {
+                (Some(tx), None) => on_frame(&mut rec, tx)?,
+                // Past the limit: consume the wake-up, keep no frame.
+                _ => drop(frames.latest()?),
             }
-            if limit_at.is_none() && opts.frames != 0 && rec.next_index >= opts.frames {
-                limit_at = Some(Instant::now());
-                job_tx = None;
+            if id.has_missed_deadline(&frame_guard) && !stalled {
+                tracing::warn!("recorder: no frame within the deadline");
+                stalled = true;
+            } else if id.has_event_from(&frame_guard) {
+                stalled = false;
             }
-            rec.flush(false)?;
-            if let Some(at) = limit_at
-                && (!rec.pending_recorded() || at.elapsed() > LIMIT_GRACE)
-            {
-                return Ok(false);
-            }
-            Ok(true)
-        };
-        progression(step(), &mut failure)
+        }
+        if limit_at.is_none() && opts.frames != 0 && rec.next_index >= opts.frames {
+            limit_at = Some(Instant::now());
+            job_tx = None;
+        }
+        rec.flush(false)?;
+        if let Some(at) = limit_at
+            && (!rec.pending_recorded() || at.elapsed() > LIMIT_GRACE)
+        {
+            return Ok(false);
+        }
+        Ok(true)
     });
     // Whatever stopped the loop, finish the files: queued frames, every known row.
     drop(job_tx);
@@ -557,19 +553,19 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             detail: "writer thread panicked".into(),
         })
     });
-    if let Some(e) = failure {
+    let end = match result {
         // The writer's own error says more than "writer stopped".
-        return Err(encoded.err().unwrap_or(e));
-    }
+        Err(e) => return Err(encoded.err().unwrap_or(e)),
+        Ok(end) => end,
+    };
     let encoded = encoded?;
     flushed?;
     rec.csv
         .sync_all()
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
-    let stop = match result {
-        Ok(r) if ended_by_signal(r) => StopReason::Signal,
-        Ok(_) => StopReason::FrameLimit,
-        Err(e) => return Err(MessagesError::WaitSet(format!("wait: {e:?}")).into()),
+    let stop = match end {
+        LoopEnd::Signal => StopReason::Signal,
+        LoopEnd::Stopped => StopReason::FrameLimit,
     };
     Ok(RecordSummary {
         frames: encoded.frames,
