@@ -53,3 +53,27 @@ pushq_ensure_deps() {
     exit 1
   fi
 }
+
+# Files of pushq's iceoryx2 domains (shared memory, service, node and event files), sorted.
+pushq_domain_files() {
+  find /dev/shm /tmp/iceoryx2 -name 'pushq.*' 2>/dev/null | sort
+}
+
+# Fails with one line naming the domain files that appeared since the listing in file $1
+# (written by pushq_domain_files). The domains' 16-byte markers, which iceoryx2 never
+# removes, are deleted first: they are the tests' own and would only pile up.
+pushq_check_test_leftovers() {
+  local new markers left
+  new=$(comm -13 "$1" <(pushq_domain_files))
+  markers=$(grep '\.global_mgmt$' <<<"$new" || true)
+  if [[ -n $markers ]]; then
+    xargs -r rm -f <<<"$markers"
+  fi
+  left=$(grep -v '\.global_mgmt$' <<<"$new" || true)
+  if [[ -n $left ]]; then
+    local domains
+    domains=$(sed 's|.*/pushq\.\([^.]*\)\..*|\1|' <<<"$left" | sort -u | tr '\n' ' ')
+    echo "launch/test: the tests left $(wc -l <<<"$left") file(s) of iceoryx2 domain(s) ${domains% } (a test's, or a pipeline started meanwhile): $(tr '\n' ' ' <<<"$left")" >&2
+    return 1
+  fi
+}

@@ -2,10 +2,10 @@
 //! (iceoryx2 0.10 from PyPI, in the venv `launch/test` creates at target/pyenv) reads
 //! states and frames of a real sim + tracker, so the documented layouts stay true.
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use pushq_e2e::{bin, unique_domain, wait_with_limit};
+use pushq_e2e::{DomainProcesses, bin, unique_domain, wait_with_limit};
 
 /// The venv `launch/test` creates; PUSHQ_PYTHON overrides it.
 fn python() -> std::path::PathBuf {
@@ -33,17 +33,6 @@ fn documented_snippet() -> String {
     doc[start..start + len].to_string()
 }
 
-struct Killed(Vec<Child>);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
 #[test]
 fn the_documented_python_client_reads_live_states() {
     let domain = unique_domain("py");
@@ -64,10 +53,9 @@ fn the_documented_python_client_reads_live_states() {
             .spawn()
             .expect("start")
     };
-    let _children = Killed(vec![
-        spawn("pushq-sim", &["--pace", "realtime", "--fps", "50"]),
-        spawn("pushq-tracker", &[]),
-    ]);
+    let mut pipeline = DomainProcesses::new(&domain);
+    pipeline.push(spawn("pushq-sim", &["--pace", "realtime", "--fps", "50"]));
+    pipeline.push(spawn("pushq-tracker", &[]));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("client.py");
     std::fs::write(&path, script).unwrap();
@@ -95,4 +83,6 @@ fn the_documented_python_client_reads_live_states() {
         "seq increases: {stdout}"
     );
     assert!(rows.iter().all(|r| r.1 == 10), "10 balls tracked: {stdout}");
+    let left = pipeline.stop();
+    assert!(left.is_empty(), "files of domain {domain} left: {left:?}");
 }

@@ -129,3 +129,61 @@ pub fn unique_domain(tag: &str) -> String {
         N.fetch_add(1, Ordering::SeqCst)
     )
 }
+
+/// Processes a test started in `domain`, stopped the way the supervisor stops them:
+/// SIGTERM, a grace period, SIGKILL only for one that hangs; then what dead nodes left
+/// is removed with the supervisor's own mechanism ([`pushq_launch::finish_domain`]), the
+/// domain's marker included. Dropping it stops them too (a failed assertion included).
+pub struct DomainProcesses {
+    domain: String,
+    children: Vec<Child>,
+}
+
+impl DomainProcesses {
+    pub fn new(domain: &str) -> DomainProcesses {
+        DomainProcesses {
+            domain: domain.to_string(),
+            children: Vec::new(),
+        }
+    }
+
+    pub fn push(&mut self, child: Child) {
+        self.children.push(child);
+    }
+
+    /// Stops every process and returns the domain's files that are still left.
+    pub fn stop(mut self) -> Vec<PathBuf> {
+        self.stop_all()
+    }
+
+    fn stop_all(&mut self) -> Vec<PathBuf> {
+        for c in &self.children {
+            // SAFETY: kill(2) on our own child's pid (not yet waited for).
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+        }
+        for c in &mut self.children {
+            let start = Instant::now();
+            while c.try_wait().ok().flatten().is_none() {
+                if start.elapsed() > Duration::from_secs(5) {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        self.children.clear();
+        match pushq_messages::Domain::from_name(&self.domain) {
+            Ok(d) => pushq_launch::finish_domain(&d, true),
+            Err(_) => Vec::new(),
+        }
+    }
+}
+
+impl Drop for DomainProcesses {
+    fn drop(&mut self) {
+        if !self.children.is_empty() {
+            self.stop_all();
+        }
+    }
+}
