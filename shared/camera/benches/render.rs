@@ -1,4 +1,5 @@
-//! Time to render one simulated Grey8 frame (background + noise copy, tool, balls).
+//! Time to render one simulated Grey8 frame (background + noise, tool, balls), with the flat
+//! camera (a noise-texture copy) and the realistic one (lighting, blur, noise model, tone curve).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Point2;
@@ -27,13 +28,18 @@ fn bench(c: &mut Criterion) {
         };
         let layout = FrameLayout::packed(w, h);
         let mut frame = vec![0u8; layout.min_len()];
-        let mut r = Renderer::new(RenderConfig::default());
-        c.bench_function(&format!("render {w}x{h} {n} balls"), |b| {
-            b.iter(|| {
-                r.render(&model, black_box(&scene), black_box(&mut frame), layout)
-                    .unwrap()
-            })
-        });
+        for (name, cfg) in [
+            ("flat", RenderConfig::flat()),
+            ("realistic", RenderConfig::realistic()),
+        ] {
+            let mut r = Renderer::new(cfg);
+            c.bench_function(&format!("render {name} {w}x{h} {n} balls"), |b| {
+                b.iter(|| {
+                    r.render(&model, black_box(&scene), black_box(&mut frame), layout)
+                        .unwrap()
+                })
+            });
+        }
     }
 }
 

@@ -8,16 +8,23 @@
 //! the ideal disc gives and close to a sharp lens on a real sensor. The coverage conserves area
 //! and is symmetric, so the intensity-weighted centroid of a disc (relative to the background)
 //! sits at `CameraModel::plane_to_pixel(centre)`.
+//!
+//! That is the `flat` profile. With any camera effect of `RenderConfig` on (the `realistic`
+//! profile), rendering goes through `optics` instead: uneven light, blur, a noise model and a
+//! tone curve, still straight into the caller's buffer.
 
 use crate::model::CameraModel;
+use crate::optics::Optics;
 use nalgebra::{Point2, Vector2};
 use pushq_world::Millimetres;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// A grey level of an 8-bit image.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
 pub struct Grey(pub u8);
 
 /// A frame buffer does not fit the layout it came with.
@@ -100,26 +107,241 @@ pub struct Scene<'a> {
     pub ball_radius: Millimetres,
 }
 
-/// Look of the simulated image.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Look of the simulated image: object grey levels, and the camera effects a real sensor behind a
+/// lens adds (all off in [`RenderConfig::flat`], typical values in [`RenderConfig::realistic`]).
+/// Grey levels are what the camera outputs at the image centre (after gamma, before noise).
+/// Loadable from TOML (`profile = "realistic"` plus any field, see [`RenderConfig::from_toml`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RenderConfig {
     pub background: Grey,
     pub tool: Grey,
     pub ball: Grey,
-    /// Sensor noise: every pixel gets a uniform integer offset in `[-noise, +noise]` grey levels.
+    /// Flat sensor noise: every pixel gets a uniform integer offset in `[-noise, +noise]` grey
+    /// levels (the flat profile's only noise; with other effects on it adds to the read noise).
     pub noise: u8,
     pub seed: u64,
+    /// Illumination gradient: the light source is off-axis, so the slide is lit more on one side.
+    /// Relative change from the centre to the image edge along `gradient_angle_deg`, e.g. 0.08 for
+    /// ±8 %.
+    pub gradient: f64,
+    /// Direction of increasing light, degrees from the +x (right) axis towards +y (down).
+    pub gradient_angle_deg: f64,
+    /// Radial vignetting: the lens passes less light off-axis (cos⁴ falloff, mechanical
+    /// vignetting), modelled as `1 − vignetting · (r / r_corner)²`: 0.3 makes corners 30 % darker.
+    pub vignetting: f64,
+    /// Defocus and lens blur: standard deviation of a Gaussian point-spread function, in pixels
+    /// (a defocused pillbox convolved with aberrations is close to a Gaussian).
+    pub blur_px: f64,
+    /// Read noise (amplifier, ADC), standard deviation in grey levels, the same at every level.
+    pub read_noise: f64,
+    /// Shot noise (photon counting, variance ∝ signal): standard deviation in grey levels at the
+    /// background level of the image centre; it scales with √signal.
+    pub shot_noise: f64,
+    /// Sensor response `out = 255 · (signal / 255)^gamma` (camera or driver tone curve).
+    pub gamma: f64,
+    /// Fixed-pattern noise (photo-response non-uniformity): each pixel's gain differs from 1 by
+    /// this standard deviation, the same in every frame.
+    pub fixed_pattern: f64,
+    /// Slow exposure drift (lamp warming up, auto-exposure hunting): relative amplitude of a
+    /// sinusoid over `drift_frames` frames.
+    pub drift: f64,
+    pub drift_frames: f64,
+    /// Lamp flicker aliased with the exposure: each frame's exposure is off by a uniform random
+    /// fraction in `[-flicker, +flicker]`.
+    pub flicker: f64,
+    /// Slide texture (uneven coating, smudges, dust shadows on the glass): smooth relative
+    /// variation of the background's transmission, standard deviation.
+    pub texture: f64,
 }
 
-impl Default for RenderConfig {
-    fn default() -> RenderConfig {
+impl RenderConfig {
+    /// pushq's original look: perfectly even light, sharp focus, uniform ±3 noise. Rendering is
+    /// then a memcpy of a noise texture plus the discs.
+    pub const fn flat() -> RenderConfig {
         RenderConfig {
             background: Grey(150),
             tool: Grey(40),
             ball: Grey(230),
             noise: 3,
             seed: 0x0070_7573_6871, // "pushq"
+            gradient: 0.0,
+            gradient_angle_deg: 0.0,
+            vignetting: 0.0,
+            blur_px: 0.0,
+            read_noise: 0.0,
+            shot_noise: 0.0,
+            gamma: 1.0,
+            fixed_pattern: 0.0,
+            drift: 0.0,
+            drift_frames: 250.0,
+            flicker: 0.0,
+            texture: 0.0,
         }
+    }
+
+    /// A camera over a glass slide as issue 9 measured one: background about 128 in the centre,
+    /// ±8 % gradient, corners 30 % darker, 1 px blur, noise σ ≈ 3 grey levels, a mild tone
+    /// curve, 0.5 % fixed pattern, 2 % drift over 10 s at 25 frames/s, 0.5 % flicker, 1 %
+    /// slide texture.
+    pub const fn realistic() -> RenderConfig {
+        RenderConfig {
+            background: Grey(128),
+            tool: Grey(35),
+            ball: Grey(200),
+            noise: 0,
+            seed: 0x0070_7573_6871,
+            gradient: 0.08,
+            gradient_angle_deg: 30.0,
+            vignetting: 0.3,
+            blur_px: 1.0,
+            read_noise: 2.0,
+            shot_noise: 2.2,
+            gamma: 0.9,
+            fixed_pattern: 0.005,
+            drift: 0.02,
+            drift_frames: 250.0,
+            flicker: 0.005,
+            texture: 0.01,
+        }
+    }
+
+    /// A named profile: `flat` or `realistic`.
+    pub fn profile(name: &str) -> Option<RenderConfig> {
+        match name {
+            "flat" => Some(RenderConfig::flat()),
+            "realistic" => Some(RenderConfig::realistic()),
+            _ => None,
+        }
+    }
+
+    /// A camera TOML table: `profile = "flat" | "realistic"` (default flat) and any field of
+    /// this struct overriding the profile's value.
+    pub fn from_toml(text: &str) -> Result<RenderConfig, CameraConfigError> {
+        let mut table: toml::Table =
+            toml::from_str(text).map_err(|e| CameraConfigError::Toml(e.message().to_string()))?;
+        let base = match table.remove("profile") {
+            None => RenderConfig::flat(),
+            Some(toml::Value::String(name)) => RenderConfig::profile(&name)
+                .ok_or_else(|| CameraConfigError::Profile(name.clone()))?,
+            Some(other) => return Err(CameraConfigError::Profile(other.to_string())),
+        };
+        let mut merged =
+            toml::Table::try_from(base).map_err(|e| CameraConfigError::Toml(e.to_string()))?;
+        merged.extend(table);
+        let cfg: RenderConfig = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| CameraConfigError::Toml(e.message().to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// `flat`, `realistic`, or the path of a TOML file for [`RenderConfig::from_toml`].
+    pub fn from_spec(spec: &str) -> Result<RenderConfig, CameraConfigError> {
+        if let Some(cfg) = RenderConfig::profile(spec) {
+            return Ok(cfg);
+        }
+        let text = std::fs::read_to_string(spec).map_err(|e| CameraConfigError::Read {
+            path: spec.to_string(),
+            message: e.to_string(),
+        })?;
+        RenderConfig::from_toml(&text).map_err(|e| CameraConfigError::File {
+            path: spec.to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Checks every effect is in its physical range.
+    pub fn validate(&self) -> Result<(), CameraConfigError> {
+        let checks: [(&'static str, f64, f64, f64); 11] = [
+            ("gradient", self.gradient, 0.0, 0.9),
+            ("vignetting", self.vignetting, 0.0, 0.9),
+            ("blur_px", self.blur_px, 0.0, 10.0),
+            ("read_noise", self.read_noise, 0.0, 30.0),
+            ("shot_noise", self.shot_noise, 0.0, 30.0),
+            ("gamma", self.gamma, 0.2, 5.0),
+            ("fixed_pattern", self.fixed_pattern, 0.0, 0.2),
+            ("drift", self.drift, 0.0, 0.5),
+            ("drift_frames", self.drift_frames, 1.0, 1e9),
+            ("flicker", self.flicker, 0.0, 0.5),
+            ("texture", self.texture, 0.0, 0.2),
+        ];
+        for (field, v, lo, hi) in checks {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(CameraConfigError::Range { field, lo, hi, v });
+            }
+        }
+        if !self.gradient_angle_deg.is_finite() {
+            return Err(CameraConfigError::Range {
+                field: "gradient_angle_deg",
+                lo: f64::NEG_INFINITY,
+                hi: f64::INFINITY,
+                v: self.gradient_angle_deg,
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether every camera effect is off, so the fast flat renderer applies.
+    pub fn is_flat(&self) -> bool {
+        self.gradient == 0.0
+            && self.vignetting == 0.0
+            && self.blur_px == 0.0
+            && self.read_noise == 0.0
+            && self.shot_noise == 0.0
+            && self.gamma == 1.0
+            && self.fixed_pattern == 0.0
+            && self.drift == 0.0
+            && self.flicker == 0.0
+            && self.texture == 0.0
+    }
+
+    /// Standard deviation of the temporal noise (grey levels) of a pixel whose noise-free output
+    /// is `out`: read, shot and the flat uniform noise through the tone curve (quantisation not
+    /// included). What a Cramér–Rao bound for this camera needs.
+    pub fn noise_sigma(&self, out: f64) -> f64 {
+        let uniform = f64::from(self.noise);
+        let read2 = self.read_noise.powi(2) + uniform * (uniform + 1.0) / 3.0;
+        if self.is_flat() {
+            return read2.sqrt();
+        }
+        let s = to_linear(out, self.gamma);
+        let s0 = to_linear(f64::from(self.background.0), self.gamma).max(1e-6);
+        let lin = (read2 + self.shot_noise.powi(2) * s / s0).sqrt();
+        // d out / d signal of the power law.
+        let slope = if s > 0.0 { self.gamma * out / s } else { 1.0 };
+        lin * slope
+    }
+}
+
+/// Output grey level -> linear signal of the tone curve `out = 255 · (s / 255)^gamma`.
+pub(crate) fn to_linear(out: f64, gamma: f64) -> f64 {
+    255.0 * (out.max(0.0) / 255.0).powf(1.0 / gamma)
+}
+
+/// A camera profile or table that cannot be used.
+#[derive(Debug, Error, PartialEq)]
+pub enum CameraConfigError {
+    #[error("camera: unknown profile {0:?} (expected \"flat\", \"realistic\" or a TOML file)")]
+    Profile(String),
+    #[error("camera: {0}")]
+    Toml(String),
+    #[error("camera {field}: expected {lo} to {hi}, got {v}")]
+    Range {
+        field: &'static str,
+        lo: f64,
+        hi: f64,
+        v: f64,
+    },
+    #[error("{path}: cannot read: {message}")]
+    Read { path: String, message: String },
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+}
+
+impl Default for RenderConfig {
+    fn default() -> RenderConfig {
+        RenderConfig::flat()
     }
 }
 
@@ -131,6 +353,10 @@ const TEXTURE_FRAMES: usize = 3;
 pub struct Renderer {
     cfg: RenderConfig,
     rng: Pcg64Mcg,
+    /// The realistic camera's state for the current frame size (`None` while flat).
+    optics: Option<Optics>,
+    /// Frames rendered: the clock of the exposure drift.
+    frames: u64,
     /// Background + noise, `TEXTURE_FRAMES × pixels` bytes for the current frame size.
     texture: Vec<u8>,
     texture_pixels: usize,
@@ -140,6 +366,8 @@ impl Renderer {
     pub fn new(cfg: RenderConfig) -> Renderer {
         Renderer {
             rng: Pcg64Mcg::seed_from_u64(cfg.seed),
+            optics: None,
+            frames: 0,
             cfg,
             texture: Vec::new(),
             texture_pixels: 0,
@@ -184,6 +412,11 @@ impl Renderer {
         if w == 0 || h == 0 {
             return Ok(());
         }
+        self.frames += 1;
+        if !self.cfg.is_flat() {
+            self.render_optics(model, scene, frame, layout);
+            return Ok(());
+        }
         self.ensure_texture(w * h);
         let max_offset = self.texture.len() - w * h;
         let offset = self.rng.random_range(0..=max_offset);
@@ -204,6 +437,68 @@ impl Renderer {
             draw_disc(model, disc, self.cfg.ball, bg, noise, frame, layout);
         }
         Ok(())
+    }
+}
+
+impl Renderer {
+    /// The realistic path: see `optics`.
+    fn render_optics(
+        &mut self,
+        model: &CameraModel,
+        scene: &Scene<'_>,
+        frame: &mut [u8],
+        layout: FrameLayout,
+    ) {
+        let cfg = self.cfg;
+        if !self
+            .optics
+            .as_ref()
+            .is_some_and(|o| o.fits(layout.width, layout.height))
+        {
+            self.optics = Some(Optics::new(
+                &cfg,
+                layout.width,
+                layout.height,
+                &mut self.rng,
+            ));
+        }
+        let drift = cfg.drift
+            * (std::f64::consts::TAU * self.frames as f64 / cfg.drift_frames.max(1.0)).sin();
+        let flicker = if cfg.flicker > 0.0 {
+            self.rng.random_range(-cfg.flicker..=cfg.flicker)
+        } else {
+            0.0
+        };
+        let exposure = 1.0 + drift + flicker;
+        let optics = self.optics.as_mut().expect("built above");
+        let offset = optics.background(exposure, cfg.gamma, frame, layout, &mut self.rng);
+        let lin = |g: Grey| to_linear(f64::from(g.0), cfg.gamma) as f32;
+        if let Some(tool) = scene.tool {
+            optics.disc(
+                model,
+                tool,
+                lin(cfg.tool),
+                exposure as f32,
+                offset,
+                frame,
+                layout,
+            );
+        }
+        for &centre in scene.balls {
+            let disc = Disc {
+                centre,
+                radius: scene.ball_radius,
+            };
+            optics.disc(
+                model,
+                disc,
+                lin(cfg.ball),
+                exposure as f32,
+                offset,
+                frame,
+                layout,
+            );
+        }
     }
 }
 
@@ -335,6 +630,7 @@ fn draw_disc(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector2;
 
     const W: usize = 768;
     const H: usize = 576;
@@ -527,5 +823,162 @@ mod tests {
             ),
             Err(RenderError::Stride { .. })
         ));
+    }
+
+    fn realistic_quiet() -> RenderConfig {
+        RenderConfig {
+            read_noise: 0.0,
+            shot_noise: 0.0,
+            fixed_pattern: 0.0,
+            drift: 0.0,
+            flicker: 0.0,
+            texture: 0.0,
+            ..RenderConfig::realistic()
+        }
+    }
+
+    #[test]
+    fn realistic_light_falls_off_towards_the_corners_and_along_the_gradient() {
+        let layout = FrameLayout::packed(W, H);
+        let scene = Scene {
+            tool: None,
+            balls: &[],
+            ball_radius: Millimetres(1.85),
+        };
+        let cfg = RenderConfig {
+            gradient_angle_deg: 0.0,
+            gamma: 1.0,
+            ..realistic_quiet()
+        };
+        let f = render(&scene, cfg, layout);
+        let at = |i: usize, j: usize| f64::from(f[j * W + i]);
+        assert!(
+            (at(W / 2, H / 2) - 128.0).abs() <= 1.0,
+            "{}",
+            at(W / 2, H / 2)
+        );
+        // Left and right edges on the centre row: ±8 % times the vignetting at that radius.
+        let edge_vig = 1.0 - 0.3 * (384.0f64 * 384.0) / (384.0 * 384.0 + 288.0 * 288.0);
+        assert!((at(W - 1, H / 2) - 128.0 * 1.08 * edge_vig).abs() <= 1.5);
+        assert!((at(0, H / 2) - 128.0 * 0.92 * edge_vig).abs() <= 1.5);
+        // Top-left corner: 30 % darker, and 8 % less light from the gradient.
+        assert!((at(0, 0) - 128.0 * 0.7 * 0.92).abs() <= 1.5, "{}", at(0, 0));
+    }
+
+    #[test]
+    fn realistic_noise_has_the_configured_sigma() {
+        let layout = FrameLayout::packed(W, H);
+        let scene = Scene {
+            tool: None,
+            balls: &[],
+            ball_radius: Millimetres(1.85),
+        };
+        let cfg = RenderConfig {
+            read_noise: 3.0,
+            shot_noise: 4.0,
+            gamma: 1.0,
+            ..realistic_quiet()
+        };
+        let quiet = render(&scene, realistic_quiet_gamma1(), layout);
+        let f = render(&scene, cfg, layout);
+        // Centre patch: signal ≈ background, so σ² = 3² + 4².
+        let (mut s, mut s2, mut n) = (0.0, 0.0, 0.0);
+        for j in H / 2 - 40..H / 2 + 40 {
+            for i in W / 2 - 40..W / 2 + 40 {
+                let d = f64::from(f[j * W + i]) - f64::from(quiet[j * W + i]);
+                s += d;
+                s2 += d * d;
+                n += 1.0;
+            }
+        }
+        let sd = (s2 / n - (s / n).powi(2)).sqrt();
+        assert!((sd - 5.0).abs() < 0.15, "σ {sd}");
+        assert!((cfg.noise_sigma(128.0) - 5.0).abs() < 1e-9);
+    }
+
+    fn realistic_quiet_gamma1() -> RenderConfig {
+        RenderConfig {
+            gamma: 1.0,
+            ..realistic_quiet()
+        }
+    }
+
+    #[test]
+    fn realistic_discs_are_blurred_and_centred_after_flat_fielding() {
+        let layout = FrameLayout::packed(W, H);
+        let cfg = RenderConfig {
+            blur_px: 1.5,
+            ..realistic_quiet()
+        };
+        // The model's flat field, unquantised (an 8-bit one has a sawtooth rounding error along
+        // the gradient that biases a ratio by a few hundredths of a pixel).
+        let flat_field = |i: usize, j: usize| {
+            let (dx, dy) = (i as f64 - 383.5, j as f64 - 287.5);
+            let a = 30f64.to_radians();
+            let light = (1.0 + 0.08 * (a.cos() * dx / 384.0 + a.sin() * dy / 288.0))
+                * (1.0 - 0.3 * (dx * dx + dy * dy) / (384.0f64.powi(2) + 288.0f64.powi(2)));
+            128.0 * light.powf(0.9)
+        };
+        // Near a corner, where the light changes fastest.
+        let balls = [
+            Point2::new(8.37, 7.91),
+            Point2::new(70.2, 53.1),
+            Point2::new(100.5, 90.3),
+        ];
+        let scene = Scene {
+            tool: None,
+            balls: &balls,
+            ball_radius: Millimetres(1.85),
+        };
+        // Read noise dithers the 8-bit rounding, which alone biases a noise-free edge by up to
+        // a few hundredths of a pixel; 64 frames average it out.
+        let mut r = Renderer::new(RenderConfig {
+            read_noise: 1.0,
+            ..cfg
+        });
+        let m = model();
+        let mut sums = vec![Vector2::zeros(); balls.len()];
+        let mut f = vec![0u8; W * H];
+        for _ in 0..64 {
+            r.render(&m, &scene, &mut f, layout).unwrap();
+            for (b, sum) in balls.iter().zip(&mut sums) {
+                let p = m.plane_to_pixel(*b);
+                let (mut m0, mut mx, mut my) = (0.0, 0.0, 0.0);
+                for j in p.y as usize - 20..=p.y as usize + 20 {
+                    for i in p.x as usize - 20..=p.x as usize + 20 {
+                        let c = f64::from(f[j * W + i]) / flat_field(i, j) - 1.0;
+                        m0 += c;
+                        mx += c * i as f64;
+                        my += c * j as f64;
+                    }
+                }
+                *sum += Vector2::new(mx / m0, my / m0) - p.coords;
+            }
+        }
+        for (b, sum) in balls.iter().zip(&sums) {
+            let e = (sum / 64.0).norm();
+            assert!(e < 0.02, "flat-fielded centroid of {b} off by {e} px");
+        }
+        // Blur: the edge ramps over several pixels, not one.
+        let p = m.plane_to_pixel(balls[1]);
+        let row = &f[p.y.round() as usize * W..];
+        let ramp = (p.x as usize..p.x as usize + 20)
+            .filter(|&i| row[i] > 135 && row[i] < 190)
+            .count();
+        assert!(ramp >= 3, "edge ramp {ramp} px");
+    }
+
+    #[test]
+    fn camera_tables_start_from_a_profile_and_refuse_bad_values() {
+        let c = RenderConfig::from_toml("profile = \"realistic\"\nblur_px = 2.0\n").unwrap();
+        assert_eq!(c.blur_px, 2.0);
+        assert_eq!(c.vignetting, RenderConfig::realistic().vignetting);
+        assert_eq!(RenderConfig::from_toml("").unwrap(), RenderConfig::flat());
+        assert!(RenderConfig::flat().is_flat() && !RenderConfig::realistic().is_flat());
+        let e = RenderConfig::from_toml("vignetting = 2.0\n").unwrap_err();
+        assert!(e.to_string().contains("vignetting"), "{e}");
+        assert!(RenderConfig::from_toml("profile = \"sharp\"\n").is_err());
+        assert!(RenderConfig::from_toml("blurr_px = 1.0\n").is_err());
+        assert!(RenderConfig::from_spec("/nonexistent/camera.toml").is_err());
     }
 }
