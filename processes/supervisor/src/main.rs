@@ -118,7 +118,7 @@ fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
     Ok(outcome)
 }
 
-/// The one loop: sleeps until a child exits, a command arrives, a restart or status line
+/// The one loop: sleeps until a child exits, a motor report arrives, a restart or status line
 /// is due, or a termination signal arrives.
 fn supervise(
     launch: &LaunchFile,
@@ -130,7 +130,7 @@ fn supervise(
     let mut monitor = match StatusMonitor::open(domain) {
         Ok(monitor) => {
             info!(
-                "status every {:.1} s from pushq/state, pushq/stats, pushq/command, pushq/motor",
+                "status every {:.1} s from pushq/state, pushq/stats, pushq/motor",
                 launch.status_interval.as_secs_f64()
             );
             Some(monitor)
@@ -141,7 +141,7 @@ fn supervise(
         }
     };
     let mut next_status = Instant::now() + launch.status_interval;
-    let outcome = loop {
+    loop {
         if let Err(ended) = pipeline.poll(domain) {
             if ended.is_failure() {
                 error!("{ended}");
@@ -172,10 +172,7 @@ fn supervise(
         if let Some(monitor) = monitor.as_mut() {
             monitor.drain();
         }
-    };
-    // Before the children stop: an undrained command subscriber would fail the learner's sends.
-    drop(monitor);
-    outcome
+    }
 }
 
 /// `[supervisor] message`, or `warn [supervisor] message`, on stderr; `RUST_LOG` filters (default info).

@@ -1,8 +1,9 @@
 //! The supervisor's status line: frames/s, balls tracked, the learner's windowed average
 //! reward and end-to-end latency percentiles (capture -> command published, and capture ->
-//! motor acknowledged once motor reports arrive), read from the pipeline's own services
-//! (`pushq/state`, `pushq/stats`, `pushq/command`, `pushq/motor`) through pushq-messages'
-//! receivers.
+//! motor acknowledged), read from the pipeline's own services (`pushq/state`,
+//! `pushq/stats`, `pushq/motor`) through pushq-messages' receivers. It never reads
+//! `pushq/command`: that queue never overwrites, so a slow supervisor would make the
+//! learner's sends fail; every motor report carries its command's stamps instead.
 
 use std::fmt;
 use std::os::fd::RawFd;
@@ -10,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{FileDescriptorBased, Node, ipc};
 use pushq_messages::{
-    CommandReceiver, Domain, LearningStats, MotorCommand, MotorReport, MotorReportReceiver,
-    StateReceiver, StatsReceiver, Timestamps, TrackedState,
+    Domain, LearningStats, MotorReport, MotorReportReceiver, StateReceiver, StatsReceiver,
+    Timestamps, TrackedState,
 };
 use tracing::warn;
 
@@ -27,7 +28,8 @@ pub struct Status {
     pub balls: Option<u32>,
     /// The newest learning stats: `(avg_reward, window)`.
     pub reward: Option<(f64, u64)>,
-    /// Captured -> learner published (the command is out), over the interval's commands.
+    /// Captured -> learner published (the command is out), over the interval's commands
+    /// (as their motor reports tell).
     pub latency_p50: Option<Duration>,
     pub latency_p99: Option<Duration>,
     pub commands: usize,
@@ -120,17 +122,16 @@ impl StatusWindow {
         self.reward = Some((stats.avg_reward, stats.window));
     }
 
-    pub fn on_command(&mut self, command: &MotorCommand) {
-        self.commands += 1;
-        let s = &command.stamps;
-        if let Some(ns) = Timestamps::span(s.captured, s.learner_published) {
-            self.latencies.push(Duration::from_nanos(ns));
-        }
-    }
-
     pub fn on_report(&mut self, report: &MotorReport) {
         self.reports += 1;
         let s = &report.stamps;
+        // A watchdog stop has no command behind it (no motor_received): no command latency.
+        if s.motor_received != 0 {
+            self.commands += 1;
+            if let Some(ns) = Timestamps::span(s.captured, s.learner_published) {
+                self.latencies.push(Duration::from_nanos(ns));
+            }
+        }
         // acknowledged is 0 for a dry run, a rejected line or a skipped command.
         if let Some(ns) = Timestamps::span(s.captured, s.acknowledged) {
             self.ack_latencies.push(Duration::from_nanos(ns));
@@ -183,7 +184,6 @@ pub struct StatusMonitor {
     // Ports before the node: fields drop in order.
     states: StateReceiver,
     stats: StatsReceiver,
-    commands: CommandReceiver,
     reports: MotorReportReceiver,
     window: StatusWindow,
     _node: Node<ipc::Service>,
@@ -195,20 +195,18 @@ impl StatusMonitor {
         Ok(StatusMonitor {
             states: StateReceiver::new(&node).map_err(|e| e.to_string())?,
             stats: StatsReceiver::new(&node).map_err(|e| e.to_string())?,
-            commands: CommandReceiver::new(&node).map_err(|e| e.to_string())?,
             reports: MotorReportReceiver::new(&node).map_err(|e| e.to_string())?,
             window: StatusWindow::default(),
             _node: node,
         })
     }
 
-    /// Descriptors that become readable when a command arrives. `pushq/command` never
-    /// overwrites: a subscriber that is not drained in time makes the learner's sends
-    /// fail, so the supervisor wakes on every command (states, stats and motor reports
-    /// overwrite; a report follows its command, so the next command's wake-up drains it).
+    /// Descriptors that become readable when a motor report arrives. Every queue it reads
+    /// overwrites its oldest message when full, so a supervisor that falls behind loses
+    /// figures, never makes a producer's send fail.
     pub fn wake_fds(&self) -> Vec<RawFd> {
         // SAFETY: the descriptor stays owned by the listener, which outlives its use in poll.
-        vec![unsafe { self.commands.file_descriptor().native_handle() }]
+        vec![unsafe { self.reports.file_descriptor().native_handle() }]
     }
 
     /// Takes every queued message into the current interval.
@@ -217,7 +215,6 @@ impl StatusMonitor {
         let window = &mut self.window;
         let results = [
             self.states.drain(|s| window.on_state(s, now)).err(),
-            self.commands.drain(|c| window.on_command(c)).err(),
             self.reports.drain(|r| window.on_report(r)).err(),
         ];
         let stats = self.stats.drain(|s| window.on_stats(s)).err();
@@ -243,6 +240,7 @@ mod tests {
     fn trail(command_ms: u64, ack_ms: u64) -> Timestamps {
         Timestamps {
             learner_published: T0 + command_ms * 1_000_000,
+            motor_received: T0 + command_ms * 1_000_000,
             acknowledged: T0 + ack_ms * 1_000_000,
             ..Timestamps::captured_at(T0)
         }
@@ -253,24 +251,30 @@ mod tests {
         let mut w = StatusWindow::default();
         for ms in 1..=100 {
             let stamps = trail(ms, ms + 10);
-            w.on_command(&MotorCommand::new(ms, ms, stamps, None));
             w.on_report(&MotorReport::new(ms, ms, stamps, MotorOutcome::Moved));
         }
         // A dry run is reported but never acknowledged: counted, no latency.
+        // A watchdog stop has no command: a report, no command latency.
         let dry = Timestamps {
             acknowledged: 0,
             ..trail(1, 1)
         };
         w.on_report(&MotorReport::new(0, 101, dry, MotorOutcome::DryRun));
+        let watchdog = Timestamps {
+            motor_received: 0,
+            ..trail(1, 1)
+        };
+        w.on_report(&MotorReport::new(0, 101, watchdog, MotorOutcome::Stopped));
         let s = w.finish();
         assert_eq!(s.latency_p50, Some(Duration::from_millis(50)));
+        assert_eq!(s.commands, 101);
         assert_eq!(s.ack_p50, Some(Duration::from_millis(60)));
         assert_eq!(s.ack_p99, Some(Duration::from_millis(109)));
-        assert_eq!(s.reports, 101);
+        assert_eq!(s.reports, 102);
         assert!(
             s.to_string().ends_with(
-                "frame->command p50 50.00 ms p99 99.00 ms (100 commands), \
-                 frame->ack p50 60.00 ms p99 109.00 ms (101 motor reports)"
+                "frame->command p50 50.00 ms p99 99.00 ms (101 commands), \
+                 frame->ack p50 60.00 ms p99 109.00 ms (102 motor reports)"
             ),
             "{s}"
         );

@@ -4,7 +4,9 @@
 use std::time::{Duration, Instant};
 
 use pushq_launch::StatusWindow;
-use pushq_messages::{LearningStats, MotorCommand, Timestamps, TrackedBall, TrackedState};
+use pushq_messages::{
+    LearningStats, MotorOutcome, MotorReport, Timestamps, TrackedBall, TrackedState,
+};
 
 fn state(seq: u64, balls: u32) -> TrackedState {
     let mut s = TrackedState::empty(seq, Timestamps::NONE);
@@ -18,12 +20,16 @@ fn state(seq: u64, balls: u32) -> TrackedState {
     s
 }
 
-fn command(latency: Duration) -> MotorCommand {
+/// The report of a command published `latency` after its frame was captured (the
+/// supervisor reads commands' stamps from their reports, never from pushq/command).
+fn report(latency: Duration) -> MotorReport {
+    let published = 1_000_000_000 + latency.as_nanos() as u64;
     let stamps = Timestamps {
-        learner_published: 1_000_000_000 + latency.as_nanos() as u64,
+        learner_published: published,
+        motor_received: published,
         ..Timestamps::captured_at(1_000_000_000)
     };
-    MotorCommand::new(0, 0, stamps, None)
+    MotorReport::new(0, 0, stamps, MotorOutcome::DryRun)
 }
 
 #[test]
@@ -38,10 +44,14 @@ fn figures_of_one_interval() {
         ..Default::default()
     });
     for ms in (1..=100).rev() {
-        w.on_command(&command(Duration::from_millis(ms)));
+        w.on_report(&report(Duration::from_millis(ms)));
     }
-    // Not reached yet: no latency.
-    w.on_command(&MotorCommand::new(0, 0, Timestamps::captured_at(5), None));
+    // No learner stamp: a command, no latency.
+    let unstamped = Timestamps {
+        motor_received: 6,
+        ..Timestamps::captured_at(5)
+    };
+    w.on_report(&MotorReport::new(0, 0, unstamped, MotorOutcome::DryRun));
     let s = w.finish();
     assert_eq!(s.frames_per_s, Some(30.0));
     assert_eq!(s.balls, Some(3));
@@ -52,7 +62,8 @@ fn figures_of_one_interval() {
     assert_eq!(
         s.to_string(),
         "30.0 frames/s, 3 balls tracked, avg reward -0.250 (window 500), \
-         frame->command p50 50.00 ms p99 99.00 ms (101 commands)"
+         frame->command p50 50.00 ms p99 99.00 ms (101 commands), \
+         no frame->ack latency (101 motor reports)"
     );
 
     // The next interval measures from the newest state and keeps balls and reward.
