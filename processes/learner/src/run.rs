@@ -10,6 +10,7 @@ use pushq_messages::{
     CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
     TrackedState, monotonic_ns, waitset,
 };
+use pushq_process::Throttle;
 use pushq_world::Point;
 use std::cell::RefCell;
 use std::path::PathBuf;
@@ -128,6 +129,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let mut seen: Vec<SeenBall> = Vec::with_capacity(pushq_messages::MAX_BALLS);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
+    // A stalled sim or motor would otherwise log one line per frame.
+    let (mut undelivered, mut silent) = (Throttle::default(), Throttle::default());
     let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
         let meta = TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed);
         table_file::save(&args.out, learner.agent().table(), &meta)?;
@@ -148,15 +151,19 @@ pub fn run(args: RunArgs) -> Result<()> {
             let mut l = learner.borrow_mut();
             let command = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
             last_frame = s.frame_seq;
-            if let Err(e) = commands.send(command) {
-                warn!("command for frame {} not delivered: {e}", s.frame_seq);
+            if let Err(e) = commands.send(command)
+                && let Some(held) = undelivered.ready()
+            {
+                warn!(held, "command for frame {} not delivered: {e}", s.frame_seq);
             }
             frames += 1;
             if frames.is_multiple_of(STATS_EVERY) {
                 let _ = stats.send(stats_of(&l, &checkpoint, args.window.max(1)));
             }
         } else if id.has_missed_deadline(&state_guard) {
-            warn!("no tracked state for {} ms", args.state_timeout_ms);
+            if let Some(held) = silent.ready() {
+                warn!(held, "no tracked state for {} ms", args.state_timeout_ms);
+            }
             learner.borrow_mut().interrupt();
         } else if id.has_event_from(&tick) {
             let l = learner.borrow();
