@@ -5,7 +5,7 @@
 use pushq_e2e::{
     command, eventually, signal, spawn_in_domain, stderr, unique_domain, wait_with_limit,
 };
-use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
+use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, Settings, SimOptions};
 use pushq_messages::{
     CommandSender, Domain, MotorCommand, MotorOutcome, MotorReport, MotorReportReceiver,
     Timestamps, monotonic_ns,
@@ -31,8 +31,10 @@ const DIRECTIONS: [(f64, f64); 8] = [
 const PUBLISH_ENV: &str = "PUSHQ_MOTOR_E2E_PUBLISH";
 
 fn sim(behaviour: Behaviour) -> GrblSim {
+    // A well-tuned controller; the stock one has tests of its own.
     GrblSim::start(SimOptions {
         behaviour,
+        settings: Settings::fast(),
         ..SimOptions::default()
     })
     .expect("pty pair")

@@ -5,25 +5,42 @@ use std::process::ExitCode;
 use std::sync::mpsc;
 use std::time::Duration;
 
+use anyhow::{Context, bail};
 use clap::Parser;
-use pushq_grbl_sim::{Behaviour, GrblSim, SimOptions};
+use pushq_grbl_sim::{Behaviour, GrblSim, Settings, SimOptions};
 
 /// Prints the slave path of a fresh pty and answers on it as GRBL 1.1 until SIGINT/SIGTERM.
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
     /// Never answer (a dead or wrong device).
-    #[arg(long, conflicts_with_all = ["garbage", "error_every_line", "delay_ok_ms"])]
+    #[arg(long, conflicts_with_all = ["garbage", "error_every_jog", "delay_ok_ms"])]
     silent: bool,
     /// Answer everything with noise (wrong baud rate).
-    #[arg(long, conflicts_with_all = ["error_every_line", "delay_ok_ms"])]
+    #[arg(long, conflicts_with_all = ["error_every_jog", "delay_ok_ms"])]
     garbage: bool,
-    /// Answer every line with error:N.
+    /// Answer every jog line with error:N.
     #[arg(long, value_name = "N", conflicts_with = "delay_ok_ms")]
-    error_every_line: Option<u32>,
+    error_every_jog: Option<u32>,
     /// Answer every line this much later.
     #[arg(long, value_name = "MS")]
     delay_ok_ms: Option<u64>,
+    /// Change a setting from GRBL 1.1h's stock value before start, e.g. `--set 110=5000`
+    /// (repeatable).
+    #[arg(long = "set", value_name = "N=V")]
+    set: Vec<String>,
+    /// Test mode: every Nth jog runs in GRBL's `Run` state (the Jog/Run race).
+    #[arg(long, value_name = "N")]
+    run_race_every: Option<u64>,
+}
+
+/// `N=V` of `--set`.
+fn setting(spec: &str) -> anyhow::Result<(u32, f64)> {
+    let parse = || -> Option<(u32, f64)> {
+        let (n, v) = spec.split_once('=')?;
+        Some((n.trim().parse().ok()?, v.trim().parse().ok()?))
+    };
+    parse().with_context(|| format!("--set {spec:?}: expected N=V, e.g. 110=5000"))
 }
 
 fn main() -> ExitCode {
@@ -36,8 +53,8 @@ fn real_main() -> anyhow::Result<()> {
         Behaviour::Silent
     } else if args.garbage {
         Behaviour::Garbage
-    } else if let Some(n) = args.error_every_line {
-        Behaviour::ErrorEveryLine(n)
+    } else if let Some(n) = args.error_every_jog {
+        Behaviour::ErrorEveryJog(n)
     } else if let Some(ms) = args.delay_ok_ms {
         Behaviour::DelayOk(Duration::from_millis(ms))
     } else {
@@ -47,14 +64,25 @@ fn real_main() -> anyhow::Result<()> {
     ctrlc::set_handler(move || {
         let _ = tx.send(());
     })?;
+    let mut settings = Settings::stock();
+    for spec in &args.set {
+        let (n, v) = setting(spec)?;
+        if settings.store(n, v).is_err() {
+            bail!(
+                "--set {spec:?}: GRBL 1.1h refuses ${n}={v} (unknown setting, negative value, or $20=1 without $22=1)"
+            );
+        }
+    }
     let sim = GrblSim::start(SimOptions {
         behaviour,
+        settings,
+        run_race_every: args.run_race_every,
         ..SimOptions::default()
     })?;
     // The one line on stdout: scripts read the path from it.
     println!("{}", sim.path().display());
     tracing::info!(
-        "pushq-grbl-sim: GRBL 1.1 ({behaviour:?}) on {}",
+        "pushq-grbl-sim: GRBL 1.1h ({behaviour:?}) on {}",
         sim.path().display()
     );
     rx.recv()?;

@@ -7,14 +7,10 @@ use std::time::Duration;
 use anyhow::bail;
 use clap::Parser;
 use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_stage::grbl::{Bounds, SettingsPolicy};
 use pushq_stage::motor::{MotorOptions, run};
 use pushq_stage::{AxisMap, MmPerMin, Protocol, StageSpec};
 use pushq_world::Millimetres;
-
-/// The paper's frame period (25 fps): at the default feed a diagonal step (the longest
-/// move, sqrt 2 x step, as GRBL's F is the feed along the path) takes one period, so
-/// the stage keeps up with one command per frame.
-const FRAME_PERIOD_S: f64 = 0.04;
 
 /// Drives the two-axis stage from `pushq/command` and reports each command on `pushq/motor`.
 #[derive(Debug, Parser)]
@@ -37,9 +33,29 @@ struct Args {
     /// Move per axis of one action (diagonals move this on both axes).
     #[arg(long, value_name = "MM", default_value_t = 1.4647)]
     step_mm: f64,
-    /// Jog feed rate along the path; default: a diagonal step per frame period at 25 fps.
+    /// Jog feed rate along the path; default: a diagonal step (the longest move, sqrt 2 x
+    /// step, as GRBL's F is the feed along the path) per frame period.
     #[arg(long, value_name = "F")]
     feed_mm_min: Option<f64>,
+    /// Commands per second the loop sends (the camera's frame rate): a step must fit in
+    /// one period.
+    #[arg(long, value_name = "HZ", default_value_t = 25.0)]
+    fps: f64,
+    /// GRBL settings too slow for one step per frame: lower the feed to the max rate and
+    /// warn once (the default).
+    #[arg(long, conflicts_with = "strict_settings")]
+    adapt_feed: bool,
+    /// GRBL settings too slow for one step per frame: refuse to start, naming the
+    /// settings and the values to set.
+    #[arg(long)]
+    strict_settings: bool,
+    /// Home the machine at start (GRBL `$H`, needs $22=1); the travel bounds then follow
+    /// from $130/$131.
+    #[arg(long)]
+    home: bool,
+    /// Travel bounds in machine coordinates (mm, as GRBL's MPos): jogs never leave them.
+    #[arg(long, value_name = "XMIN,XMAX,YMIN,YMAX", allow_hyphen_values = true)]
+    bounds: Option<Bounds>,
     /// Stop the stage when no command arrived for this long.
     #[arg(long, value_name = "MS", default_value_t = 200)]
     deadline_ms: u64,
@@ -71,9 +87,13 @@ fn real_main() -> anyhow::Result<()> {
             args.step_mm
         );
     }
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        bail!("--fps {}: expected a positive frame rate", args.fps);
+    }
+    let frame_period = 1.0 / args.fps;
     let feed = args
         .feed_mm_min
-        .unwrap_or(args.step_mm * std::f64::consts::SQRT_2 / FRAME_PERIOD_S * 60.0);
+        .unwrap_or(args.step_mm * std::f64::consts::SQRT_2 / frame_period * 60.0);
     if !(feed.is_finite() && feed > 0.0) {
         bail!("--feed-mm-min {feed}: expected a positive feed in mm/min");
     }
@@ -93,6 +113,15 @@ fn real_main() -> anyhow::Result<()> {
         feed: MmPerMin(feed),
         ack_timeout: Duration::from_millis(args.ack_timeout_ms),
         unlock_on_alarm: args.unlock_on_alarm,
+        settings_policy: match (args.strict_settings, args.adapt_feed) {
+            (true, _) => SettingsPolicy::Strict,
+            // --adapt-feed, the default.
+            (false, _) => SettingsPolicy::Adapt,
+        },
+        step: Millimetres(args.step_mm),
+        frame_period: Duration::from_secs_f64(frame_period),
+        home: args.home,
+        bounds: args.bounds,
     };
     let mut stage = pushq_stage::open(&spec)?;
     let options = MotorOptions {

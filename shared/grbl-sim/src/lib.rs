@@ -1,36 +1,49 @@
-//! A GRBL 1.1 controller simulator on a pseudo-terminal: a thread answers on the master
-//! side as GRBL 1.1 documents it, and a host (pushq-motor) opens the slave path as it
-//! would open `/dev/ttyUSB0`. Tests read the simulated machine and trigger alarms here.
+//! A GRBL 1.1h controller simulator on a pseudo-terminal, as strict as the firmware: a
+//! thread answers on the master side as GRBL's protocol, system, jog, planner and report
+//! code do, and a host (pushq-motor) opens the slave path as it would `/dev/ttyUSB0`.
+//! Tests read the simulated machine, change its settings and trigger faults here.
 //!
-//! Simulated, after GRBL 1.1's interface and jogging documents and its source:
-//! - greeting `Grbl 1.1h ['$' for help]` at start and after a soft reset (0x18; during
-//!   a jog the reset raises `ALARM:3`);
-//! - a 127-byte serial receive buffer: bytes arriving while it is full are dropped (as
-//!   GRBL's receive interrupt does) and counted in [`Counters::overflowed_bytes`];
+//! Simulated, after GRBL 1.1h's source (protocol.c, system.c, jog.c, motion_control.c,
+//! planner.c, report.c, settings.c, defaults.h) and its interface documents:
+//! - the stock settings (`$110=500` mm/min, `$120=10` mm/s², `$10=1`, [`Settings`])
+//!   unless told otherwise, `$$` printed as the firmware prints it, `$N=V` with its
+//!   checks, `$I` (`[VER:1.1h.20190830:]`, `[OPT:V,15,128]`), `$G`, `$#`, `$`;
+//! - greeting `Grbl 1.1h ['$' for help]` at start and after a soft reset (0x18);
+//! - a 127-byte serial receive buffer: bytes arriving while it is full are dropped and
+//!   counted in [`Counters::overflowed_bytes`];
 //! - line reading like GRBL's: whitespace and control characters dropped, lower case
-//!   upper-cased, `\n` or `\r` ends a line, more than 79 stored characters = `error:11`,
-//!   an empty line = `ok`;
-//! - `$J=` jog lines ([`jog::parse`], with GRBL's error codes; a jog without `F` is
-//!   `error:22`) queued in a planner of [`SimOptions::planner_blocks`] blocks: a jog
-//!   line meeting a full planner is held (no `ok`, no further reading) until a block
-//!   frees, which is how a streaming host gets flow control;
-//! - linear motion at the commanded feed (no acceleration), so `MPos` moves over time;
-//! - real-time bytes handled on arrival, never buffered: `?` status report
-//!   `<Idle|MPos:x,y,z|FS:f,0>` (`Jog`, `Alarm`, `Hold:0`; `WCO` every 10th report,
-//!   `Ov` on the one after), `0x85` jog cancel (empties the planner, back to Idle;
-//!   ignored unless jogging), `!` feed hold (cancels a jog; in Idle parks in `Hold:0`
-//!   until `~`), other bytes >= 0x80 dropped;
-//! - `ALARM:N` through [`GrblSim::trigger_alarm`]: motion stops, jog lines then answer
-//!   `error:8` and G-code lines `error:9` until `$X`, which answers
-//!   `[MSG:Caution: Unlocked]` and `ok`; for the critical alarms 1 and 2 (limits) GRBL
-//!   first prints `[MSG:Reset to continue]` and reads no line until a soft reset
-//!   (greeting, then `[MSG:'$H'|'$X' to unlock]`); `$H` answers `error:5` (no homing);
-//! - `$$` (a few settings), `$I`, `$G`, `$`; other `$` lines `error:3`.
+//!   upper-cased, more than 79 stored characters = `error:11`, an empty line = `ok`;
+//! - `$J=` jog lines ([`jog::parse`]) only in Idle or Jog (else `error:8`), checked
+//!   against `$130..$132` with soft limits `$20=1` (`error:15`), planned in a planner of
+//!   15 blocks ([`motion`]): F silently capped by `$110..$112`, trapezoidal motion at
+//!   `$120..$122` with junction-deviation corners. A jog line meeting a full planner is
+//!   held (no `ok`, no further reading) with the target it was parsed with; a jog
+//!   cancel meanwhile flushes the planner and that line is then planned to its old
+//!   target (the end of all cancelled jogs plus its own move), as `mc_line` does;
+//! - real-time bytes on arrival: `?` status `<Idle|MPos:x,y,z|FS:f,0>` (`WPos` and
+//!   `Bf:blocks,bytes` per `$10`; `WCO` every 10th report, `Ov` on the next), `0x85`
+//!   jog cancel (a deceleration along the path, then the planner flushed, Idle; ignored
+//!   outside Jog), `!` feed hold (in Jog a jog cancel; in Run a deceleration into
+//!   `Hold:1`, then `Hold:0` until `~`; no line is read while holding), `0x18` soft reset
+//!   (moving: `ALARM:3`, motion stopped at once);
+//! - the Jog/Run race ([`SimOptions::run_race_every`], a test mode): some jogs run in
+//!   `Run`, where 0x85 is ignored and `$J` is `error:8`;
+//! - alarms: `ALARM:N`, then 500 ms in which nothing is processed (the firmware's
+//!   `delay_ms(500)` after the alarm message). Hard limits (`$21=1`: the carriage leaves
+//!   `[-$13x, 0]` of its physical travel, motion killed at once) and soft limits are
+//!   critical: then `[MSG:Reset to continue]` and no answer to anything, `?` included,
+//!   until a 0x18 (one sent during the 500 ms is forgotten, as the firmware clears it);
+//!   after the reset `[MSG:'$H'|'$X' to unlock]` and Alarm until `$X`;
+//! - homing `$H` with `$22=1` (else `error:5`; and an Alarm at power-up): `Home` for the
+//!   seek time, then the machine position is GRBL's (`-$27` on each axis); `$` commands
+//!   other than `$$`/`$G`/`$X`/`$J` need Idle or Alarm (`error:8`).
 //!
-//! Not simulated: G-code programs (a G-code line answers `error:20` when not locked),
-//! acceleration and deceleration, soft limits, work offsets, the `Bf:` report field.
+//! Not simulated: G-code programs (a G-code line answers `error:20`, or `error:9` when
+//! locked), overrides, work offsets (WPos = MPos), probing, the safety door.
 
 pub mod jog;
+pub mod motion;
+pub mod settings;
 
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -42,12 +55,17 @@ use std::time::{Duration, Instant};
 
 use serialport::{SerialPort, TTYPort};
 
+use motion::Planner;
+pub use settings::Settings;
+
 /// GRBL's greeting, sent on reset.
 pub const GREETING: &str = "Grbl 1.1h ['$' for help]";
 /// Usable bytes of GRBL's serial receive buffer (RX_BUFFER_SIZE 128, one slot unused).
 pub const RX_BUFFER_BYTES: usize = 127;
 /// GRBL's LINE_BUFFER_SIZE: a line may store at most 79 characters.
 pub const LINE_BUFFER_SIZE: usize = 80;
+/// `report_alarm_message` waits this long after printing `ALARM:N`.
+pub const ALARM_DELAY: Duration = Duration::from_millis(500);
 /// Real-time bytes.
 pub const STATUS_QUERY: u8 = b'?';
 pub const JOG_CANCEL: u8 = 0x85;
@@ -58,27 +76,35 @@ pub const SOFT_RESET: u8 = 0x18;
 /// What the controller answers, for tests of a host's error paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Behaviour {
-    /// GRBL 1.1.
+    /// GRBL 1.1h.
     Normal,
     /// Reads everything, never writes a byte (a dead or wrong device).
     Silent,
     /// Answers every line and status query with noise (wrong baud rate, wrong device).
     Garbage,
-    /// Answers every line with `error:N` (status queries are answered normally).
-    ErrorEveryLine(u32),
+    /// Answers every jog line with `error:N` (other lines and status queries normally).
+    ErrorEveryJog(u32),
     /// Like `Normal`, but each line's answer comes this much later (and the next line
     /// is not read before it), like a controller busy with something else.
     DelayOk(Duration),
 }
 
 /// Options of a simulator.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct SimOptions {
     pub behaviour: Behaviour,
     /// Send the greeting when started (a GRBL board resets when its port opens).
     pub greeting_on_start: bool,
     /// Planner blocks GRBL can queue (15 usable on an Uno).
     pub planner_blocks: usize,
+    /// The `$` settings at power-up.
+    pub settings: Settings,
+    /// Where the carriage physically is at power-up, in the coordinates a homing would
+    /// give (travel `[-$13x, 0]`); the machine position reads 0 there until `$H`.
+    pub start: [f64; 3],
+    /// Test mode for GRBL's Jog/Run race: every Nth jog accepted runs in `Run` (the
+    /// firmware does this now and then when a motion ends as the next jog is planned).
+    pub run_race_every: Option<u64>,
 }
 
 impl Default for SimOptions {
@@ -87,6 +113,9 @@ impl Default for SimOptions {
             behaviour: Behaviour::Normal,
             greeting_on_start: true,
             planner_blocks: 15,
+            settings: Settings::stock(),
+            start: [-100.0, -100.0, -100.0],
+            run_race_every: None,
         }
     }
 }
@@ -95,20 +124,12 @@ impl Default for SimOptions {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MachineState {
     Idle,
+    Run,
     Jog,
-    Alarm,
+    /// A feed hold: `Hold:1` while decelerating, `Hold:0` at rest.
     Hold,
-}
-
-impl MachineState {
-    fn report_name(self) -> &'static str {
-        match self {
-            MachineState::Idle => "Idle",
-            MachineState::Jog => "Jog",
-            MachineState::Alarm => "Alarm",
-            MachineState::Hold => "Hold:0",
-        }
-    }
+    Alarm,
+    Home,
 }
 
 /// The simulated machine at one instant.
@@ -117,10 +138,14 @@ pub struct Snapshot {
     pub state: MachineState,
     /// Machine position in mm (X, Y, Z).
     pub mpos: [f64; 3],
-    /// Jogs in the planner, the running one included.
+    /// Where the carriage is within its physical travel `[-$13x, 0]`.
+    pub physical: [f64; 3],
+    /// Blocks in the planner, the running one included.
     pub planned_jogs: usize,
-    /// Current feed in mm/min (0 when still).
+    /// Current speed along the path in mm/min (0 when still).
     pub feed_mm_min: f64,
+    /// In a critical alarm: only a soft reset is answered.
+    pub critical: bool,
 }
 
 /// What the host did, for assertions.
@@ -133,9 +158,22 @@ pub struct Counters {
     pub jog_cancels: u64,
     /// 0x85 received while not jogging (ignored, as GRBL does).
     pub jog_cancels_ignored: u64,
+    pub feed_holds: u64,
     pub jogs_accepted: u64,
+    /// Jogs that ran in `Run` ([`SimOptions::run_race_every`]).
+    pub run_races: u64,
+    /// Jog lines that met a full planner and waited for room (a host that bounds its
+    /// jogs in the controller never causes one).
+    pub held_lines: u64,
+    /// Most blocks ever in the planner.
+    pub max_planned: usize,
     pub unlocks: u64,
     pub soft_resets: u64,
+    pub homings: u64,
+    /// Every `ALARM:N` sent, in order.
+    pub alarms: Vec<u32>,
+    /// Every `error:N` sent, in order.
+    pub errors: Vec<u32>,
     /// Bytes dropped because the 127-byte receive buffer was full: a host that counts
     /// characters correctly never causes one.
     pub overflowed_bytes: u64,
@@ -191,8 +229,9 @@ impl GrblSim {
         let (mut master, slave) = TTYPort::pair()?;
         let path = PathBuf::from(slave.name().ok_or(SimError::NoSlavePath)?);
         master.set_timeout(Duration::from_millis(2))?;
-        let mut machine = Machine::new(options);
-        if options.greeting_on_start {
+        let greet = options.greeting_on_start;
+        let mut machine = Machine::new(options, Instant::now());
+        if greet {
             machine.greet();
         }
         let shared = Arc::new(Shared {
@@ -229,22 +268,28 @@ impl GrblSim {
         self.lock().counters.clone()
     }
 
-    /// Raises `ALARM:code`: motion stops and the machine stays locked until `$X`.
-    /// Codes 1 and 2 (hard and soft limit) are GRBL's critical events: it also prints
-    /// `[MSG:Reset to continue]` and processes no line (status reports still work)
-    /// until a soft reset (0x18), after which it is in alarm as for other codes.
+    /// The current settings.
+    pub fn settings(&self) -> Settings {
+        self.lock().options.settings.clone()
+    }
+
+    /// Raises `ALARM:code` as the firmware would: motion stops at once and the machine
+    /// stays locked until `$X`. Codes 1 and 2 (hard and soft limit) are critical: after
+    /// the alarm's 500 ms, `[MSG:Reset to continue]` and nothing answered until 0x18.
     pub fn trigger_alarm(&self, code: u32) {
         let mut m = self.lock();
-        m.advance(Instant::now());
-        m.enter_alarm(code);
-        if matches!(code, 1 | 2) {
-            m.emit("[MSG:Reset to continue]");
-            m.critical = true;
-        }
+        let now = Instant::now();
+        m.advance(now);
+        m.enter_alarm(code, now);
     }
 
     pub fn set_behaviour(&self, behaviour: Behaviour) {
         self.lock().options.behaviour = behaviour;
+    }
+
+    /// Changes the Jog/Run race test mode on a running simulator.
+    pub fn set_run_race_every(&self, every: Option<u64>) {
+        self.lock().options.run_race_every = every;
     }
 
     /// Polls every 5 ms until `cond` holds for the machine or `limit` passes.
@@ -312,30 +357,40 @@ fn serve(mut master: TTYPort, shared: &Shared) {
     }
 }
 
-#[derive(Clone, Copy, Debug)]
-struct Motion {
-    from: [f64; 3],
-    to: [f64; 3],
-    feed_mm_min: f64,
-    start: Instant,
-    duration: Duration,
-}
-
 #[derive(Debug)]
 enum Pending {
-    /// A jog waiting for a free planner block; answered `ok` once queued.
-    Planner(jog::Jog),
+    /// A jog line waiting for a free planner block, with the target it was parsed
+    /// with; answered `ok` once planned.
+    Planner { jog: jog::Jog, target: [f64; 3] },
     /// An answer to send at a later time.
     Delayed { text: String, at: Instant },
+    /// `$H` running; `ok` at the end.
+    Homing { until: Instant },
+}
+
+/// The 500 ms after an alarm message, in which the firmware processes nothing.
+#[derive(Debug)]
+struct AlarmDelay {
+    until: Instant,
+    critical: bool,
+    /// Real-time requests that arrived meanwhile (GRBL's flags are set by the
+    /// receive interrupt and acted on afterwards).
+    status_requested: bool,
+    reset_requested: bool,
 }
 
 struct Machine {
     options: SimOptions,
     state: MachineState,
-    pos: [f64; 3],
-    active: Option<Motion>,
-    queue: VecDeque<(jog::Jog, [f64; 3])>,
+    planner: Planner,
+    /// Machine position minus physical position.
+    offset: [f64; 3],
+    /// The G-code parser's position: where the last planned jog ends.
     planned_end: [f64; 3],
+    /// A jog cancel decelerating; the planner is flushed when at rest.
+    jog_cancel: bool,
+    /// Simulated time reached by [`Machine::advance`].
+    clock: Instant,
     rx: VecDeque<u8>,
     line: Vec<u8>,
     line_overflow: bool,
@@ -343,19 +398,29 @@ struct Machine {
     out: Vec<u8>,
     counters: Counters,
     reports: u64,
-    /// After a critical alarm: nothing but `?` and 0x18 until a reset.
+    alarm_delay: Option<AlarmDelay>,
+    /// After a critical alarm: nothing but 0x18 until a reset.
     critical: bool,
 }
 
 impl Machine {
-    fn new(options: SimOptions) -> Machine {
+    fn new(options: SimOptions, now: Instant) -> Machine {
+        let planner = Planner::new(options.planner_blocks);
+        let offset = options.start.map(|p| -p);
+        // HOMING_INIT_LOCK: with homing enabled GRBL powers up locked.
+        let state = if options.settings.homing() {
+            MachineState::Alarm
+        } else {
+            MachineState::Idle
+        };
         Machine {
             options,
-            state: MachineState::Idle,
-            pos: [0.0; 3],
-            active: None,
-            queue: VecDeque::new(),
+            state,
+            planner,
+            offset,
             planned_end: [0.0; 3],
+            jog_cancel: false,
+            clock: now,
             rx: VecDeque::with_capacity(RX_BUFFER_BYTES),
             line: Vec::with_capacity(LINE_BUFFER_SIZE),
             line_overflow: false,
@@ -363,16 +428,24 @@ impl Machine {
             out: Vec::new(),
             counters: Counters::default(),
             reports: 0,
+            alarm_delay: None,
             critical: false,
         }
+    }
+
+    fn physical(&self) -> [f64; 3] {
+        let p = self.planner.pos;
+        [0, 1, 2].map(|i| p[i] - self.offset[i])
     }
 
     fn snapshot(&self) -> Snapshot {
         Snapshot {
             state: self.state,
-            mpos: self.pos,
-            planned_jogs: self.queue.len() + usize::from(self.active.is_some()),
-            feed_mm_min: self.active.map_or(0.0, |m| m.feed_mm_min),
+            mpos: self.planner.pos,
+            physical: self.physical(),
+            planned_jogs: self.planner.len(),
+            feed_mm_min: self.planner.feed_mm_min(),
+            critical: self.critical,
         }
     }
 
@@ -398,163 +471,259 @@ impl Machine {
             .extend_from_slice(b"\xf3\x9c~#@!\x01garbage 3f\xe0\r\n");
     }
 
-    /// Moves the machine along its planned jogs up to `now`.
+    /// Runs the motion in 1 ms steps up to `now`.
     fn advance(&mut self, now: Instant) {
-        loop {
-            match self.active {
-                Some(m) => {
-                    let end = m.start + m.duration;
-                    if end <= now {
-                        self.pos = m.to;
-                        self.active = None;
-                        self.start_next(end);
-                    } else {
-                        let f = (now - m.start).as_secs_f64() / m.duration.as_secs_f64();
-                        for i in 0..3 {
-                            self.pos[i] = m.from[i] + (m.to[i] - m.from[i]) * f;
-                        }
-                        return;
-                    }
-                }
-                None => {
-                    if !self.start_next(now) {
-                        if self.state == MachineState::Jog {
-                            self.state = MachineState::Idle;
-                        }
-                        return;
-                    }
-                }
+        let dt = Duration::from_secs_f64(motion::DT);
+        while self.clock + dt <= now {
+            if self.planner.is_empty() && !self.jog_cancel {
+                self.clock = now;
+                break;
             }
+            self.clock += dt;
+            self.planner.step();
+            self.check_hard_limits();
+            self.settle();
+        }
+        self.settle();
+    }
+
+    /// State changes that follow from the motion.
+    fn settle(&mut self) {
+        if self.jog_cancel && self.planner.hold_complete() {
+            // protocol.c: a jog cancel's hold complete flushes the planner and syncs
+            // the parser's position to where the machine stopped.
+            self.jog_cancel = false;
+            self.planner.clear();
+            self.planned_end = self.planner.pos;
+            self.state = MachineState::Idle;
+        }
+        if matches!(self.state, MachineState::Jog | MachineState::Run) && self.planner.is_empty() {
+            self.state = MachineState::Idle;
         }
     }
 
-    /// Starts the next queued jog at `at`; false when the queue is empty.
-    fn start_next(&mut self, at: Instant) -> bool {
-        let Some((j, to)) = self.queue.pop_front() else {
-            return false;
-        };
-        let from = self.pos;
-        let dist = (0..3)
-            .map(|i| (to[i] - from[i]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        let mm_per_s = j.feed_mm_min / 60.0;
-        let duration = if dist == 0.0 || mm_per_s <= 0.0 {
-            Duration::ZERO
-        } else {
-            Duration::from_secs_f64(dist / mm_per_s)
-        };
-        self.active = Some(Motion {
-            from,
-            to,
-            feed_mm_min: j.feed_mm_min,
-            start: at,
-            duration,
-        });
-        true
+    /// `$21=1`: a limit switch at either end of the physical travel kills the motion.
+    fn check_hard_limits(&mut self) {
+        if !self.options.settings.hard_limits() || self.state == MachineState::Alarm {
+            return;
+        }
+        let phys = self.physical();
+        let mut hit = false;
+        for (i, &p) in phys.iter().enumerate() {
+            let travel = self.options.settings.max_travel(i);
+            let clamped = p.clamp(-travel, 0.0);
+            if clamped != p {
+                hit = true;
+                self.planner.pos[i] = clamped + self.offset[i];
+            }
+        }
+        if hit {
+            let at = self.clock;
+            self.enter_alarm(1, at);
+        }
     }
 
     fn halt(&mut self) {
-        self.active = None;
-        self.queue.clear();
-        self.planned_end = self.pos;
+        self.planner.clear();
+        self.jog_cancel = false;
+        self.planned_end = self.planner.pos;
     }
 
-    fn enter_alarm(&mut self, code: u32) {
+    fn enter_alarm(&mut self, code: u32, now: Instant) {
         self.halt();
-        // An alarm aborts a jog line waiting for the planner (GRBL resets): it is never
-        // answered. A jog cancel does not (see `receive_byte`).
-        if let Some(Pending::Planner(_)) = self.pending {
+        // An alarm aborts a jog line waiting for the planner and a homing: neither is
+        // answered.
+        if matches!(
+            self.pending,
+            Some(Pending::Planner { .. } | Pending::Homing { .. })
+        ) {
             self.pending = None;
         }
         self.state = MachineState::Alarm;
+        self.counters.alarms.push(code);
         self.emit(&format!("ALARM:{code}"));
+        self.alarm_delay = Some(AlarmDelay {
+            until: now + ALARM_DELAY,
+            critical: matches!(code, 1 | 2),
+            status_requested: false,
+            reset_requested: false,
+        });
+    }
+
+    /// Ends the 500 ms after an alarm message once they have passed.
+    fn end_alarm_delay(&mut self, now: Instant) {
+        let Some(d) = &self.alarm_delay else {
+            return;
+        };
+        if now < d.until {
+            return;
+        }
+        let d = self.alarm_delay.take().expect("checked above");
+        if d.critical {
+            // The firmware clears any reset received so far and spins until a new one.
+            self.emit("[MSG:Reset to continue]");
+            self.critical = true;
+            return;
+        }
+        if d.status_requested {
+            self.status_report();
+        }
+        if d.reset_requested {
+            self.soft_reset(now);
+        }
+    }
+
+    fn soft_reset(&mut self, now: Instant) {
+        let moving = match self.state {
+            MachineState::Jog | MachineState::Run | MachineState::Home => true,
+            MachineState::Hold => !self.planner.hold_complete(),
+            MachineState::Idle | MachineState::Alarm => false,
+        } || self.jog_cancel;
+        if moving {
+            // mc_reset: steps are killed at once and the position may be lost.
+            let code = if self.state == MachineState::Home {
+                6
+            } else {
+                3
+            };
+            self.enter_alarm(code, now);
+            if let Some(d) = &mut self.alarm_delay {
+                d.reset_requested = true;
+            }
+            return;
+        }
+        self.halt();
+        self.pending = None;
+        self.rx.clear();
+        self.line.clear();
+        self.line_overflow = false;
+        self.critical = false;
+        self.alarm_delay = None;
+        if self.state != MachineState::Alarm {
+            self.state = MachineState::Idle;
+        }
+        self.greet();
+    }
+
+    fn buffer(&mut self, b: u8) {
+        if self.rx.len() >= RX_BUFFER_BYTES {
+            self.counters.overflowed_bytes += 1;
+        } else {
+            self.rx.push_back(b);
+            self.counters.max_rx_fill = self.counters.max_rx_fill.max(self.rx.len());
+        }
     }
 
     fn receive_byte(&mut self, b: u8, now: Instant) {
-        if self.critical && !matches!(b, STATUS_QUERY | SOFT_RESET) {
-            // GRBL blocks everything but status reports and reset; its receive interrupt
-            // still buffers the bytes, and the reset flushes them.
-            if b < 0x80 && self.rx.len() < RX_BUFFER_BYTES {
-                self.rx.push_back(b);
+        self.end_alarm_delay(now);
+        if b == SOFT_RESET {
+            self.counters.soft_resets += 1;
+        }
+        if self.critical {
+            match b {
+                SOFT_RESET => self.soft_reset(now),
+                STATUS_QUERY => self.counters.status_queries += 1,
+                0x80..=0xff => {}
+                _ => self.buffer(b),
+            }
+            return;
+        }
+        if let Some(d) = &mut self.alarm_delay {
+            match b {
+                SOFT_RESET => d.reset_requested = true,
+                STATUS_QUERY => {
+                    self.counters.status_queries += 1;
+                    d.status_requested = true;
+                }
+                0x80..=0xff | FEED_HOLD | CYCLE_START => {}
+                _ => self.buffer(b),
             }
             return;
         }
         match b {
-            STATUS_QUERY => self.status_report(),
+            STATUS_QUERY => {
+                self.counters.status_queries += 1;
+                self.status_report();
+            }
             JOG_CANCEL => {
-                self.advance(now);
                 if self.state == MachineState::Jog {
                     self.counters.jog_cancels += 1;
-                    self.halt();
-                    self.state = MachineState::Idle;
+                    self.jog_cancel = true;
+                    self.planner.hold();
+                    self.settle();
                 } else {
                     self.counters.jog_cancels_ignored += 1;
                 }
             }
             FEED_HOLD => {
-                self.advance(now);
+                self.counters.feed_holds += 1;
                 match self.state {
-                    // A feed hold during a jog cancels it (GRBL jogging docs).
+                    // Any hold during a jog cancels it.
                     MachineState::Jog => {
-                        self.halt();
-                        self.state = MachineState::Idle;
+                        self.jog_cancel = true;
+                        self.planner.hold();
+                        self.settle();
                     }
-                    MachineState::Idle => self.state = MachineState::Hold,
+                    MachineState::Run | MachineState::Idle => {
+                        self.state = MachineState::Hold;
+                        self.planner.hold();
+                    }
                     _ => {}
                 }
             }
             CYCLE_START => {
-                if self.state == MachineState::Hold {
-                    self.state = MachineState::Idle;
+                if self.state == MachineState::Hold && self.planner.hold_complete() {
+                    self.planner.resume();
+                    self.state = if self.planner.is_empty() {
+                        MachineState::Idle
+                    } else {
+                        MachineState::Run
+                    };
                 }
             }
-            SOFT_RESET => {
-                self.advance(now);
-                self.counters.soft_resets += 1;
-                let moving = self.state == MachineState::Jog;
-                self.halt();
-                self.pending = None;
-                self.rx.clear();
-                self.line.clear();
-                self.line_overflow = false;
-                self.critical = false;
-                if moving {
-                    self.enter_alarm(3);
-                } else if self.state != MachineState::Alarm {
-                    self.state = MachineState::Idle;
-                }
-                self.greet();
-            }
+            SOFT_RESET => self.soft_reset(now),
             // Other extended-ASCII real-time commands (overrides): GRBL never buffers them.
             0x80..=0xff => {}
-            _ => {
-                if self.rx.len() >= RX_BUFFER_BYTES {
-                    self.counters.overflowed_bytes += 1;
-                } else {
-                    self.rx.push_back(b);
-                    self.counters.max_rx_fill = self.counters.max_rx_fill.max(self.rx.len());
-                }
-            }
+            _ => self.buffer(b),
         }
     }
 
     fn status_report(&mut self) {
-        self.counters.status_queries += 1;
         match self.options.behaviour {
             Behaviour::Silent => return,
             Behaviour::Garbage => return self.garbage(),
             _ => {}
         }
-        let s = self.snapshot();
+        let name = match self.state {
+            MachineState::Idle => "Idle",
+            MachineState::Run => "Run",
+            MachineState::Jog => "Jog",
+            MachineState::Hold if self.planner.hold_complete() => "Hold:0",
+            MachineState::Hold => "Hold:1",
+            MachineState::Alarm => "Alarm",
+            MachineState::Home => "Home",
+        };
+        let settings = &self.options.settings;
+        let p = self.planner.pos;
         let mut r = format!(
-            "<{}|MPos:{:.3},{:.3},{:.3}|FS:{:.0},0",
-            s.state.report_name(),
-            s.mpos[0],
-            s.mpos[1],
-            s.mpos[2],
-            s.feed_mm_min
+            "<{name}|{}:{:.3},{:.3},{:.3}",
+            if settings.reports_mpos() {
+                "MPos"
+            } else {
+                "WPos"
+            },
+            p[0],
+            p[1],
+            p[2]
         );
+        if settings.reports_buffer() {
+            r.push_str(&format!(
+                "|Bf:{},{}",
+                self.planner.available(),
+                RX_BUFFER_BYTES + 1 - self.rx.len()
+            ));
+        }
+        r.push_str(&format!("|FS:{:.0},0", self.planner.feed_mm_min()));
         if self.reports.is_multiple_of(10) {
             r.push_str("|WCO:0.000,0.000,0.000");
         } else if self.reports % 10 == 1 {
@@ -567,20 +736,19 @@ impl Machine {
 
     /// Reads buffered bytes into lines and executes them, as GRBL's main loop does.
     fn process_lines(&mut self, now: Instant) {
-        if self.critical {
-            return;
-        }
+        self.end_alarm_delay(now);
         loop {
+            if self.critical || self.alarm_delay.is_some() {
+                return;
+            }
             match self.pending.take() {
-                Some(Pending::Planner(j)) => {
-                    if !self.plan(j) {
-                        self.pending = Some(Pending::Planner(j));
+                Some(Pending::Planner { jog, target }) => {
+                    if self.planner.is_full() || self.jog_cancel {
+                        self.pending = Some(Pending::Planner { jog, target });
                         return;
                     }
+                    self.plan(jog, target);
                     self.respond("ok".into(), now);
-                    if self.pending.is_some() {
-                        return;
-                    }
                 }
                 Some(Pending::Delayed { text, at }) => {
                     if now < at {
@@ -589,7 +757,22 @@ impl Machine {
                     }
                     self.emit(&text);
                 }
+                Some(Pending::Homing { until }) => {
+                    if now < until {
+                        self.pending = Some(Pending::Homing { until });
+                        return;
+                    }
+                    self.finish_homing();
+                    self.respond("ok".into(), now);
+                }
                 None => {}
+            }
+            if self.pending.is_some() {
+                return;
+            }
+            // While a hold or a jog cancel runs the firmware is suspended: no line is read.
+            if self.jog_cancel || self.state == MachineState::Hold {
+                return;
             }
             let Some(b) = self.rx.pop_front() else {
                 return;
@@ -616,6 +799,9 @@ impl Machine {
     }
 
     fn respond(&mut self, text: String, now: Instant) {
+        if let Some(n) = text.strip_prefix("error:").and_then(|n| n.parse().ok()) {
+            self.counters.errors.push(n);
+        }
         match self.options.behaviour {
             Behaviour::DelayOk(d) => {
                 self.pending = Some(Pending::Delayed { text, at: now + d });
@@ -629,31 +815,27 @@ impl Machine {
         match self.options.behaviour {
             Behaviour::Silent => return,
             Behaviour::Garbage => return self.garbage(),
-            Behaviour::ErrorEveryLine(n) => return self.emit(&format!("error:{n}")),
-            Behaviour::Normal | Behaviour::DelayOk(_) => {}
+            Behaviour::ErrorEveryJog(n) if line.starts_with("$J=") => {
+                return self.respond(format!("error:{n}"), now);
+            }
+            _ => {}
         }
         let result = if overflow {
             Err(11)
         } else if line.is_empty() {
             Ok(())
         } else if let Some(words) = line.strip_prefix("$J=") {
-            if !matches!(self.state, MachineState::Idle | MachineState::Jog) {
-                Err(8)
-            } else {
-                match jog::parse(words) {
-                    Err(n) => Err(n),
-                    Ok(j) => {
-                        if !self.plan(j) {
-                            // Held until the planner has room: no answer yet.
-                            self.pending = Some(Pending::Planner(j));
-                            return;
-                        }
-                        Ok(())
-                    }
-                }
+            match self.jog_line(words) {
+                Ok(None) => return,
+                Ok(Some(())) => Ok(()),
+                Err(n) => Err(n),
             }
         } else if let Some(cmd) = line.strip_prefix('$') {
-            self.system_command(cmd)
+            match self.system_command(cmd, now) {
+                Ok(None) => return,
+                Ok(Some(())) => Ok(()),
+                Err(n) => Err(n),
+            }
         } else if matches!(self.state, MachineState::Alarm | MachineState::Jog) {
             Err(9)
         } else {
@@ -666,67 +848,144 @@ impl Machine {
         self.respond(text, now);
     }
 
-    /// Queues a jog if the planner has room.
-    fn plan(&mut self, j: jog::Jog) -> bool {
-        if self.queue.len() + usize::from(self.active.is_some()) >= self.options.planner_blocks {
-            return false;
+    /// A `$J=` line: `Ok(None)` = held for planner room, answered later.
+    fn jog_line(&mut self, words: &str) -> Result<Option<()>, u32> {
+        if !matches!(self.state, MachineState::Idle | MachineState::Jog) {
+            return Err(8);
         }
-        let to = j.target(self.planned_end);
-        self.planned_end = to;
-        self.queue.push_back((j, to));
-        self.state = MachineState::Jog;
-        self.counters.jogs_accepted += 1;
-        true
+        let j = jog::parse(words)?;
+        // The target is fixed now, from the parser's position: the root of the
+        // cancel-while-waiting behaviour.
+        let target = j.target(self.planned_end);
+        if self.options.settings.soft_limits() {
+            for (i, &t) in target.iter().enumerate() {
+                if t > 0.0 || t < -self.options.settings.max_travel(i) {
+                    return Err(15);
+                }
+            }
+        }
+        if self.planner.is_full() {
+            self.counters.held_lines += 1;
+            self.pending = Some(Pending::Planner { jog: j, target });
+            return Ok(None);
+        }
+        self.plan(j, target);
+        Ok(Some(()))
     }
 
-    fn system_command(&mut self, cmd: &str) -> Result<(), u32> {
+    fn plan(&mut self, j: jog::Jog, target: [f64; 3]) {
+        let from = self.planned_end;
+        self.planner
+            .push(from, target, j.feed_mm_min, &self.options.settings);
+        self.planned_end = target;
+        self.counters.jogs_accepted += 1;
+        self.counters.max_planned = self.counters.max_planned.max(self.planner.len());
+        if self.planner.is_empty() {
+            return;
+        }
+        let race = self
+            .options
+            .run_race_every
+            .is_some_and(|n| n > 0 && self.counters.jogs_accepted.is_multiple_of(n));
+        if race {
+            self.counters.run_races += 1;
+            self.state = MachineState::Run;
+        } else if self.state == MachineState::Idle {
+            self.state = MachineState::Jog;
+        }
+    }
+
+    fn start_homing(&mut self, now: Instant) {
+        let s = &self.options.settings;
+        let seek = (s.get(25) / 60.0).max(1e-3);
+        let far = self.physical().iter().fold(0.0_f64, |m, p| m.max(p.abs()));
+        // Seek to the switches, locate at the feed rate, pull off, debounce.
+        let secs = far / seek + 2.0 * s.get(27) / (s.get(24) / 60.0).max(1e-3) + s.get(26) / 1000.0;
+        self.halt();
+        self.state = MachineState::Home;
+        self.counters.homings += 1;
+        self.pending = Some(Pending::Homing {
+            until: now + Duration::from_secs_f64(secs),
+        });
+    }
+
+    /// limits_go_home: each axis at its switch, pulled off by `$27`.
+    fn finish_homing(&mut self) {
+        let s = &self.options.settings;
+        let mask = s.get(23) as u32;
+        let pulloff = s.get(27);
+        let home = [0, 1, 2].map(|i| {
+            if mask & (1 << i) != 0 {
+                -s.max_travel(i) + pulloff
+            } else {
+                -pulloff
+            }
+        });
+        self.planner.pos = home;
+        self.offset = [0.0; 3];
+        self.planned_end = home;
+        self.state = MachineState::Idle;
+    }
+
+    /// A `$` line other than `$J=`: `Ok(None)` = answered later (homing).
+    fn system_command(&mut self, cmd: &str, now: Instant) -> Result<Option<()>, u32> {
+        let idle_or_alarm = matches!(self.state, MachineState::Idle | MachineState::Alarm);
         match cmd {
+            "" => {
+                self.emit(
+                    "[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]",
+                );
+            }
+            "$" => {
+                // Blocked during a cycle or hold: it takes too long to print.
+                if matches!(self.state, MachineState::Run | MachineState::Hold) {
+                    return Err(8);
+                }
+                for l in self.options.settings.lines() {
+                    self.emit(&l);
+                }
+            }
+            "G" => self.emit("[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]"),
             "X" => {
                 if self.state == MachineState::Alarm {
                     self.emit("[MSG:Caution: Unlocked]");
                     self.state = MachineState::Idle;
                     self.counters.unlocks += 1;
                 }
-                Ok(())
             }
-            // Homing is disabled ($22=0).
-            "H" => Err(5),
-            "" => {
-                self.emit(
-                    "[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]",
-                );
-                Ok(())
+            _ if !idle_or_alarm => return Err(8),
+            "H" => {
+                if !self.options.settings.homing() {
+                    return Err(5);
+                }
+                self.start_homing(now);
+                return Ok(None);
             }
             "I" => {
-                self.emit("[VER:1.1h.20190825:]");
+                self.emit("[VER:1.1h.20190830:]");
                 self.emit("[OPT:V,15,128]");
-                Ok(())
             }
-            "G" => {
-                self.emit("[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]");
-                Ok(())
-            }
-            "$" => {
-                if self.state == MachineState::Jog {
-                    return Err(8);
-                }
-                for s in [
-                    "$10=1",
-                    "$13=0",
-                    "$20=0",
-                    "$21=0",
-                    "$22=0",
-                    "$110=5000.000",
-                    "$111=5000.000",
-                    "$120=500.000",
-                    "$121=500.000",
+            "#" => {
+                for p in [
+                    "G54", "G55", "G56", "G57", "G58", "G59", "G28", "G30", "G92",
                 ] {
-                    self.emit(s);
+                    self.emit(&format!("[{p}:0.000,0.000,0.000]"));
                 }
-                Ok(())
+                self.emit("[TLO:0.000]");
+                self.emit("[PRB:0.000,0.000,0.000:0]");
             }
-            _ => Err(3),
+            _ => {
+                // `$N=V`; anything else fails where the firmware's parse does.
+                let (n, v) = cmd.split_once('=').unwrap_or((cmd, ""));
+                let n: u32 = n.parse().map_err(|_| 2u32)?;
+                if !cmd.contains('=') {
+                    return Err(3);
+                }
+                let v: f64 = v.parse().map_err(|_| 2u32)?;
+                self.options.settings.store(n, v)?;
+            }
         }
+        Ok(Some(()))
     }
 }
 
@@ -734,103 +993,290 @@ impl Machine {
 mod tests {
     use super::*;
 
-    fn feed(m: &mut Machine, bytes: &[u8]) {
-        let now = Instant::now();
-        for &b in bytes {
-            m.receive_byte(b, now);
-        }
-        m.process_lines(now);
+    /// A machine driven by hand, on a clock of its own.
+    struct Bench {
+        m: Machine,
+        t0: Instant,
+        t: Duration,
     }
 
-    fn out(m: &mut Machine) -> String {
-        String::from_utf8_lossy(&std::mem::take(&mut m.out)).into_owned()
+    impl Bench {
+        fn new(options: SimOptions) -> Bench {
+            let t0 = Instant::now();
+            Bench {
+                m: Machine::new(options, t0),
+                t0,
+                t: Duration::ZERO,
+            }
+        }
+
+        fn stock() -> Bench {
+            Bench::new(SimOptions::default())
+        }
+
+        fn with(settings: Settings) -> Bench {
+            Bench::new(SimOptions {
+                settings,
+                ..SimOptions::default()
+            })
+        }
+
+        fn now(&self) -> Instant {
+            self.t0 + self.t
+        }
+
+        /// Sends `bytes` now and returns what the machine answered.
+        fn send(&mut self, bytes: &[u8]) -> String {
+            let now = self.now();
+            self.m.advance(now);
+            for &b in bytes {
+                self.m.receive_byte(b, now);
+            }
+            self.m.process_lines(now);
+            String::from_utf8_lossy(&std::mem::take(&mut self.m.out)).into_owned()
+        }
+
+        /// Lets `ms` pass and returns what the machine said meanwhile.
+        fn wait(&mut self, ms: u64) -> String {
+            self.t += Duration::from_millis(ms);
+            self.send(b"")
+        }
     }
 
     #[test]
     fn lines_are_answered_like_grbl() {
-        let mut m = Machine::new(SimOptions::default());
-        feed(&mut m, b"$J=G91 x1 F600\n");
-        assert_eq!(out(&mut m), "ok\r\n");
-        assert_eq!(m.state, MachineState::Jog);
-        feed(&mut m, b"$J=G91X1\n\n$Q\nG0X1\n");
-        assert_eq!(out(&mut m), "error:22\r\nok\r\nerror:3\r\nerror:9\r\n");
+        let mut b = Bench::stock();
+        assert_eq!(b.send(b"$J=G91 x1 F600\n"), "ok\r\n");
+        assert_eq!(b.m.state, MachineState::Jog);
+        assert_eq!(
+            b.send(b"$J=G91X1\n\n$Q\nG0X1\n"),
+            "error:22\r\nok\r\nerror:8\r\nerror:9\r\n"
+        );
         let long = format!("$J=G91X{}F100\n", "1".repeat(80));
-        feed(&mut m, long.as_bytes());
-        assert_eq!(out(&mut m), "error:11\r\n");
+        assert_eq!(b.send(long.as_bytes()), "error:11\r\n");
+        assert_eq!(b.m.counters.errors, [22, 8, 9, 11]);
+        b.wait(1000);
+        assert_eq!(b.send(b"$Q\n"), "error:2\r\n");
     }
 
     #[test]
-    fn alarm_locks_until_unlock() {
-        let mut m = Machine::new(SimOptions::default());
-        m.enter_alarm(2);
-        assert_eq!(out(&mut m), "ALARM:2\r\n");
-        feed(&mut m, b"$J=G91X1F100\n$X\n$J=G91X1F100\n");
+    fn stock_settings_and_build_info_print_as_the_firmware_does() {
+        let mut b = Bench::stock();
+        let all = b.send(b"$$\n");
+        let lines: Vec<&str> = all.lines().collect();
+        assert_eq!(lines.len(), 35, "{all}");
+        assert_eq!(lines[0], "$0=10");
+        assert_eq!(lines[7], "$10=1");
+        assert_eq!(lines[8], "$11=0.010");
+        for l in [
+            "$110=500.000",
+            "$111=500.000",
+            "$120=10.000",
+            "$130=200.000",
+        ] {
+            assert!(lines.contains(&l), "{l} in {all}");
+        }
+        assert_eq!(lines[34], "ok");
         assert_eq!(
-            out(&mut m),
-            "error:8\r\n[MSG:Caution: Unlocked]\r\nok\r\nok\r\n"
+            b.send(b"$I\n"),
+            "[VER:1.1h.20190830:]\r\n[OPT:V,15,128]\r\nok\r\n"
+        );
+        assert_eq!(b.send(b"$110=3000\n"), "ok\r\n");
+        assert_eq!(b.m.options.settings.max_rate(0), 3000.0);
+        assert_eq!(
+            b.send(b"$110=-1\n$999=1\n$20=1\n"),
+            "error:4\r\nerror:3\r\nerror:10\r\n"
         );
     }
 
     #[test]
-    fn a_critical_alarm_needs_a_reset_before_unlock() {
-        let mut m = Machine::new(SimOptions::default());
-        m.enter_alarm(1);
-        m.emit("[MSG:Reset to continue]");
-        m.critical = true;
-        out(&mut m);
-        feed(&mut m, b"$X\n?");
-        let report = out(&mut m);
+    fn f_is_capped_by_the_max_rate_and_motion_accelerates() {
+        let mut b = Bench::stock();
+        b.send(b"$J=G91X20F3000\n");
+        b.wait(100);
+        // 0.1 s at 10 mm/s²: 1 mm/s = 60 mm/min, 0.05 mm.
+        let s = b.m.snapshot();
+        assert!((s.feed_mm_min - 60.0).abs() < 1.0, "{s:?}");
+        assert!((s.mpos[0] - 0.05).abs() < 0.002, "{s:?}");
+        b.wait(2000);
+        assert!((b.m.snapshot().feed_mm_min - 500.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_status_report_follows_the_report_mask() {
+        let mut b = Bench::with(Settings::stock().with(10, 2.0));
+        b.send(b"?");
+        b.send(b"$J=G91X1F100\n");
+        let r = b.send(b"?");
         assert!(
-            report.starts_with("<Alarm|MPos:"),
-            "only the status report: {report}"
+            r.starts_with("<Jog|WPos:0.000,0.000,0.000|Bf:14,128|FS:"),
+            "{r}"
         );
-        feed(&mut m, &[SOFT_RESET]);
+    }
+
+    #[test]
+    fn an_alarm_locks_and_holds_everything_for_500_ms() {
+        let mut b = Bench::stock();
+        b.m.enter_alarm(3, b.now());
+        assert_eq!(b.send(b"?$X\n"), "ALARM:3\r\n");
+        assert_eq!(b.wait(400), "");
+        let after = b.wait(150);
+        assert!(
+            after.starts_with("<Alarm|"),
+            "the status asked for meanwhile: {after}"
+        );
+        assert!(
+            after.ends_with("[MSG:Caution: Unlocked]\r\nok\r\n"),
+            "{after}"
+        );
+        assert_eq!(b.send(b"$J=G91X1F100\n"), "ok\r\n");
+    }
+
+    #[test]
+    fn a_critical_alarm_answers_nothing_but_a_reset() {
+        let mut b = Bench::stock();
+        b.m.enter_alarm(1, b.now());
+        // A reset during the alarm's 500 ms is forgotten, as the firmware clears it.
+        assert_eq!(b.send(&[SOFT_RESET]), "ALARM:1\r\n");
+        assert_eq!(b.wait(600), "[MSG:Reset to continue]\r\n");
+        assert_eq!(b.send(b"?$X\n"), "", "not even a status report");
+        b.wait(2000);
+        assert_eq!(b.send(b"?"), "");
         assert_eq!(
-            out(&mut m),
+            b.send(&[SOFT_RESET]),
             "\r\nGrbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
         );
-        feed(&mut m, b"$X\n");
-        assert_eq!(out(&mut m), "[MSG:Caution: Unlocked]\r\nok\r\n");
-        assert_eq!(m.state, MachineState::Idle);
+        assert!(b.send(b"?").starts_with("<Alarm|"));
+        assert_eq!(b.send(b"$J=G91X1F100\n"), "error:8\r\n");
+        assert_eq!(b.send(b"$X\n"), "[MSG:Caution: Unlocked]\r\nok\r\n");
+        assert_eq!(b.m.state, MachineState::Idle);
     }
 
     #[test]
-    fn jog_cancel_is_ignored_while_idle_and_flushes_a_jog() {
-        let mut m = Machine::new(SimOptions::default());
-        feed(&mut m, &[JOG_CANCEL]);
-        assert_eq!(m.counters.jog_cancels_ignored, 1);
-        feed(&mut m, b"$J=G91X10F60\n$J=G91X10F60\n");
-        assert_eq!(m.snapshot().planned_jogs, 2);
-        feed(&mut m, &[JOG_CANCEL]);
-        assert_eq!(m.counters.jog_cancels, 1);
-        assert_eq!(m.snapshot().planned_jogs, 0);
-        assert_eq!(m.state, MachineState::Idle);
+    fn a_jog_cancel_decelerates_then_flushes() {
+        let mut b = Bench::stock();
+        b.send(&[JOG_CANCEL]);
+        assert_eq!(b.m.counters.jog_cancels_ignored, 1);
+        b.send(b"$J=G91X10F500\n$J=G91X10F500\n");
+        b.wait(1500);
+        assert_eq!(b.m.snapshot().planned_jogs, 2);
+        let at = b.m.planner.pos[0];
+        b.send(&[JOG_CANCEL]);
+        assert_eq!(b.m.state, MachineState::Jog, "decelerating");
+        b.wait(1000);
+        let s = b.m.snapshot();
+        assert_eq!((s.state, s.planned_jogs), (MachineState::Idle, 0));
+        // From 8.33 mm/s at 10 mm/s²: 3.47 mm to stop.
+        assert!((s.mpos[0] - at - 3.47).abs() < 0.05, "{s:?} from {at}");
+        b.wait(500);
+        assert_eq!(b.m.snapshot().mpos, s.mpos);
+    }
+
+    #[test]
+    fn a_cancel_while_a_line_waits_plans_that_line_to_its_old_target() {
+        let mut b = Bench::new(SimOptions {
+            planner_blocks: 2,
+            settings: Settings::stock().with(120, 1000.0),
+            ..SimOptions::default()
+        });
+        assert_eq!(
+            b.send(b"$J=G91X1F60\n$J=G91X1F60\n$J=G91X1F60\n"),
+            "ok\r\nok\r\n"
+        );
+        b.wait(100);
+        b.send(&[JOG_CANCEL]);
+        // The waiting line was parsed to X3 and is planned there after the flush.
+        assert_eq!(b.wait(50), "ok\r\n");
+        assert_eq!(b.m.state, MachineState::Jog);
+        b.wait(4000);
+        let s = b.m.snapshot();
+        assert_eq!(s.state, MachineState::Idle);
+        assert!((s.mpos[0] - 3.0).abs() < 1e-6, "{s:?}");
+    }
+
+    #[test]
+    fn in_run_a_jog_cancel_is_ignored_and_a_hold_then_reset_stops() {
+        let mut b = Bench::new(SimOptions {
+            run_race_every: Some(1),
+            ..SimOptions::default()
+        });
+        assert_eq!(b.send(b"$J=G91Y10F500\n"), "ok\r\n");
+        assert_eq!(b.m.state, MachineState::Run);
+        assert_eq!(b.send(b"$J=G91Y1F500\n$I\n"), "error:8\r\nerror:8\r\n");
+        b.wait(200);
+        b.send(&[JOG_CANCEL]);
+        assert_eq!(b.m.counters.jog_cancels_ignored, 1);
+        b.wait(200);
+        assert!(b.m.planner.is_moving());
+        b.send(b"!");
+        assert!(b.send(b"?").starts_with("<Hold:1|"));
+        b.wait(1000);
+        assert!(b.send(b"?").starts_with("<Hold:0|"));
+        // A line waits while holding; the reset flushes it.
+        assert_eq!(b.send(b"$$\n"), "");
+        let at = b.m.snapshot().mpos;
+        assert_eq!(b.send(&[SOFT_RESET]), "\r\nGrbl 1.1h ['$' for help]\r\n");
+        assert_eq!(b.m.state, MachineState::Idle);
+        b.wait(500);
+        assert_eq!(b.m.snapshot().mpos, at);
+    }
+
+    #[test]
+    fn a_reset_while_moving_raises_alarm_3() {
+        let mut b = Bench::stock();
+        b.send(b"$J=G91X10F500\n");
+        b.wait(100);
+        assert_eq!(b.send(&[SOFT_RESET]), "ALARM:3\r\n");
+        assert_eq!(
+            b.wait(600),
+            "\r\nGrbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+        );
+        assert_eq!(b.m.state, MachineState::Alarm);
+    }
+
+    #[test]
+    fn homing_then_soft_limits_refuse_jogs_past_the_travel() {
+        let settings = Settings::stock().with(22, 1.0);
+        let mut b = Bench::with(settings);
+        assert_eq!(
+            b.m.state,
+            MachineState::Alarm,
+            "homing enabled: locked at power-up"
+        );
+        assert_eq!(b.send(b"$20=1\n$H\n"), "ok\r\n");
+        assert_eq!(b.m.state, MachineState::Home);
+        assert_eq!(b.send(b"?").get(..6), Some("<Home|"));
+        assert_eq!(b.wait(30_000), "ok\r\n");
+        assert_eq!(b.m.snapshot().mpos, [-1.0; 3]);
+        assert_eq!(b.send(b"$J=G91X2F500\n"), "error:15\r\n");
+        assert_eq!(b.send(b"$J=G91X-2F500\n"), "ok\r\n");
+        assert_eq!(b.send(b"$J=G53X-201F500\n"), "error:15\r\n");
+    }
+
+    #[test]
+    fn a_hard_limit_kills_the_motion_and_is_critical() {
+        let mut b = Bench::new(SimOptions {
+            settings: Settings::stock().with(21, 1.0).with(120, 1000.0),
+            start: [-1.0, -100.0, -100.0],
+            ..SimOptions::default()
+        });
+        b.send(b"$J=G91X5F500\n");
+        assert_eq!(b.wait(500), "ALARM:1\r\n");
+        let s = b.m.snapshot();
+        assert_eq!((s.state, s.physical[0]), (MachineState::Alarm, 0.0));
+        assert_eq!(b.wait(600), "[MSG:Reset to continue]\r\n");
+        assert!(b.m.snapshot().critical);
     }
 
     #[test]
     fn a_full_receive_buffer_drops_and_counts() {
-        let mut m = Machine::new(SimOptions::default());
-        let now = Instant::now();
+        let mut b = Bench::stock();
+        // Bytes arriving faster than the main loop reads them.
+        let now = b.now();
         for _ in 0..130 {
-            m.receive_byte(b'G', now);
+            b.m.receive_byte(b'G', now);
         }
-        assert_eq!(m.counters.overflowed_bytes, 3);
-        assert_eq!(m.counters.max_rx_fill, RX_BUFFER_BYTES);
-    }
-
-    #[test]
-    fn a_full_planner_holds_the_answer() {
-        let mut m = Machine::new(SimOptions {
-            planner_blocks: 2,
-            ..SimOptions::default()
-        });
-        feed(&mut m, b"$J=G91X1F1\n$J=G91X1F1\n$J=G91X1F1\n");
-        assert_eq!(out(&mut m), "ok\r\nok\r\n");
-        feed(&mut m, &[JOG_CANCEL]);
-        // The held jog line was read before the cancel and is queued afterwards, as on
-        // GRBL: the reason a host waits for every ok before sending 0x85.
-        assert_eq!(out(&mut m), "ok\r\n");
-        assert_eq!(m.snapshot().planned_jogs, 1);
-        assert_eq!(m.state, MachineState::Jog);
+        assert_eq!(b.m.counters.overflowed_bytes, 3);
+        assert_eq!(b.m.counters.max_rx_fill, RX_BUFFER_BYTES);
     }
 }

@@ -12,7 +12,8 @@ use crate::Timestamps;
 pub enum MotorOutcome {
     /// The controller acknowledged the move (GRBL `ok`, line protocol `OK`, or the sim).
     Moved = 0,
-    /// A STOP command, or the watchdog stopped the stage.
+    /// A STOP command, or the watchdog stopped the stage (verified at rest by the
+    /// controller where it reports positions; `code` = the alarm it is left in, if any).
     Stopped = 1,
     /// `--dry-run`: logged, nothing sent.
     DryRun = 2,
@@ -20,7 +21,8 @@ pub enum MotorOutcome {
     Rejected = 3,
     /// The controller is in alarm (`ALARM:N`); `code` holds N.
     Alarm = 4,
-    /// The command was skipped (invalid action byte, busy stage).
+    /// The command was skipped: an invalid action byte (`code` 0), or a busy stage
+    /// (`code` = jogs still in the controller).
     Skipped = 5,
 }
 
@@ -50,10 +52,18 @@ pub struct MotorReport {
     pub position_y_mm: f64,
     /// A [`MotorOutcome`] as a byte.
     pub outcome: u8,
+    /// For a verified stop, what it took: 1 jog cancel, 2 feed hold, 3 soft reset while
+    /// moving; 0 = no stop figures (not a stop, or an open-loop controller).
+    pub stop_escalation: u8,
     /// Zero; makes the padding explicit for foreign clients.
-    pub reserved: [u8; 3],
-    /// Controller error or alarm number for `Rejected` / `Alarm`, else 0.
+    pub reserved: [u8; 2],
+    /// Controller error or alarm number for `Rejected` / `Alarm` (and the alarm a
+    /// `Stopped` left the controller in), the jogs queued for a busy `Skipped`, else 0.
     pub code: u32,
+    /// For a verified stop: path travelled after the stop was asked for, mm; NaN else.
+    pub stop_distance_mm: f64,
+    /// For a verified stop: ns from the stop request to the stage seen at rest; 0 else.
+    pub stop_ns: u64,
 }
 
 impl MotorReport {
@@ -70,8 +80,11 @@ impl MotorReport {
             position_x_mm: f64::NAN,
             position_y_mm: f64::NAN,
             outcome: outcome as u8,
-            reserved: [0; 3],
+            stop_escalation: 0,
+            reserved: [0; 2],
             code: 0,
+            stop_distance_mm: f64::NAN,
+            stop_ns: 0,
         }
     }
 
@@ -93,9 +106,12 @@ mod tests {
         assert_eq!(offset_of!(MotorReport, position_x_mm), 80);
         assert_eq!(offset_of!(MotorReport, position_y_mm), 88);
         assert_eq!(offset_of!(MotorReport, outcome), 96);
-        assert_eq!(offset_of!(MotorReport, reserved), 97);
+        assert_eq!(offset_of!(MotorReport, stop_escalation), 97);
+        assert_eq!(offset_of!(MotorReport, reserved), 98);
         assert_eq!(offset_of!(MotorReport, code), 100);
-        assert_eq!(size_of::<MotorReport>(), 104);
+        assert_eq!(offset_of!(MotorReport, stop_distance_mm), 104);
+        assert_eq!(offset_of!(MotorReport, stop_ns), 112);
+        assert_eq!(size_of::<MotorReport>(), 120);
     }
 
     #[test]

@@ -173,15 +173,52 @@ pub enum Outcome {
     Rejected(u32),
     /// The controller is in alarm `N` (0 = code unknown): nothing moved.
     Alarm(u32),
+    /// Not sent: `N` jogs are still in the controller (it cannot keep up).
+    Busy(u32),
+}
+
+/// What a stop took to be verified.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Escalation {
+    /// The jog cancel (or the line protocol's `S`) was enough.
+    JogCancel = 1,
+    /// A feed hold `!` was needed (the machine ran in `Run`, or kept moving).
+    FeedHold = 2,
+    /// A soft reset while moving was needed: the controller is left in `ALARM:3`.
+    SoftReset = 3,
+}
+
+impl Escalation {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Escalation::JogCancel => "jog cancel (0x85)",
+            Escalation::FeedHold => "feed hold (!)",
+            Escalation::SoftReset => "soft reset (0x18)",
+        }
+    }
+}
+
+/// A verified stop: the controller reported the machine at rest.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StopReport {
+    /// Path length from the position at the stop request to the position at rest, mm.
+    pub distance_mm: f64,
+    /// From the stop request to the machine seen at rest.
+    pub duration: Duration,
+    pub escalation: Escalation,
+    /// The alarm the controller is left in (`ALARM:3` after a reset while moving).
+    pub alarm: Option<u32>,
 }
 
 /// When the request left for the device and when the device confirmed it, in
 /// `pushq_messages::monotonic_ns`; 0 = did not happen (dry run, not sent in alarm).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ack {
     pub written_ns: u64,
     pub acknowledged_ns: u64,
     pub outcome: Outcome,
+    /// For a stop the driver verified: how far and how long.
+    pub stop: Option<StopReport>,
 }
 
 impl Ack {
@@ -190,6 +227,7 @@ impl Ack {
             written_ns: 0,
             acknowledged_ns: 0,
             outcome,
+            stop: None,
         }
     }
 }
@@ -229,6 +267,8 @@ pub enum StageError {
     },
     #[error("port {device}: {detail}")]
     State { device: String, detail: String },
+    #[error("port {device}: controller settings: {detail}")]
+    Settings { device: String, detail: String },
     #[error("step {0} mm and feed {1} mm/min make a jog line longer than GRBL's 80 characters")]
     LineTooLong(f64, f64),
 }
@@ -267,6 +307,37 @@ pub struct StageSpec {
     pub feed: MmPerMin,
     pub ack_timeout: Duration,
     pub unlock_on_alarm: bool,
+    pub settings_policy: grbl::SettingsPolicy,
+    /// Move per axis of one action, and one command per frame period (settings check).
+    pub step: Millimetres,
+    pub frame_period: Duration,
+    /// Home at connect (GRBL `$H`).
+    pub home: bool,
+    /// Travel bounds in machine coordinates.
+    pub bounds: Option<grbl::Bounds>,
+}
+
+impl StageSpec {
+    /// `port` (None = dry run) speaking `protocol` with pushq-motor's defaults: 115,200
+    /// baud, the step of the trained table, one step per 40 ms frame at a feed that does
+    /// a diagonal step in one frame, 1 s ack timeout, settings adapted, no homing, no
+    /// bounds, alarms not unlocked.
+    pub fn new(port: Option<PathBuf>, protocol: Protocol) -> StageSpec {
+        let step = 1.4647;
+        StageSpec {
+            port,
+            protocol,
+            baud: 115_200,
+            feed: MmPerMin(step * std::f64::consts::SQRT_2 / 0.04 * 60.0),
+            ack_timeout: Duration::from_secs(1),
+            unlock_on_alarm: false,
+            settings_policy: grbl::SettingsPolicy::Adapt,
+            step: Millimetres(step),
+            frame_period: Duration::from_millis(40),
+            home: false,
+            bounds: None,
+        }
+    }
 }
 
 /// Opens the stage `spec` describes: the port (checked, FTDI latency timer read) and
@@ -285,6 +356,11 @@ pub fn open(spec: &StageSpec) -> Result<Box<dyn Stage>, StageError> {
                 feed: spec.feed,
                 ack_timeout: spec.ack_timeout,
                 unlock_on_alarm: spec.unlock_on_alarm,
+                settings_policy: spec.settings_policy,
+                step: spec.step,
+                frame_period: spec.frame_period,
+                home: spec.home,
+                bounds: spec.bounds,
             },
         )?),
         Protocol::Line => Box::new(line::LineStage::connect(io, spec.ack_timeout)?),

@@ -133,6 +133,7 @@ impl Stage for LineStage {
             written_ns: written,
             acknowledged_ns: acked,
             outcome,
+            stop: None,
         })
     }
 
@@ -143,6 +144,8 @@ impl Stage for LineStage {
                 written_ns: written,
                 acknowledged_ns: acked,
                 outcome: Outcome::Stopped,
+                // Open loop: the controller says it is still; no figures to report.
+                stop: None,
             }),
             Answer::Err(text) => Err(StageError::Unexpected {
                 device: self.io.device().into(),

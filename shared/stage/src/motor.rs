@@ -11,7 +11,7 @@ use pushq_messages::{
 };
 use pushq_world::Millimetres;
 
-use crate::{Ack, AxisMap, Outcome, Stage, StageError};
+use crate::{Ack, AxisMap, Escalation, Outcome, Stage, StageError};
 
 /// What the loop does with commands.
 #[derive(Clone, Copy, Debug)]
@@ -37,6 +37,13 @@ pub struct Summary {
     pub alarm: u64,
     pub skipped: u64,
     pub watchdog_stops: u64,
+    /// Commands skipped because the controller still held its maximum of jogs.
+    pub busy: u64,
+    /// Stops that needed more than a jog cancel (feed hold, soft reset).
+    pub escalated_stops: u64,
+    /// Longest path travelled after a stop request, µm, and longest stop time.
+    pub max_stop_um: u64,
+    pub max_stop_ns: u64,
     /// Commands whose `command_seq` did not follow the previous one (lost commands).
     pub gaps: u64,
     /// Longest write -> acknowledgement of a command.
@@ -65,13 +72,17 @@ pub enum MotorError {
     Stage(#[from] StageError),
 }
 
-fn motor_outcome(o: Outcome) -> (MotorOutcome, u32) {
-    match o {
+fn motor_outcome(ack: &Ack) -> (MotorOutcome, u32) {
+    match ack.outcome {
         Outcome::Moved => (MotorOutcome::Moved, 0),
-        Outcome::Stopped => (MotorOutcome::Stopped, 0),
+        Outcome::Stopped => (
+            MotorOutcome::Stopped,
+            ack.stop.and_then(|s| s.alarm).unwrap_or(0),
+        ),
         Outcome::DryRun => (MotorOutcome::DryRun, 0),
         Outcome::Rejected(n) => (MotorOutcome::Rejected, n),
         Outcome::Alarm(n) => (MotorOutcome::Alarm, n),
+        Outcome::Busy(n) => (MotorOutcome::Skipped, n),
     }
 }
 
@@ -91,11 +102,16 @@ impl Loop<'_> {
         frame_seq: u64,
         command_seq: u64,
         stamps: Timestamps,
-        outcome: MotorOutcome,
-        code: u32,
+        ack: Option<&Ack>,
     ) -> Result<(), MotorError> {
+        let (outcome, code) = ack.map_or((MotorOutcome::Skipped, 0), motor_outcome);
         let mut r = MotorReport::new(frame_seq, command_seq, stamps, outcome);
         r.code = code;
+        if let Some(stop) = ack.and_then(|a| a.stop) {
+            r.stop_escalation = stop.escalation as u8;
+            r.stop_distance_mm = stop.distance_mm;
+            r.stop_ns = stop.duration.as_nanos() as u64;
+        }
         if let Some(p) = self.stage.position() {
             let (x, y) = self.options.axes.to_plane(p);
             r.position_x_mm = x;
@@ -105,14 +121,24 @@ impl Loop<'_> {
         Ok(())
     }
 
-    fn count(&mut self, outcome: Outcome) {
+    fn count(&mut self, ack: &Ack) {
         let s = &mut self.summary;
-        match outcome {
+        match ack.outcome {
             Outcome::Moved => s.moved += 1,
             Outcome::Stopped => s.stopped += 1,
             Outcome::DryRun => s.dry_run += 1,
             Outcome::Rejected(_) => s.rejected += 1,
             Outcome::Alarm(_) => s.alarm += 1,
+            Outcome::Busy(_) => s.busy += 1,
+        }
+        if let Some(stop) = ack.stop {
+            s.max_stop_um = s
+                .max_stop_um
+                .max((stop.distance_mm * 1000.0).round() as u64);
+            s.max_stop_ns = s.max_stop_ns.max(stop.duration.as_nanos() as u64);
+            if stop.escalation != Escalation::JogCancel {
+                s.escalated_stops += 1;
+            }
         }
     }
 
@@ -130,11 +156,12 @@ impl Loop<'_> {
             Err(e) => {
                 tracing::warn!("command {}: {e}; skipped", c.command_seq);
                 self.summary.skipped += 1;
-                return self.report(c.frame_seq, c.command_seq, stamps, MotorOutcome::Skipped, 0);
+                return self.report(c.frame_seq, c.command_seq, stamps, None);
             }
             Ok(None) => {
                 let ack = self.stage.stop()?;
                 self.moving = false;
+                self.log_stop(&ack);
                 ack
             }
             Ok(Some(action)) => {
@@ -159,9 +186,19 @@ impl Loop<'_> {
             self.summary.total_serial_ns += ns;
             self.summary.serial_legs += 1;
         }
-        self.count(ack.outcome);
-        let (outcome, code) = motor_outcome(ack.outcome);
-        self.report(c.frame_seq, c.command_seq, stamps, outcome, code)
+        self.count(&ack);
+        self.report(c.frame_seq, c.command_seq, stamps, Some(&ack))
+    }
+
+    fn log_stop(&self, ack: &Ack) {
+        if let Some(s) = ack.stop {
+            tracing::info!(
+                "stage at rest {:.3} mm and {:.0} ms after the stop request ({})",
+                s.distance_mm,
+                s.duration.as_secs_f64() * 1000.0,
+                s.escalation.describe()
+            );
+        }
     }
 
     /// Stops a moving stage after a silence; reported as `Stopped` under the last
@@ -176,6 +213,7 @@ impl Loop<'_> {
         );
         let ack = self.stage.stop()?;
         self.moving = false;
+        self.log_stop(&ack);
         self.summary.watchdog_stops += 1;
         let (frame_seq, command_seq) = self.last.unwrap_or((0, 0));
         let stamps = Timestamps {
@@ -183,8 +221,8 @@ impl Loop<'_> {
             acknowledged: ack.acknowledged_ns,
             ..Timestamps::NONE
         };
-        let (outcome, code) = motor_outcome(ack.outcome);
-        self.report(frame_seq, command_seq, stamps, outcome, code)
+        self.count(&ack);
+        self.report(frame_seq, command_seq, stamps, Some(&ack))
     }
 }
 
@@ -259,15 +297,20 @@ pub fn run(
     let s = lp.summary;
     tracing::info!(
         "pushq-motor: stage stopped; {} commands: moved {}, stopped {}, dry run {}, rejected {}, \
-         alarm {}, skipped {}; {} watchdog stops, {} sequence gaps; serial leg mean {:?}, max {:?}",
+         alarm {}, skipped {} (busy stage {}); {} watchdog stops, {} escalated, longest stop \
+         {:.3} mm / {:.0} ms; {} sequence gaps; serial leg mean {:?}, max {:?}",
         s.commands,
         s.moved,
         s.stopped,
         s.dry_run,
         s.rejected,
         s.alarm,
-        s.skipped,
+        s.skipped + s.busy,
+        s.busy,
         s.watchdog_stops,
+        s.escalated_stops,
+        s.max_stop_um as f64 / 1000.0,
+        s.max_stop_ns as f64 / 1e6,
         s.gaps,
         s.mean_serial().unwrap_or_default(),
         Duration::from_nanos(s.max_serial_ns)

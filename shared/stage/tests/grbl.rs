@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, SimOptions};
+use pushq_grbl_sim::{Behaviour, GrblSim, MachineState, Settings, SimOptions};
 use pushq_stage::{AxisMap, MmPerMin, Outcome, Protocol, Stage, StageError, StageSpec};
 use pushq_world::{Action, Millimetres};
 
@@ -10,8 +10,10 @@ const STEP: Millimetres = Millimetres(1.4647);
 const WAIT: Duration = Duration::from_secs(20);
 
 fn sim(behaviour: Behaviour) -> GrblSim {
+    // A well-tuned controller; the stock one has tests of its own.
     GrblSim::start(SimOptions {
         behaviour,
+        settings: Settings::fast(),
         ..SimOptions::default()
     })
     .expect("pty pair")
@@ -19,12 +21,10 @@ fn sim(behaviour: Behaviour) -> GrblSim {
 
 fn spec(sim: &GrblSim, feed: f64, ack_ms: u64, unlock: bool) -> StageSpec {
     StageSpec {
-        port: Some(sim.path().to_path_buf()),
-        protocol: Protocol::Grbl,
-        baud: 115_200,
         feed: MmPerMin(feed),
         ack_timeout: Duration::from_millis(ack_ms),
         unlock_on_alarm: unlock,
+        ..StageSpec::new(Some(sim.path().to_path_buf()), Protocol::Grbl)
     }
 }
 
@@ -69,7 +69,9 @@ fn each_action_moves_the_machine_one_step_the_right_way() {
     assert!((p.x.0 - s.mpos[0]).abs() < 2e-3 && (p.y.0 - s.mpos[1]).abs() < 2e-3);
     let c = sim.counters();
     assert_eq!(c.jogs_accepted, 8);
-    assert!(c.lines.iter().all(|l| l.starts_with("$J=G91G21X")));
+    let jogs: Vec<&String> = c.lines.iter().filter(|l| l.starts_with("$J=")).collect();
+    assert_eq!(jogs.len(), 8);
+    assert!(jogs.iter().all(|l| l.starts_with("$J=G91G21X")), "{jogs:?}");
     assert_eq!(c.overflowed_bytes, 0);
     assert!(c.max_rx_fill <= 80, "at most one line unacknowledged");
 }
@@ -231,7 +233,7 @@ fn garbage_is_a_clear_error() {
 
 #[test]
 fn an_error_that_means_not_understood_is_fatal() {
-    let sim = sim(Behaviour::ErrorEveryLine(20));
+    let sim = sim(Behaviour::ErrorEveryJog(20));
     let mut stage = open(&sim, 6000.0, false);
     let err = stage
         .jog(AxisMap::default().action_move(Action::East, STEP))
@@ -249,7 +251,7 @@ fn an_error_that_means_not_understood_is_fatal() {
 
 #[test]
 fn travel_exceeded_is_reported_and_the_run_continues() {
-    let sim = sim(Behaviour::ErrorEveryLine(15));
+    let sim = sim(Behaviour::ErrorEveryJog(15));
     let mut stage = open(&sim, 6000.0, false);
     let mv = AxisMap::default().action_move(Action::East, STEP);
     for _ in 0..3 {
@@ -258,20 +260,35 @@ fn travel_exceeded_is_reported_and_the_run_continues() {
 }
 
 #[test]
-fn many_commands_never_overflow_the_receive_buffer() {
+fn many_commands_never_overflow_the_receive_buffer_nor_wait_for_the_planner() {
     let sim = sim(Behaviour::Normal);
-    // Fast enough that the planner never fills.
     let mut stage = open(&sim, 60_000.0, false);
     let axes = AxisMap::default();
-    for i in 0..200 {
+    let (mut moved, mut busy) = (0, 0);
+    let mut i = 0;
+    while moved < 200 {
         let a = Action::ALL[i % 8];
-        assert_eq!(
-            stage.jog(axes.action_move(a, STEP)).unwrap().outcome,
-            Outcome::Moved
-        );
+        match stage.jog(axes.action_move(a, STEP)).unwrap().outcome {
+            Outcome::Moved => {
+                moved += 1;
+                i += 1;
+            }
+            Outcome::Busy(n) => {
+                assert_eq!(n as usize, pushq_stage::grbl::MAX_JOGS_IN_CONTROLLER);
+                busy += 1;
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            other => panic!("{other:?}"),
+        }
     }
     stage.stop().unwrap();
     let c = sim.counters();
     assert_eq!(c.jogs_accepted, 200);
     assert_eq!(c.overflowed_bytes, 0);
+    assert_eq!(c.held_lines, 0, "no jog line waited for planner room");
+    assert!(
+        c.max_planned <= pushq_stage::grbl::MAX_JOGS_IN_CONTROLLER,
+        "{c:?}"
+    );
+    assert!(busy > 0, "jogs sent back to back meet a busy stage");
 }

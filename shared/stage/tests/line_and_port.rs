@@ -77,12 +77,9 @@ impl LineController {
 
     fn spec(&self) -> StageSpec {
         StageSpec {
-            port: Some(self.path.clone().into()),
-            protocol: Protocol::Line,
-            baud: 115_200,
             feed: MmPerMin(1000.0),
             ack_timeout: Duration::from_millis(500),
-            unlock_on_alarm: false,
+            ..StageSpec::new(Some(self.path.clone().into()), Protocol::Line)
         }
     }
 }
@@ -160,12 +157,9 @@ fn line_protocol_silent_or_garbage_controller_is_a_clear_error() {
 
 fn open_error(path: &std::path::Path) -> String {
     let spec = StageSpec {
-        port: Some(path.to_path_buf()),
-        protocol: Protocol::Grbl,
-        baud: 115_200,
         feed: MmPerMin(1000.0),
         ack_timeout: Duration::from_millis(200),
-        unlock_on_alarm: false,
+        ..StageSpec::new(Some(path.to_path_buf()), Protocol::Grbl)
     };
     let err = pushq_stage::open(&spec).err().expect("must not open");
     assert!(matches!(err, StageError::Open { .. }), "{err:?}");
