@@ -1,6 +1,16 @@
 //! The learning curve: the mean step reward over fixed windows of steps, as the paper's
 //! "average reward" (sum of rewards / number of steps) plotted along training.
 
+/// Fraction of a run, at its end, whose mean step reward is the plateau.
+pub const PLATEAU_TAIL: f64 = 0.25;
+
+/// Mean of the last [`PLATEAU_TAIL`] of a curve of equal windows (at least one window).
+pub fn plateau(curve: &[f64]) -> f64 {
+    let n = ((curve.len() as f64 * PLATEAU_TAIL).ceil() as usize).clamp(1, curve.len().max(1));
+    let tail = &curve[curve.len() - n.min(curve.len())..];
+    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+}
+
 /// One point of `curve.csv`: the mean step reward of the window that ends at `step`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CurvePoint {

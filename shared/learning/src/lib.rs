@@ -14,7 +14,7 @@ pub mod train;
 
 pub use agent::{Agent, AgentParams, QTable, QValue};
 pub use config::{Config, ConfigFileError};
-pub use curve::{CurvePoint, RewardWindow};
+pub use curve::{CurvePoint, PLATEAU_TAIL, RewardWindow, plateau};
 pub use grid::{Grid, GridConfig, RelativeCell, StateIndex};
 pub use online::{OnlineConfig, OnlineLearner, SeenBall};
 pub use reward::RewardRule;

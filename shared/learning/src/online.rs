@@ -3,7 +3,7 @@
 //! the same table learns on the sim pipeline and on the rig.
 
 use crate::{Agent, CurvePoint, Grid, RewardRule, RewardWindow, StateIndex};
-use pushq_world::{Action, Millimetres, Point, Vector, WorldConfig};
+use pushq_world::{Action, Millimetres, Point, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -106,7 +106,7 @@ impl OnlineLearner {
                 let now = balls.iter().position(|b| b.id == before.id);
                 let (r, next) = match now {
                     Some(k) => (
-                        self.reward_for(balls[k].at - before.at),
+                        self.reward_for(before.at, balls[k].at),
                         Some(self.states[k]),
                     ),
                     // Gone: pushed over an edge (its episode ends there), or lost by the
@@ -142,11 +142,11 @@ impl OnlineLearner {
         self.previous = None;
     }
 
-    fn reward_for(&self, d: Vector) -> f64 {
-        if d.norm() < self.config.min_motion.0 {
+    fn reward_for(&self, before: Point, after: Point) -> f64 {
+        if (after - before).norm() < self.config.min_motion.0 {
             0.0
         } else {
-            self.reward.reward(d)
+            self.reward.reward(&self.grid, before, after)
         }
     }
 

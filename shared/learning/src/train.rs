@@ -68,8 +68,8 @@ impl Trainer {
     }
 
     /// One step of Fig. 4: choose, act, back up every ball. Returns the step reward:
-    /// 1 if the action moved at least one ball towards the right, else 0, so that the
-    /// average reads as the paper's "fraction of good pushing actions".
+    /// 1 if at least one ball earned its reward (by default: its grid column increased),
+    /// else 0, so that the average reads as the paper's "fraction of good pushing actions".
     #[inline]
     pub fn step(&mut self) -> (f64, Option<CurvePoint>) {
         let action: Action = self.agent.act(&self.states, &mut self.rng);
@@ -94,7 +94,9 @@ impl Trainer {
         }
         let mut step_reward: f64 = 0.0;
         for i in 0..self.states.len() {
-            let r = self.reward.reward(report.displacement(i));
+            let r = self
+                .reward
+                .reward(&self.grid, report.start(i), report.end(i));
             step_reward = step_reward.max(r);
             let next = self.next_states[i];
             if self.learning {

@@ -14,6 +14,24 @@ pub struct ConfigError {
     pub got: String,
 }
 
+/// When a ball counts as having left the plane and is put back at a random free spot.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeRule {
+    /// When its disc reaches an edge: the paper's "When an object reaches an edge of the
+    /// plane, it is put back". No ball rests where its disc overhangs an edge.
+    #[default]
+    Disc,
+    /// When its centre leaves the plane (pushq's first rule). A ball can then rest in a
+    /// corner, half off the slide, for millions of steps.
+    Centre,
+}
+
+/// The largest dead zone [`WorldConfig::validate`] accepts, in steps. Beyond about 4
+/// steps a random walk of the magnet hardly moves the tool (notes: dz/step = 8 learned
+/// nothing), and the no-parked-ball test runs at this bound.
+pub const MAX_DEAD_ZONE_STEPS: f64 = 4.0;
+
 /// Geometry and dynamics of the simulated slide.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -38,6 +56,8 @@ pub struct WorldConfig {
     pub dead_zone: Millimetres,
     /// Number of balls on the slide (the paper's N; 10 in Figs. 8–10).
     pub objects: usize,
+    /// When a ball is put back: when its disc reaches an edge (the paper's rule).
+    pub edge_rule: EdgeRule,
 }
 
 impl Default for WorldConfig {
@@ -51,6 +71,7 @@ impl Default for WorldConfig {
             step: Millimetres(2.0 * width / 193.0),
             dead_zone: Millimetres(width / 193.0),
             objects: 10,
+            edge_rule: EdgeRule::Disc,
         }
     }
 }
@@ -82,10 +103,16 @@ impl WorldConfig {
         positive("tool_diameter", self.tool_diameter)?;
         positive("ball_diameter", self.ball_diameter)?;
         positive("step", self.step)?;
-        if !(self.dead_zone.0.is_finite() && self.dead_zone.0 >= 0.0) {
+        let max_dead_zone = MAX_DEAD_ZONE_STEPS * self.step.0;
+        if !(self.dead_zone.0.is_finite()
+            && self.dead_zone.0 >= 0.0
+            && self.dead_zone.0 <= max_dead_zone)
+        {
             return Err(ConfigError {
                 field: "dead_zone",
-                expected: "a length ≥ 0 mm".into(),
+                expected: format!(
+                    "a length from 0 to {MAX_DEAD_ZONE_STEPS} steps ({max_dead_zone} mm)"
+                ),
                 got: self.dead_zone.0.to_string(),
             });
         }

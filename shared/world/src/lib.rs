@@ -1,6 +1,6 @@
 //! The physical world of Laurent & Piat's block-pushing experiment, in millimetres.
 //! A magnet moved by eight actions drags a tool through a dead zone; the tool pushes
-//! balls, balls push balls, and a ball whose centre leaves the plane is re-placed.
+//! balls, balls push balls, and a ball that reaches an edge of the plane is put back.
 
 mod action;
 mod config;
@@ -8,6 +8,6 @@ mod units;
 mod world;
 
 pub use action::Action;
-pub use config::{ConfigError, WorldConfig};
+pub use config::{ConfigError, EdgeRule, MAX_DEAD_ZONE_STEPS, WorldConfig};
 pub use units::Millimetres;
 pub use world::{Point, StepReport, Vector, World};

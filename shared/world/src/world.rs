@@ -1,7 +1,7 @@
 //! One step of the world: move the magnet, drag the tool through the dead zone,
-//! resolve tool–ball and ball–ball contacts, then re-place balls that left the plane.
+//! resolve tool–ball and ball–ball contacts, then re-place balls that reached an edge.
 
-use crate::{Action, ConfigError, WorldConfig};
+use crate::{Action, ConfigError, EdgeRule, WorldConfig};
 use nalgebra::{Point2, Vector2};
 use rand::Rng;
 
@@ -20,17 +20,28 @@ const PLACEMENT_TRIES: usize = 10_000;
 /// What one step did to each ball, measured before any re-placement.
 #[derive(Clone, Debug, Default)]
 pub struct StepReport {
-    displacement: Vec<Vector>,
+    start: Vec<Point>,
+    end: Vec<Point>,
     replaced: Vec<bool>,
 }
 
 impl StepReport {
-    /// Motion of ball `i` during the step, from its start to where the contacts left it.
-    pub fn displacement(&self, i: usize) -> Vector {
-        self.displacement[i]
+    /// Where ball `i` was before the step.
+    pub fn start(&self, i: usize) -> Point {
+        self.start[i]
     }
 
-    /// Whether ball `i` left the plane and was put back at a random free position.
+    /// Where the contacts left ball `i`, before any re-placement.
+    pub fn end(&self, i: usize) -> Point {
+        self.end[i]
+    }
+
+    /// Motion of ball `i` during the step, from its start to where the contacts left it.
+    pub fn displacement(&self, i: usize) -> Vector {
+        self.end[i] - self.start[i]
+    }
+
+    /// Whether ball `i` reached an edge and was put back at a random free position.
     pub fn was_replaced(&self, i: usize) -> bool {
         self.replaced[i]
     }
@@ -97,7 +108,7 @@ impl World {
             next_moved: Vec::new(),
             flagged: Vec::new(),
         };
-        world.magnet = world.clamp_to_tool_range(magnet);
+        world.magnet = world.clamp_to_magnet_range(magnet);
         world.tool = world.clamp_to_tool_range(tool);
         world.resize_scratch();
         Ok(world)
@@ -105,7 +116,8 @@ impl World {
 
     fn resize_scratch(&mut self) {
         let n = self.balls.len();
-        self.report.displacement.resize(n, Vector::zeros());
+        self.report.start.resize(n, Point::origin());
+        self.report.end.resize(n, Point::origin());
         self.report.replaced.resize(n, false);
         self.flagged.resize(n, false);
     }
@@ -137,16 +149,14 @@ impl World {
         self.move_magnet_to(target, rng)
     }
 
-    /// Moves the magnet to `target` (clamped to the plane) and lets the world settle.
+    /// Moves the magnet to `target` (clamped to its range) and lets the world settle.
     pub fn move_magnet_to<R: Rng>(&mut self, target: Point, rng: &mut R) -> &StepReport {
-        for (d, b) in self.report.displacement.iter_mut().zip(&self.balls) {
-            *d = b.coords;
-        }
+        self.report.start.copy_from_slice(&self.balls);
         // The tool moves in sub-steps of at most a ball radius: then no contact goes
         // deeper than half its reach, so each is resolved towards the side it came
         // from, whatever the step length. (The default axis move is one sub-step.)
         let start = self.magnet;
-        let target = self.clamp_to_tool_range(target);
+        let target = self.clamp_to_magnet_range(target);
         let travel = (target - start).norm_squared().sqrt();
         let substeps = ceil_to_count(travel / self.cfg.ball_radius());
         for k in 1..=substeps {
@@ -162,11 +172,16 @@ impl World {
                 }
             }
         }
+        // A ball is put back once it is at or beyond these bounds of its centre.
+        let inset = match self.cfg.edge_rule {
+            EdgeRule::Disc => self.cfg.ball_radius(),
+            EdgeRule::Centre => 0.0,
+        };
+        let (w, h) = (self.cfg.width.0 - inset, self.cfg.height.0 - inset);
         for i in 0..self.balls.len() {
             let p = self.balls[i];
-            self.report.displacement[i] = p.coords - self.report.displacement[i];
-            let outside =
-                p.x < 0.0 || p.y < 0.0 || p.x >= self.cfg.width.0 || p.y >= self.cfg.height.0;
+            self.report.end[i] = p;
+            let outside = p.x <= inset || p.y <= inset || p.x >= w || p.y >= h;
             self.report.replaced[i] = outside;
             if outside {
                 self.balls[i] = self.free_position(rng);
@@ -177,8 +192,8 @@ impl World {
     }
 
     /// The dead zone: the tool stays until the magnet is further than `dead_zone` from
-    /// it, then is dragged along the line towards the magnet, trailing it at that distance.
-    /// Returns how far the tool moved.
+    /// it, then is dragged along the line towards the magnet, trailing it at that distance,
+    /// and stopped by the edges of the slide. Returns how far the tool moved.
     fn follow_magnet(&mut self) -> f64 {
         let lead = self.magnet - self.tool;
         let dz = self.cfg.dead_zone.0;
@@ -187,11 +202,30 @@ impl World {
             return 0.0;
         }
         let dist = dist2.sqrt();
-        self.tool += lead * ((dist - dz) / dist);
-        dist - dz
+        let dragged = self.tool + lead * ((dist - dz) / dist);
+        let held = self.clamp_to_tool_range(dragged);
+        if held == dragged {
+            self.tool = dragged;
+            return dist - dz;
+        }
+        let moved = (held - self.tool).norm();
+        self.tool = held;
+        moved
     }
 
-    /// The magnet (and so the tool) stays where the whole tool is on the slide.
+    /// The magnet travels up to a dead zone beyond the tool's range, so that the tool
+    /// reaches every point of its range, corners included: were the magnet held to the
+    /// tool's range, the tool would stay a dead zone short of each edge and a ball
+    /// resting there could never be touched again.
+    fn clamp_to_magnet_range(&self, p: Point) -> Point {
+        let r = self.cfg.tool_radius() - self.cfg.dead_zone.0;
+        Point::new(
+            p.x.clamp(r, self.cfg.width.0 - r),
+            p.y.clamp(r, self.cfg.height.0 - r),
+        )
+    }
+
+    /// The tool stays where the whole of it is on the slide.
     fn clamp_to_tool_range(&self, p: Point) -> Point {
         let r = self.cfg.tool_radius();
         Point::new(

@@ -1,6 +1,12 @@
 //! Invariants of the world: dead zone, pushing, no overlap, re-placement, determinism.
 
-use pushq_world::{Action, Millimetres, Point, World, WorldConfig};
+use pushq_world::{Action, EdgeRule, MAX_DEAD_ZONE_STEPS, Millimetres, Point, World, WorldConfig};
+
+/// Steps a random walk may leave a ball untouched in 4·10⁶ steps at the largest dead
+/// zone. Measured over seeds 21–23: at most 183 k; 617 k with the disc rule but the
+/// magnet held to the tool's range; 2.2–2.8 M (parked in a corner) with the centre rule
+/// and that magnet range, as before the fix.
+const PARKED_BOUND: u64 = 500_000;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
@@ -142,6 +148,11 @@ fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
         }
     }
     assert!(replaced_at.is_some(), "the ball left across the right edge");
+    let end = w.report().end(0);
+    assert!(
+        end.x >= width - cfg.ball_radius() && end.x < width,
+        "put back when its disc reached the edge, centre still on the plane: {end}"
+    );
     let b = w.balls()[0];
     let r_ball = cfg.ball_radius();
     assert!(
@@ -151,7 +162,34 @@ fn a_ball_pushed_off_the_plane_is_put_back_on_a_free_spot() {
 }
 
 #[test]
-fn the_tool_never_leaves_the_plane() {
+fn the_centre_rule_puts_a_ball_back_only_once_its_centre_is_off() {
+    let cfg = WorldConfig {
+        dead_zone: Millimetres(0.0),
+        edge_rule: EdgeRule::Centre,
+        ..WorldConfig::default()
+    };
+    let reach = cfg.tool_radius() + cfg.ball_radius();
+    let tool = Point::new(cfg.width.0 - cfg.tool_radius() - 3.0 * cfg.step.0, 40.0);
+    let ball = Point::new(tool.x + reach, 40.0);
+    let mut w = World::from_parts(cfg.clone(), tool, tool, vec![ball]).unwrap();
+    let mut r = rng(3);
+    let mut overhung = false;
+    for _ in 0..10 {
+        if w.step(Action::East, &mut r).was_replaced(0) {
+            assert!(
+                w.report().end(0).x >= cfg.width.0,
+                "put back with its centre off"
+            );
+            assert!(overhung, "it rested overhanging the edge first");
+            return;
+        }
+        overhung |= w.balls()[0].x > cfg.width.0 - cfg.ball_radius();
+    }
+    panic!("the tool pushes the ball off the plane");
+}
+
+#[test]
+fn the_tool_reaches_the_corner_of_its_range_and_never_leaves_the_plane() {
     let cfg = WorldConfig::default();
     let mut r = rng(4);
     let mut w = World::new(cfg.clone(), &mut r).unwrap();
@@ -159,17 +197,53 @@ fn the_tool_never_leaves_the_plane() {
         w.step(Action::NorthWest, &mut r);
     }
     let (t, m, r_tool) = (w.tool(), w.magnet(), cfg.tool_radius());
+    let dz = cfg.dead_zone.0;
     assert!(
-        (m.x - r_tool).abs() < 1e-9 && (m.y - r_tool).abs() < 1e-9,
-        "magnet in the corner: {m}"
+        (m.x - (r_tool - dz)).abs() < 1e-9 && (m.y - (r_tool - dz)).abs() < 1e-9,
+        "the magnet goes a dead zone beyond the tool's range: {m}"
     );
     assert!(
-        t.x >= r_tool && t.y >= r_tool,
-        "the whole tool stays on the slide: {t}"
+        (t.x - r_tool).abs() < 1e-9 && (t.y - r_tool).abs() < 1e-9,
+        "the tool is held in the corner by the edges, not a dead zone short: {t}"
     );
+}
+
+/// Runs a uniformly random policy and returns, over all balls, the longest stretch of
+/// steps in which a ball neither moved nor was put back.
+fn longest_parked(cfg: WorldConfig, steps: u64, seed: u64) -> u64 {
+    let mut r = rng(seed);
+    let mut w = World::new(cfg, &mut r).unwrap();
+    let mut since = vec![0u64; w.balls().len()];
+    let mut longest = 0;
+    for _ in 0..steps {
+        let a = Action::ALL[r.random_range(0..8)];
+        let rep = w.step(a, &mut r);
+        for (i, s) in since.iter_mut().enumerate() {
+            if rep.was_replaced(i) || rep.displacement(i).norm() > 0.0 {
+                *s = 0;
+            } else {
+                *s += 1;
+                longest = longest.max(*s);
+            }
+        }
+    }
+    longest
+}
+
+#[test]
+fn no_ball_stays_parked_with_the_largest_dead_zone() {
+    // The largest dead zone makes the tool slowest and the corners hardest to reach.
+    let base = WorldConfig::default();
+    let cfg = WorldConfig {
+        dead_zone: Millimetres(MAX_DEAD_ZONE_STEPS * base.step.0),
+        ..base
+    };
+    let steps = 4_000_000;
+    let longest = longest_parked(cfg, steps, 21);
+    eprintln!("longest parked: {longest} of {steps} steps");
     assert!(
-        (t - m).norm() <= cfg.dead_zone.0 + 1e-9,
-        "the tool trails within the dead zone"
+        longest < PARKED_BOUND,
+        "a ball stayed untouched for {longest} of {steps} steps"
     );
 }
 
