@@ -56,7 +56,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         args.out.display()
     );
     for (what, ours, ok) in pushq_reproduce::report::checks(&results) {
-        println!("  {} {what}: {ours}", if ok { "pass" } else { "FAIL" });
+        println!("  {} {what}: {ours}", if ok { "PASS" } else { "FAIL" });
     }
     Ok(())
 }

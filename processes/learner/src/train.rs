@@ -110,16 +110,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
     write_atomic(&args.out.join("curve.csv"), curve_csv(&curve).as_bytes())?;
     let meta = table_file::save(&args.out, &trainer.into_table(), &meta)?;
     let last = curve.last().map_or(f64::NAN, |p| p.avg_reward);
-    let tail = &curve[curve.len() - curve.len() / 5..];
-    let plateau = tail.iter().map(|p| p.avg_reward).sum::<f64>() / tail.len().max(1) as f64;
+    let rewards: Vec<f64> = curve.iter().map(|p| p.avg_reward).collect();
+    let plateau = pushq_learning::plateau(&rewards);
     println!(
-        "{}{} steps in {:.1} s ({:.2} M steps/s), N = {}, last window {:.3}, mean of last 20 % {:.3}; wrote {} (sha256 {})",
+        "{}{} steps in {:.1} s ({:.2} M steps/s), N = {}, last window {:.3}, plateau (mean of the last {:.0} %) {:.3}; wrote {} (sha256 {})",
         if interrupted { "interrupted: " } else { "" },
         steps,
         elapsed,
         steps as f64 / elapsed / 1e6,
         config.world.objects,
         last,
+        pushq_learning::PLATEAU_TAIL * 100.0,
         plateau,
         args.out.display(),
         &meta.table_sha256[..12],

@@ -2,32 +2,31 @@
 //! defines convergence as the first step at which the smoothed average reward reaches
 //! the limit value; both smoothing and "reaches" are made precise here.
 
-/// Fraction of a run, at its end, whose mean step reward is the plateau.
-pub const PLATEAU_TAIL: f64 = 0.25;
+pub use pushq_learning::{PLATEAU_TAIL, plateau};
+
+/// A run whose plateau is below this did not learn: a random walk earns about 0.01,
+/// and a run that learned and then collapsed "reaches 90 % of its plateau" at once.
+pub const LEARNED_FLOOR: f64 = 0.1;
 /// Steps of the moving average that smooths a curve before convergence is read off.
 pub const SMOOTHING_STEPS: u64 = 100_000;
 /// A run has converged when its smoothed curve first reaches this fraction of its plateau.
 pub const CONVERGED_FRACTION: f64 = 0.9;
 
-/// Mean of the last [`PLATEAU_TAIL`] of a curve of equal windows.
-pub fn plateau(curve: &[f64]) -> f64 {
-    let n = ((curve.len() as f64 * PLATEAU_TAIL).ceil() as usize).clamp(1, curve.len().max(1));
-    let tail = &curve[curve.len() - n..];
-    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+/// Whether a run learned at all: its plateau is at least [`LEARNED_FLOOR`].
+pub fn learned(curve: &[f64]) -> bool {
+    plateau(curve) >= LEARNED_FLOOR
 }
 
 /// The first step at which the [`SMOOTHING_STEPS`] moving average of the curve reaches
 /// [`CONVERGED_FRACTION`] of its plateau, or `None` if it does so only inside the
-/// plateau's own tail (then the run was too short to call it converged).
+/// plateau's own tail (then the run was too short to call it converged), or if the run
+/// did not learn (its plateau is below [`LEARNED_FLOOR`]).
 pub fn convergence_step(curve: &[f64], window: u64) -> Option<u64> {
     let span = ((SMOOTHING_STEPS / window) as usize).max(1);
-    if curve.len() < span {
+    if curve.len() < span || !learned(curve) {
         return None;
     }
     let target = CONVERGED_FRACTION * plateau(curve);
-    if target <= 0.0 {
-        return None;
-    }
     let tail_start = curve.len() - (curve.len() as f64 * PLATEAU_TAIL).ceil() as usize;
     let mut sum: f64 = curve[..span].iter().sum();
     for end in span..=curve.len() {
@@ -78,5 +77,19 @@ mod tests {
         let curve: Vec<f64> = (0..1_000).map(|i| i as f64 / 1_000.0).collect();
         assert_eq!(convergence_step(&curve, 2_000), None);
         assert_eq!(convergence_step(&[0.0; 100], 2_000), None);
+    }
+
+    #[test]
+    fn a_run_that_collapsed_did_not_learn_and_never_converged() {
+        // Learns to 0.2, then collapses to 0.01 for the second half.
+        let curve: Vec<f64> = (0..2_000)
+            .map(|i| match i {
+                0..500 => 0.0,
+                500..1_000 => 0.2,
+                _ => 0.01,
+            })
+            .collect();
+        assert!(!learned(&curve));
+        assert_eq!(convergence_step(&curve, 2_000), None);
     }
 }

@@ -1,7 +1,7 @@
 //! The runs behind each figure, and running them all on every core with rayon.
 //! Every run is headless training from an empty table with its own seed.
 
-use crate::analysis::{Spread, convergence_step, plateau};
+use crate::analysis::{Spread, convergence_step, learned, plateau};
 use pushq_learning::{Config, Trainer};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -32,7 +32,7 @@ impl Plan {
             seeds: vec![1, 2, 3],
             fig8_steps: 4_000_000,
             fig9_alphas: vec![0.01, 0.03, 0.06, 0.1, 0.2, 0.5, 0.8, 1.0],
-            fig10_gammas: vec![0.1, 0.3, 0.5, 0.7, 0.9, 0.99],
+            fig10_gammas: vec![0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9, 0.99],
             sweep_steps: 10_000_000,
             fig11_objects: (1..=10).collect(),
             fig11_budget: 120_000_000,
@@ -162,6 +162,8 @@ pub struct Point {
     pub plateau: Spread,
     /// Convergence steps of the seeds that converged.
     pub convergence: Vec<u64>,
+    /// Seeds whose plateau stayed below the learned floor.
+    pub not_learned: usize,
     pub seeds: usize,
 }
 
@@ -183,6 +185,7 @@ impl Results {
                     x,
                     plateau: Spread::of(&plateaus),
                     convergence: runs.iter().filter_map(|r| r.convergence_step()).collect(),
+                    not_learned: runs.iter().filter(|r| !learned(&r.curve)).count(),
                     seeds: runs.len(),
                 }
             })

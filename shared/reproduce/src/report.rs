@@ -1,7 +1,7 @@
 //! Writes each figure's CSV and PNG, and `report.md`: our numbers beside the paper's,
 //! and the checks the reproduction is held to.
 
-use crate::analysis::{CONVERGED_FRACTION, PLATEAU_TAIL, SMOOTHING_STEPS, Spread};
+use crate::analysis::{CONVERGED_FRACTION, LEARNED_FLOOR, PLATEAU_TAIL, SMOOTHING_STEPS, Spread};
 use crate::experiments::{Figure, Plan, Point, Results};
 use crate::plot::{self, CurvePlot, PointPlot};
 use crate::{ReproduceError, paper};
@@ -202,55 +202,69 @@ fn spread_text(s: Spread, scale: f64, digits: usize) -> String {
     )
 }
 
-/// The checks of the reproduction, each `(what, ours, passed)`.
+/// Fig. 8's plateau must lie within this fraction of the paper's 0.415.
+const FIG8_TOLERANCE: f64 = 0.10;
+/// Fig. 10 is flat: every γ in [0.2, 0.8] within this of the γ = 0.5 plateau.
+const FIG10_FLAT: f64 = 0.03;
+/// Fig. 9: α = 1 keeps at most this fraction of the best plateau (the paper: 52 %).
+const FIG9_ALPHA1_MAX: f64 = 0.75;
+
+/// The checks of the reproduction (those of issue 11), each `(what, ours, passed)`.
 pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
     let mut checks = Vec::new();
+    let paper8 = paper::FIG8[paper::FIG8.len() - 1].2;
     let plateaus: Vec<f64> = results.of(Figure::Fig8).map(|r| r.plateau()).collect();
     let p8 = Spread::of(&plateaus);
+    let (lo, hi) = (
+        paper8 * (1.0 - FIG8_TOLERANCE),
+        paper8 * (1.0 + FIG8_TOLERANCE),
+    );
     checks.push((
-        "Fig. 8 plateau ≥ 0.37 in every seed".to_string(),
+        format!(
+            "Fig. 8: plateau (mean over seeds) within {:.0} % of {paper8} ({lo:.3}–{hi:.3})",
+            FIG8_TOLERANCE * 100.0
+        ),
         spread_text(p8, 1.0, 3),
-        !plateaus.is_empty() && p8.min >= 0.37,
+        !plateaus.is_empty() && p8.mean >= lo && p8.mean <= hi,
     ));
     let start = fig8_range(results, 0.0, 0.2);
     checks.push((
-        "Fig. 8 starts near zero (first 0.2 M steps < 0.1)".into(),
+        "Fig. 8: starts near zero (first 0.2 M steps < 0.1)".into(),
         format!("{:.3}", start.mean),
         start.max < 0.1,
     ));
-    let p11 = results.points(Figure::Fig11);
-    let conv = |n: f64| p11.iter().find(|p| p.x == n).and_then(convergence_spread);
-    let all_converged = |n: f64| {
-        p11.iter()
-            .find(|p| p.x == n)
-            .is_some_and(|p| p.convergence.len() == p.seeds)
-    };
-    if let (Some(c1), Some(c10)) = (conv(1.0), conv(10.0)) {
-        let ratio = c1.mean / c10.mean;
-        checks.push((
-            "Fig. 11: N = 1 takes ≥ 10× the steps of N = 10".into(),
-            format!(
-                "{ratio:.1}×{}",
-                if all_converged(1.0) {
-                    ""
-                } else {
-                    " (not every N = 1 seed converged)"
-                }
-            ),
-            ratio >= 10.0 && all_converged(1.0),
-        ));
-        checks.push((
-            "Fig. 11: N = 10 converges within 2.4 M steps".into(),
-            spread_text(c10, 1e6, 2) + " M",
-            all_converged(10.0) && c10.max <= 2.4e6,
-        ));
-    } else {
-        checks.push((
-            "Fig. 11: N = 1 and N = 10 converge".into(),
-            "not within the run".into(),
+
+    let p10 = results.points(Figure::Fig10);
+    let mid = p10.iter().find(|p| p.x == 0.5).map(|p| p.plateau.mean);
+    let flat: Vec<&Point> = p10.iter().filter(|p| (0.2..=0.8).contains(&p.x)).collect();
+    match mid {
+        Some(mid) if flat.len() >= 3 => {
+            let worst = flat
+                .iter()
+                .map(|p| p.plateau.mean - mid)
+                .max_by(|a, b| a.abs().total_cmp(&b.abs()))
+                .unwrap_or(0.0);
+            checks.push((
+                format!(
+                    "Fig. 10: flat, every γ in [0.2, 0.8] within ±{FIG10_FLAT} of γ = 0.5 ({mid:.3})"
+                ),
+                format!(
+                    "{}; largest gap {worst:+.3}",
+                    flat.iter()
+                        .map(|p| format!("γ {} → {:.3}", p.x, p.plateau.mean))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                worst.abs() <= FIG10_FLAT,
+            ));
+        }
+        _ => checks.push((
+            "Fig. 10: flat for γ in [0.2, 0.8]".into(),
+            "γ = 0.5 or three γ in [0.2, 0.8] not run".into(),
             false,
-        ));
+        )),
     }
+
     let p9 = results.points(Figure::Fig9);
     if let Some((i, best)) = p9
         .iter()
@@ -261,6 +275,58 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
             "Fig. 9: the best α is interior (not the smallest or largest tried)".into(),
             format!("best α = {} ({:.3})", best.x, best.plateau.mean),
             i > 0 && i + 1 < p9.len(),
+        ));
+        match p9.iter().find(|p| p.x == 1.0) {
+            Some(one) => {
+                let share = one.plateau.mean / best.plateau.mean;
+                checks.push((
+                    format!(
+                        "Fig. 9: α = 1 keeps ≤ {:.0} % of the best plateau (paper: 52 %)",
+                        FIG9_ALPHA1_MAX * 100.0
+                    ),
+                    format!("{:.3}, {:.0} %", one.plateau.mean, share * 100.0),
+                    share <= FIG9_ALPHA1_MAX,
+                ));
+            }
+            None => checks.push((
+                "Fig. 9: α = 1 keeps ≤ 75 % of the best plateau".into(),
+                "α = 1 not run".into(),
+                false,
+            )),
+        }
+    }
+
+    let p11 = results.points(Figure::Fig11);
+    let conv = |n: f64| p11.iter().find(|p| p.x == n).and_then(convergence_spread);
+    let all_converged = |n: f64| {
+        p11.iter()
+            .find(|p| p.x == n)
+            .is_some_and(|p| p.convergence.len() == p.seeds)
+    };
+    if let (Some(c1), Some(c10)) = (conv(1.0), conv(10.0)) {
+        checks.push((
+            "Fig. 11: N = 10 converges within 2.4 M steps (every seed)".into(),
+            spread_text(c10, 1e6, 2) + " M",
+            all_converged(10.0) && c10.max <= 2.4e6,
+        ));
+        let ratio = c1.mean / c10.mean;
+        checks.push((
+            "Fig. 11: N = 10 converges ≥ 10× faster than N = 1".into(),
+            format!(
+                "{ratio:.1}×{}",
+                if all_converged(1.0) {
+                    ""
+                } else {
+                    " (not every N = 1 seed converged)"
+                }
+            ),
+            ratio >= 10.0 && all_converged(1.0),
+        ));
+    } else {
+        checks.push((
+            "Fig. 11: N = 1 and N = 10 converge".into(),
+            "not within the run".into(),
+            false,
         ));
     }
     checks
@@ -278,7 +344,7 @@ fn report_text(
     let _ = writeln!(r, "# pushq reproduction of Laurent & Piat, Figs. 8–11\n");
     let _ = writeln!(
         r,
-        "{} runs, {:.2}·10⁹ steps in {:.0} s on {} threads; seeds {:?}; step reward = 1 when the action moved a ball towards the right ({:?}).",
+        "{} runs, {:.2}·10⁹ steps in {:.0} s on {} threads; seeds {:?}; step reward = 1 when at least one ball earned its reward ({:?}).",
         results.runs.len(),
         plan.total_steps() as f64 / 1e9,
         results.seconds,
@@ -288,13 +354,14 @@ fn report_text(
     );
     let _ = writeln!(
         r,
-        "World: {:.1} × {:.1} mm, tool {} mm, balls {} mm, step {:.3} mm, dead zone {:.3} mm; grid {}×{} ({} states); ε = {}.\n",
+        "World: {:.1} × {:.1} mm, tool {} mm, balls {} mm, step {:.3} mm, dead zone {:.3} mm, a ball is put back by the {:?} edge rule; grid {}×{} ({} states); ε = {}.\n",
         w.width.0,
         w.height.0,
         w.tool_diameter.0,
         w.ball_diameter.0,
         w.step.0,
         w.dead_zone.0,
+        w.edge_rule,
         plan.base.grid.cells_x,
         plan.base.grid.cells_y,
         plan.base.grid.states(),
@@ -302,7 +369,7 @@ fn report_text(
     );
     let _ = writeln!(
         r,
-        "Plateau = mean step reward over the last {:.0} % of a run. Convergence = the first step at which the {} k-step moving average reaches {:.0} % of the run's plateau (a run that gets there only inside its plateau tail has not converged). Spreads are min–max over seeds.\n",
+        "Plateau = mean step reward over the last {:.0} % of a run; a run whose plateau is below {LEARNED_FLOOR} did not learn. Convergence = the first step at which the {} k-step moving average reaches {:.0} % of the run's plateau (a run that did not learn, or gets there only inside its plateau tail, has not converged). Spreads are min–max over seeds.\n",
         PLATEAU_TAIL * 100.0,
         SMOOTHING_STEPS / 1000,
         CONVERGED_FRACTION * 100.0
@@ -312,7 +379,7 @@ fn report_text(
         let _ = writeln!(
             r,
             "| {what} | {ours} | {} |",
-            if ok { "pass" } else { "**fail**" }
+            if ok { "PASS" } else { "**FAIL**" }
         );
     }
 
@@ -367,7 +434,7 @@ fn report_text(
 
     let _ = writeln!(
         r,
-        "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | plateau |\n|---|---|---|---|---|"
+        "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | did not learn | plateau |\n|---|---|---|---|---|---|"
     );
     for p in p11 {
         let pv = paper::FIG11
@@ -377,10 +444,11 @@ fn report_text(
         let ours = convergence_spread(p).map_or("–".into(), |s| spread_text(s, 1e6, 2));
         let _ = writeln!(
             r,
-            "| {} | {pv} | {ours} | {}/{} | {} |",
+            "| {} | {pv} | {ours} | {}/{} | {} | {} |",
             p.x,
             p.convergence.len(),
             p.seeds,
+            p.not_learned,
             spread_text(p.plateau, 1.0, 3)
         );
     }
