@@ -176,6 +176,9 @@ fn commands_move_the_stage_and_reports_carry_the_serial_leg() {
     let end = sim.snapshot().mpos;
     assert!((r.position_x_mm - end[0]).abs() < 2e-3, "{r:?} vs {end:?}");
     assert!((r.position_y_mm + end[1]).abs() < 2e-3, "{r:?} vs {end:?}");
+    assert_eq!(r.stop_escalation, 1, "{r:?}");
+    assert!(r.stop_distance_mm < 1e-3 && r.stop_ns > 0, "{r:?}");
+    assert_stays_put(&sim, &r, &m);
     // An invalid action byte is skipped, and reported as such.
     tx.send(command_msg(9, 42)).unwrap();
     assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Skipped));
@@ -213,6 +216,11 @@ fn silence_stops_the_stage_once() {
         "the watchdog reports under the last command"
     );
     assert_eq!(r.stamps.motor_received, 0);
+    assert!(
+        r.stop_distance_mm < STEP_MM && r.stop_ns < 300_000_000,
+        "{r:?}"
+    );
+    assert_stays_put(&sim, &r, &m);
     // Several more deadlines pass: no second stop.
     std::thread::sleep(Duration::from_millis(1200));
     let c = sim.counters();
@@ -476,4 +484,375 @@ fn line_protocol_controller_is_driven_and_stopped() {
         ["S", "M 1.465 0.000", "M 0.000 1.465", "S"],
         "handshake stop, two moves, the stop on SIGINT"
     );
+}
+
+// ---- GRBL as the firmware behaves (issue 10) ----
+
+fn sim_with(options: SimOptions) -> GrblSim {
+    GrblSim::start(options).expect("pty pair")
+}
+
+/// Sends `action(seq)` every `period` in `domain` from a thread of its own until `stop`
+/// is set; returns how many were sent.
+fn publish(
+    domain: &str,
+    period: Duration,
+    stop: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+    action: fn(u64) -> u8,
+) -> std::thread::JoinHandle<u64> {
+    let (domain, stop) = (domain.to_string(), stop.clone());
+    std::thread::spawn(move || {
+        let node = Domain::from_name(&domain)
+            .unwrap()
+            .node("e2e-publisher")
+            .unwrap();
+        let tx = CommandSender::new(&node).unwrap();
+        let mut seq = 0;
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            // A full motor queue is the motor's to report: not an error here.
+            let _ = tx.send(command_msg(seq, action(seq)));
+            seq += 1;
+            std::thread::sleep(period);
+        }
+        seq
+    })
+}
+
+fn drain(rx: &MotorReportReceiver) -> Vec<MotorReport> {
+    let mut got = Vec::new();
+    while let Some(r) = rx.receive().unwrap() {
+        got.push(*r);
+    }
+    got
+}
+
+/// The property every stop must have: once pushq reports it, the machine does not move
+/// until the next command (none is sent here for 400 ms).
+fn assert_stays_put(sim: &GrblSim, r: &MotorReport, m: &Motor) {
+    let at = sim.snapshot();
+    std::thread::sleep(Duration::from_millis(400));
+    let later = sim.snapshot();
+    assert_eq!(
+        at.mpos,
+        later.mpos,
+        "moved after the reported stop {r:?}; log:\n{}",
+        m.log()
+    );
+    assert!(
+        matches!(at.state, MachineState::Idle | MachineState::Alarm),
+        "{at:?}"
+    );
+}
+
+fn stopped(r: &MotorReport) -> bool {
+    r.outcome() == Some(MotorOutcome::Stopped)
+}
+
+#[test]
+fn stock_settings_are_adapted_to_and_the_run_lasts() {
+    let sim = sim_with(SimOptions::default());
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
+    assert!(
+        m.log().contains("adapted: feed 500 mm/min (asked 3107)"),
+        "{}",
+        m.log()
+    );
+    let node = m.domain().node("e2e-test").unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let publisher = publish(&m.domain, Duration::from_millis(40), &stop, |s| {
+        (s % 8) as u8
+    });
+    let start = Instant::now();
+    let mut reports = Vec::new();
+    while start.elapsed() < Duration::from_secs(62) {
+        std::thread::sleep(Duration::from_millis(200));
+        reports.extend(drain(&rx));
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let sent = publisher.join().unwrap();
+    reports.extend(drain(&rx));
+    let moved = reports
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Moved))
+        .count();
+    let busy = reports
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Skipped) && r.code > 0)
+        .count();
+    assert!(sent > 1000, "{sent}");
+    assert!(moved > 30, "{moved} moved of {}", reports.len());
+    assert!(
+        busy > 0,
+        "the stock machine cannot keep up: commands are skipped"
+    );
+    let c = sim.counters();
+    assert_eq!((c.overflowed_bytes, c.held_lines), (0, 0), "{c:?}");
+    assert!(
+        c.lines
+            .iter()
+            .all(|l| !l.starts_with("$J=") || l.ends_with("F500"))
+    );
+    drop((rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn strict_settings_refuse_stock_grbl_naming_the_settings() {
+    let sim = sim_with(SimOptions::default());
+    let path = sim.path().display().to_string();
+    let (ok, err) = run_to_exit(&["--port", &path, "--strict-settings"]);
+    assert!(!ok);
+    assert_one_error_line(
+        &err,
+        &path,
+        "$110=500 $111=500 (mm/min) and $120=10 $121=10",
+    );
+    assert!(err.contains("set $110 and $111 to at least 3107"), "{err}");
+}
+
+#[test]
+fn a_limit_alarm_mid_run_is_reset_and_unlocked() {
+    // The carriage 3 mm from the X+ limit switch, hard limits on.
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast().with(21, 1.0),
+        start: [-3.0, -100.0, -100.0],
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000", "--unlock-on-alarm"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let mut outcomes = Vec::new();
+    for seq in 0..4 {
+        tx.send(command_msg(seq, 0)).unwrap();
+        outcomes.push(next_report(&rx, &m).outcome());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(
+        sim.counters().alarms.contains(&1),
+        "East into the switch: {outcomes:?}"
+    );
+    // West, away from the switch: the motor reset, unlocked and moves again.
+    let before = sim.snapshot().mpos;
+    tx.send(command_msg(10, 4)).unwrap();
+    let r = next_report(&rx, &m);
+    assert_eq!(r.outcome(), Some(MotorOutcome::Moved), "log:\n{}", m.log());
+    let after = idle(&sim);
+    assert!(
+        (after[0] - before[0] + STEP_MM).abs() < 2e-3,
+        "{before:?} {after:?}"
+    );
+    let c = sim.counters();
+    assert!(c.soft_resets >= 1 && c.unlocks >= 1, "{c:?}");
+    let log = m.log();
+    assert!(log.contains("ALARM:1 (hard limit"), "{log}");
+    assert!(log.contains("soft reset after ALARM:1"), "{log}");
+    drop((tx, rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn a_limit_alarm_without_unlock_is_a_clear_stop_not_an_exit() {
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast().with(21, 1.0),
+        start: [-1.0, -100.0, -100.0],
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    next_report(&rx, &m);
+    assert!(eventually(LONG, || sim.counters().alarms.contains(&1)));
+    // Status polls go on through the alarm; the reset lets GRBL answer them again.
+    std::thread::sleep(Duration::from_millis(1500));
+    for seq in 1..4 {
+        tx.send(command_msg(seq, 4)).unwrap();
+        let r = next_report(&rx, &m);
+        assert_eq!(r.outcome(), Some(MotorOutcome::Alarm), "log:\n{}", m.log());
+        assert_eq!(r.code, 1);
+    }
+    let s = sim.snapshot();
+    assert_eq!(s.state, MachineState::Alarm);
+    assert!(!s.critical, "pushq sent the reset GRBL needs");
+    assert_eq!(sim.counters().unlocks, 0);
+    drop((tx, rx, node));
+    let log = m.interrupt();
+    assert!(
+        log.contains("commands are not sent until it is cleared"),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_watchdog_stop_in_run_escalates_and_is_verified() {
+    // Every jog runs in Run, where GRBL ignores the jog cancel.
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast(),
+        run_race_every: Some(1),
+        ..SimOptions::default()
+    });
+    // 300 mm/min: a step lasts ~300 ms, longer than the 200 ms watchdog.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "300", "--deadline-ms", "200"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    let r = next_report(&rx, &m);
+    assert!(stopped(&r), "{r:?}; log:\n{}", m.log());
+    assert_eq!(r.stop_escalation, 2, "feed hold needed: {r:?}");
+    assert!(r.stop_distance_mm < STEP_MM, "{r:?}");
+    assert!(r.stop_ns < 300_000_000, "{r:?}");
+    assert_eq!(r.code, 0, "a hold at rest and a reset leave no alarm");
+    let s = sim.snapshot();
+    assert!(s.mpos[0] < STEP_MM - 0.1, "cut short: {s:?}");
+    assert!((r.position_x_mm - s.mpos[0]).abs() < 2e-3, "{r:?} {s:?}");
+    assert_stays_put(&sim, &r, &m);
+    let c = sim.counters();
+    assert!(c.jog_cancels_ignored >= 1 && c.feed_holds >= 1, "{c:?}");
+    assert!(c.alarms.is_empty(), "{c:?}");
+    assert!(m.log().contains("sending feed hold (!)"), "{}", m.log());
+    drop((tx, rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn error_8_from_the_run_race_waits_for_idle_and_the_run_goes_on() {
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast(),
+        run_race_every: Some(3),
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "1500", "--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let publisher = publish(&m.domain, Duration::from_millis(40), &stop, |s| {
+        (s % 8) as u8
+    });
+    assert!(eventually(LONG, || sim.counters().errors.contains(&8)));
+    std::thread::sleep(Duration::from_secs(2));
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    publisher.join().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let reports = drain(&rx);
+    let after_8 = reports
+        .iter()
+        .skip_while(|r| !(r.outcome() == Some(MotorOutcome::Rejected) && r.code == 8))
+        .filter(|r| r.outcome() == Some(MotorOutcome::Moved))
+        .count();
+    assert!(
+        after_8 > 5,
+        "moves after error:8: {after_8}; log:\n{}",
+        m.log()
+    );
+    assert!(
+        reports
+            .iter()
+            .all(|r| r.outcome() != Some(MotorOutcome::Alarm)),
+        "error:8 is not an alarm"
+    );
+    assert!(m.log().contains("waited"), "{}", m.log());
+    drop((rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn jogs_near_the_travel_bounds_never_cross_them() {
+    let sim = sim(Behaviour::Normal);
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000", "--bounds", "-3,3,-2,2.5"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    // North-east (plane y up = machine +Y) ten times, then south-west ten times.
+    let mut rejected = 0;
+    for seq in 0..20u64 {
+        let action = if seq < 10 { 1 } else { 5 };
+        tx.send(command_msg(seq, action)).unwrap();
+        let r = next_report(&rx, &m);
+        if r.outcome() == Some(MotorOutcome::Rejected) {
+            assert_eq!(r.code, 15);
+            rejected += 1;
+        }
+        let s = idle(&sim);
+        // GRBL's positions are whole steps; the sim's sums of moves carry float error.
+        let eps = 1e-6;
+        assert!(
+            (-3.0 - eps..=3.0 + eps).contains(&s[0]) && (-2.0 - eps..=2.5 + eps).contains(&s[1]),
+            "{s:?}"
+        );
+    }
+    let s = sim.snapshot().mpos;
+    assert!(
+        (s[0] + 3.0).abs() < 1e-6 && (s[1] + 2.0).abs() < 1e-6,
+        "at the corner: {s:?}"
+    );
+    assert!(rejected >= 2, "{rejected}");
+    drop((tx, rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn homing_bounds_the_travel_by_the_machine_space() {
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast()
+            .with(22, 1.0)
+            .with(24, 600.0)
+            .with(25, 6000.0),
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000", "--home"]);
+    assert_eq!(sim.counters().homings, 1);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    // Homed at X-1 (pull-off): East would leave the travel.
+    tx.send(command_msg(0, 0)).unwrap();
+    let r = next_report(&rx, &m);
+    assert_eq!(
+        (r.outcome(), r.code),
+        (Some(MotorOutcome::Rejected), 15),
+        "log:\n{}",
+        m.log()
+    );
+    tx.send(command_msg(1, 4)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    let s = idle(&sim);
+    assert!((s[0] + 1.0 + STEP_MM).abs() < 2e-3, "{s:?}");
+    drop((tx, rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn a_thousand_jogs_in_a_row_never_overflow_nor_wait_for_the_planner() {
+    let sim = sim(Behaviour::Normal);
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let (mut moved, mut busy) = (0, 0);
+    for seq in 0..1000u64 {
+        // East then West, so the stage stays near its start.
+        tx.send(command_msg(seq, if seq % 2 == 0 { 0 } else { 4 }))
+            .unwrap();
+        match next_report(&rx, &m).outcome() {
+            Some(MotorOutcome::Moved) => moved += 1,
+            Some(MotorOutcome::Skipped) => busy += 1,
+            other => panic!("{other:?}; log:\n{}", m.log()),
+        }
+    }
+    let c = sim.counters();
+    assert_eq!(moved + busy, 1000);
+    assert_eq!(c.jogs_accepted, moved);
+    assert_eq!((c.overflowed_bytes, c.held_lines), (0, 0), "{c:?}");
+    assert!(c.max_planned <= 2, "{c:?}");
+    tx.send(command_msg(1000, MotorCommand::STOP)).unwrap();
+    let r = next_report(&rx, &m);
+    assert!(stopped(&r));
+    assert_stays_put(&sim, &r, &m);
+    drop((tx, rx, node));
+    m.interrupt();
 }

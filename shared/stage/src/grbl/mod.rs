@@ -50,6 +50,9 @@ const MAX_LINE: usize = 80;
 pub const MAX_JOGS_IN_CONTROLLER: usize = 2;
 /// Status polling while a stop is verified: a stop lasts well under a second.
 const STOP_POLL: Duration = Duration::from_millis(10);
+/// A busy stage is asked (`?`) whether a jog has ended at most this often, to keep the
+/// status queries near the 5-10 Hz GRBL's manual asks for.
+const ROOM_CHECK: Duration = Duration::from_millis(100);
 /// Status polling while waiting for Idle after `error:8`.
 const IDLE_POLL: Duration = Duration::from_millis(50);
 /// A GRBL board that resets when its port opens (Arduino DTR) needs this to boot.
@@ -156,6 +159,8 @@ pub struct GrblStage {
     planned_end: Option<MachinePosition>,
     bounds: Option<Bounds>,
     busy_logged: bool,
+    /// Last time a full estimate was checked with `?` (at most every [`ROOM_CHECK`]).
+    room_checked: Option<Instant>,
 }
 
 impl GrblStage {
@@ -178,6 +183,7 @@ impl GrblStage {
             planned_end: None,
             bounds: options.bounds,
             busy_logged: false,
+            room_checked: None,
         };
         if let Err(e) = stage.handshake() {
             // The port is open: whatever the controller is doing, ask it to stop.
@@ -687,9 +693,12 @@ impl GrblStage {
         while self.in_controller.front().is_some_and(|end| *end <= now) {
             self.in_controller.pop_front();
         }
-        if self.in_controller.len() < self.limit() {
+        if self.in_controller.len() < self.limit()
+            || self.room_checked.is_some_and(|t| t.elapsed() < ROOM_CHECK)
+        {
             return Ok(self.in_controller.len());
         }
+        self.room_checked = Some(now);
         let s = self.refresh()?;
         if let Some(free) = s.free_blocks {
             let queued = self.planner_blocks.saturating_sub(free as usize);
