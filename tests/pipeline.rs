@@ -54,8 +54,10 @@ program = "pushq-tracker"
 args = []
 ready = ["pushq/state"]
 restart = "{tracker_restart}"
-max_restarts = 3
+max_restarts = 10
+restart_window_s = 60
 backoff_ms = 200
+healthy_after_s = 2
 
 [[process]]
 name = "learner"
@@ -393,6 +395,51 @@ fn a_killed_tracker_comes_back_and_the_loop_resumes() {
     assert!(
         p.log().contains("restart"),
         "the supervisor says it restarted; log:\n{}",
+        p.log()
+    );
+    p.stop(libc::SIGINT);
+}
+
+/// Six SIGKILLs 3 s apart, as the fault campaign did: each time the tracker is back and
+/// states flow within a second (the backoff starts over after a healthy run), and the
+/// pipeline still runs after the sixth (the budget counts restarts within a window).
+#[test]
+fn a_tracker_killed_six_times_comes_back_fast_each_time() {
+    // At camera pace: in lock-step the sim itself waits up to 1 s for a lost frame's answer.
+    let mut p = start_paced(
+        "restart6",
+        &["--pace", "realtime", "--fps", "25"],
+        &[],
+        "on-failure",
+    );
+    let (before, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 20);
+    assert!(before.len() >= 20, "log:\n{}", p.log());
+    let mut last_seq = before.last().unwrap().frame_seq;
+    for kill in 1..=6 {
+        let (pid, _) = pids_in_domain(&p.domain)
+            .into_iter()
+            .find(|(_, n)| n.starts_with("pushq-tracker"))
+            .unwrap_or_else(|| panic!("kill {kill}: no tracker; log:\n{}", p.log()));
+        // SAFETY: kill(2) on a process this test's pipeline started.
+        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) }, 0);
+        let killed = Instant::now();
+        let (after, _) = watch(&p, Duration::from_secs(10), false, |s, _| {
+            s.iter().any(|s| s.frame_seq > last_seq + 1)
+        });
+        let back = killed.elapsed();
+        let newest = after.iter().map(|s| s.frame_seq).max().unwrap_or(0);
+        assert!(
+            newest > last_seq + 1 && back < Duration::from_secs(1),
+            "kill {kill}: states back after {back:?}; log:\n{}",
+            p.log()
+        );
+        std::thread::sleep(Duration::from_secs(3).saturating_sub(back));
+        let (more, _) = watch(&p, Duration::from_secs(5), false, |s, _| !s.is_empty());
+        last_seq = more.iter().map(|s| s.frame_seq).max().unwrap_or(newest);
+    }
+    assert!(
+        p.child.try_wait().unwrap().is_none(),
+        "the pipeline ended; log:\n{}",
         p.log()
     );
     p.stop(libc::SIGINT);

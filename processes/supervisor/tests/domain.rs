@@ -8,16 +8,18 @@ use std::time::Duration;
 
 use common::{Supervisor, alive, sh_process, toml_str, until, write_launch};
 use pushq_messages::{
-    CommandSender, Domain, LearningStats, MotorCommand, StateSender, StatsSender, Timestamps,
-    TrackedBall, TrackedState, monotonic_ns,
+    CommandSender, Domain, LearningStats, MotorCommand, MotorOutcome, MotorReport,
+    MotorReportSender, StateSender, StatsSender, Timestamps, TrackedBall, TrackedState,
+    monotonic_ns,
 };
 
 /// Latency between `captured` and `learner_published` in the helper's commands.
 const HELPER_LATENCY: Duration = Duration::from_millis(2);
 
 /// Helper mode, run by the supervisor as a child (`PUSHQ_DOMAIN` set): after a pause, so
-/// readiness has something to wait for, publishes states (3 balls), stats and commands
-/// every 10 ms until SIGINT / SIGTERM.
+/// readiness has something to wait for, publishes states (3 balls), stats, commands and
+/// their motor reports (the status line reads the commands' stamps from those) every 10 ms
+/// until SIGINT / SIGTERM.
 #[test]
 #[ignore = "helper child started by the other tests of this file"]
 fn helper_publisher() {
@@ -30,6 +32,7 @@ fn helper_publisher() {
     let states = StateSender::new(&node).unwrap();
     let stats = StatsSender::new(&node).unwrap();
     let commands = CommandSender::new(&node).unwrap();
+    let reports = MotorReportSender::new(&node).unwrap();
     // On its own line: libtest has printed "test helper_publisher ... " without a newline.
     println!("\nhelper ready");
     let mut seq = 0u64;
@@ -38,6 +41,7 @@ fn helper_publisher() {
         let now = monotonic_ns();
         let stamps = Timestamps {
             learner_published: now,
+            motor_received: now,
             ..Timestamps::captured_at(now - HELPER_LATENCY.as_nanos() as u64)
         };
         let mut state = TrackedState::empty(seq, stamps);
@@ -60,6 +64,9 @@ fn helper_publisher() {
             .unwrap();
         // A full queue of a slow subscriber is not this test's concern.
         let _ = commands.send(MotorCommand::new(seq, seq, stamps, None));
+        reports
+            .send(MotorReport::new(seq, seq, stamps, MotorOutcome::Stopped))
+            .unwrap();
     }
     println!("helper stopping");
 }

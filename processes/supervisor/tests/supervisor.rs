@@ -213,7 +213,7 @@ fn on_failure_brings_a_killed_child_back_and_counts_restarts() {
     assert_eq!(status.code(), Some(1));
     assert!(
         sup.stderr().contains(
-            "[supervisor] worker exited with signal 9 (SIGKILL); restart = on-failure, 2 of 2 restarts used: stopping the pipeline"
+            "[supervisor] worker exited with signal 9 (SIGKILL); restart = on-failure, 2 of 2 restarts used within 60 s: stopping the pipeline"
         ),
         "{}",
         sup.stderr()

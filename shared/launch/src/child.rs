@@ -2,6 +2,7 @@
 //! output forwarded line by line prefixed with its name, its exit described, and the
 //! bookkeeping of its restart policy (count, exponential backoff).
 
+use std::collections::VecDeque;
 use std::ffi::OsString;
 use std::fmt;
 use std::io::{self, BufRead, BufReader, Read, Write};
@@ -85,7 +86,8 @@ fn signal_name(sig: i32) -> &'static str {
 /// What the restart policy says after an exit.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Decision {
-    /// Start again after `after`; this is restart number `attempt` of at most `max`.
+    /// Start again after `after`; this is restart number `attempt` of at most `max`
+    /// within the restart window.
     Restart {
         attempt: u32,
         max: u32,
@@ -118,6 +120,12 @@ pub struct SupervisedChild {
     running: Option<Running>,
     restarts: u32,
     restart_at: Option<Instant>,
+    /// When the current (or last) run started.
+    started_at: Option<Instant>,
+    /// Restarts within the last `restart_window`, oldest first.
+    recent_restarts: VecDeque<Instant>,
+    /// Restarts in a row without a healthy run between them: the backoff's exponent.
+    in_a_row: u32,
 }
 
 impl SupervisedChild {
@@ -134,6 +142,9 @@ impl SupervisedChild {
             running: None,
             restarts: 0,
             restart_at: None,
+            started_at: None,
+            recent_restarts: VecDeque::new(),
+            in_a_row: 0,
         }
     }
 
@@ -240,6 +251,7 @@ impl SupervisedChild {
         );
         self.running = Some(Running { child, readers });
         self.restart_at = None;
+        self.started_at = Some(Instant::now());
         Ok(pid)
     }
 
@@ -321,7 +333,10 @@ impl SupervisedChild {
         }
     }
 
-    /// Applies the restart policy to an exit and schedules the restart, if any.
+    /// Applies the restart policy to an exit and schedules the restart, if any. The budget
+    /// is `max_restarts` within `restart_window` (like systemd's `StartLimitBurst` within
+    /// `StartLimitIntervalSec`), and the backoff doubles only over restarts in a row: a
+    /// run of `healthy_after` or longer starts it over.
     pub fn on_exit(&mut self, exit: ExitReport, now: Instant) -> Decision {
         let spec = &self.spec;
         let wants_restart = match spec.restart {
@@ -340,19 +355,37 @@ impl SupervisedChild {
             };
             return Decision::Stop { reason };
         }
-        if self.restarts >= spec.max_restarts {
+        if self
+            .started_at
+            .is_some_and(|t| now.saturating_duration_since(t) >= spec.healthy_after)
+        {
+            self.in_a_row = 0;
+        }
+        while self
+            .recent_restarts
+            .front()
+            .is_some_and(|&t| now.saturating_duration_since(t) >= spec.restart_window)
+        {
+            self.recent_restarts.pop_front();
+        }
+        if self.recent_restarts.len() >= spec.max_restarts as usize {
             return Decision::Stop {
                 reason: format!(
-                    "restart = {}, {} of {} restarts used: stopping the pipeline",
-                    spec.restart, self.restarts, spec.max_restarts
+                    "restart = {}, {} of {} restarts used within {} s: stopping the pipeline",
+                    spec.restart,
+                    self.recent_restarts.len(),
+                    spec.max_restarts,
+                    spec.restart_window.as_secs_f64()
                 ),
             };
         }
-        let after = spec.backoff.saturating_mul(1u32 << self.restarts.min(20));
+        let after = spec.backoff.saturating_mul(1u32 << self.in_a_row.min(20));
+        self.in_a_row += 1;
         self.restarts += 1;
+        self.recent_restarts.push_back(now);
         self.restart_at = Some(now + after);
         Decision::Restart {
-            attempt: self.restarts,
+            attempt: self.recent_restarts.len() as u32,
             max: spec.max_restarts,
             after,
         }
@@ -381,5 +414,101 @@ fn join_readers(readers: Vec<JoinHandle<()>>) {
         if reader.is_finished() {
             let _ = reader.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn child(max_restarts: u32, window_s: u64) -> SupervisedChild {
+        SupervisedChild::new(
+            ProcessSpec {
+                name: "tracker".into(),
+                program: PathBuf::from("/bin/false"),
+                args: vec![],
+                ready: vec![],
+                ready_timeout: Duration::from_secs(10),
+                restart: RestartPolicy::OnFailure,
+                max_restarts,
+                restart_window: Duration::from_secs(window_s),
+                backoff: Duration::from_millis(500),
+                healthy_after: Duration::from_secs(10),
+            },
+            vec![],
+            print_sink(),
+        )
+    }
+
+    /// A SIGKILL: a failure.
+    fn killed() -> ExitReport {
+        ExitReport(ExitStatus::from_raw(9))
+    }
+
+    fn delay(d: &Decision) -> Option<Duration> {
+        match d {
+            Decision::Restart { after, .. } => Some(*after),
+            Decision::Stop { .. } => None,
+        }
+    }
+
+    #[test]
+    fn the_backoff_doubles_in_a_row_and_starts_over_after_a_healthy_run() {
+        let mut c = child(10, 60);
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        // Three quick failures in a row: 0.5, 1, 2 s.
+        c.started_at = Some(t0);
+        assert_eq!(delay(&c.on_exit(killed(), t0 + ms(100))), Some(ms(500)));
+        c.started_at = Some(t0 + ms(600));
+        assert_eq!(delay(&c.on_exit(killed(), t0 + ms(700))), Some(ms(1000)));
+        c.started_at = Some(t0 + ms(1700));
+        assert_eq!(delay(&c.on_exit(killed(), t0 + ms(1800))), Some(ms(2000)));
+        // Then 10 s of healthy running: the first delay again.
+        c.started_at = Some(t0 + ms(3800));
+        assert_eq!(delay(&c.on_exit(killed(), t0 + ms(13_800))), Some(ms(500)));
+    }
+
+    #[test]
+    fn the_budget_counts_restarts_within_the_window_only() {
+        let mut c = child(3, 60);
+        let t0 = Instant::now();
+        let s = Duration::from_secs;
+        for k in 0..3 {
+            c.started_at = Some(t0 + s(k * 5));
+            assert!(delay(&c.on_exit(killed(), t0 + s(k * 5 + 1))).is_some());
+        }
+        // A 4th within the minute ends the pipeline, with the numbers in the reason.
+        c.started_at = Some(t0 + s(20));
+        match c.on_exit(killed(), t0 + s(21)) {
+            Decision::Stop { reason } => {
+                assert!(
+                    reason.contains("3 of 3 restarts used within 60 s"),
+                    "{reason}"
+                )
+            }
+            d => panic!("expected a stop, got {d:?}"),
+        }
+        // Minutes of healthy running later, the old restarts are out of the window.
+        let mut c = child(3, 60);
+        for k in 0..3 {
+            c.started_at = Some(t0 + s(k * 5));
+            c.on_exit(killed(), t0 + s(k * 5 + 1));
+        }
+        c.started_at = Some(t0 + s(20));
+        let d = c.on_exit(killed(), t0 + s(200));
+        assert_eq!(delay(&d), Some(Duration::from_millis(500)));
+        assert!(
+            matches!(
+                d,
+                Decision::Restart {
+                    attempt: 1,
+                    max: 3,
+                    ..
+                }
+            ),
+            "{d:?}"
+        );
     }
 }

@@ -15,10 +15,15 @@ use toml::Spanned;
 
 /// Default readiness timeout of a process that names `ready` services.
 pub const DEFAULT_READY_TIMEOUT: Duration = Duration::from_secs(10);
-/// Default number of restarts a restartable process gets.
+/// Default number of restarts a restartable process gets within [`DEFAULT_RESTART_WINDOW`].
 pub const DEFAULT_MAX_RESTARTS: u32 = 3;
-/// Default first restart delay (doubled after each restart).
+/// Default window the restart budget is counted in (systemd's `StartLimitIntervalSec`).
+pub const DEFAULT_RESTART_WINDOW: Duration = Duration::from_secs(60);
+/// Default first restart delay (doubled after each restart in a row).
 pub const DEFAULT_BACKOFF: Duration = Duration::from_millis(500);
+/// Default run time after which a process counts as healthy: its next restart waits only
+/// the first backoff again.
+pub const DEFAULT_HEALTHY_AFTER: Duration = Duration::from_secs(10);
 const DEFAULT_STATUS_INTERVAL: Duration = Duration::from_secs(2);
 const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(3);
 /// Longest domain name accepted: it becomes a file-name prefix in `/dev/shm` and `/tmp`.
@@ -67,9 +72,13 @@ pub struct ProcessSpec {
     pub ready: Vec<String>,
     pub ready_timeout: Duration,
     pub restart: RestartPolicy,
+    /// Restarts allowed within `restart_window`; one more ends the pipeline.
     pub max_restarts: u32,
-    /// Delay before the first restart, doubled after each restart.
+    pub restart_window: Duration,
+    /// Delay before the first restart, doubled after each restart in a row.
     pub backoff: Duration,
+    /// A process that ran this long before it exited was healthy: the backoff starts over.
+    pub healthy_after: Duration,
 }
 
 /// A parsed and checked launch file.
@@ -238,7 +247,9 @@ struct RawProcess {
     #[serde(default)]
     restart: RestartPolicy,
     max_restarts: Option<u32>,
+    restart_window_s: Option<Spanned<f64>>,
     backoff_ms: Option<u64>,
+    healthy_after_s: Option<Spanned<f64>>,
 }
 
 struct Source<'a> {
@@ -419,6 +430,18 @@ impl Source<'_> {
                 false,
                 DEFAULT_READY_TIMEOUT,
             )?;
+            let restart_window = self.seconds(
+                p.restart_window_s,
+                &field("restart_window_s"),
+                false,
+                DEFAULT_RESTART_WINDOW,
+            )?;
+            let healthy_after = self.seconds(
+                p.healthy_after_s,
+                &field("healthy_after_s"),
+                false,
+                DEFAULT_HEALTHY_AFTER,
+            )?;
             processes.push(ProcessSpec {
                 name: name.clone(),
                 program,
@@ -427,7 +450,9 @@ impl Source<'_> {
                 ready_timeout,
                 restart: p.restart,
                 max_restarts: p.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
+                restart_window,
                 backoff: p.backoff_ms.map_or(DEFAULT_BACKOFF, Duration::from_millis),
+                healthy_after,
             });
         }
         Ok(LaunchFile {

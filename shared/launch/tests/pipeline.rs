@@ -34,7 +34,9 @@ fn sh(name: &str, script: &str, restart: RestartPolicy, max_restarts: u32) -> Pr
         ready_timeout: Duration::from_secs(10),
         restart,
         max_restarts,
+        restart_window: Duration::from_secs(60),
         backoff: Duration::from_millis(1),
+        healthy_after: Duration::from_secs(10),
     }
 }
 
