@@ -44,15 +44,17 @@ pub struct WorldConfig {
     pub tool_diameter: Millimetres,
     /// Ball disc diameter: 3.7 mm as drawn in Fig. 7 (the rig's balls are 3–4 mm).
     pub ball_diameter: Millimetres,
-    /// Magnet travel per action along each driven axis. Not published. Two cells of
-    /// the paper's 193-cell state grid (1.46 mm): with one cell the same plateau is
-    /// learned but the take-off comes about 4× later than in Fig. 8 (see
-    /// docs/reproduction.md, "Unpublished parameters").
+    /// Magnet travel per action along each driven axis. Not published. Three cells of
+    /// the paper's 193-cell state grid (2.20 mm): of the steps swept (1.5–4 cells, with
+    /// the dead zone), it makes learning take off when Fig. 8's does (half its plateau
+    /// at ≈0.6 M steps); two cells take off twice as late, four twice as early
+    /// (docs/reproduction.md, "Unpublished parameters").
     pub step: Millimetres,
     /// Radius of the dead zone: the tool does not move while the magnet stays within
-    /// this distance of it. Not published. Half a step (0.73 mm): a reversal then costs
-    /// one idle step, as the thesis describes ("the tool does not move until the magnet
-    /// has passed under it"); at a dead zone of one step or more exploration stalls.
+    /// this distance of it. Not published. One step, chosen with the step: after a
+    /// reversal the magnet then passes over the tool before dragging it back, the
+    /// hysteresis the thesis describes ("the tool does not move until the magnet has
+    /// passed under it").
     pub dead_zone: Millimetres,
     /// Number of balls on the slide (the paper's N; 10 in Figs. 8–10).
     pub objects: usize,
@@ -68,8 +70,8 @@ impl Default for WorldConfig {
             height: Millimetres(573.0 * 0.185),
             tool_diameter: Millimetres(5.5),
             ball_diameter: Millimetres(3.7),
-            step: Millimetres(2.0 * width / 193.0),
-            dead_zone: Millimetres(width / 193.0),
+            step: Millimetres(3.0 * width / 193.0),
+            dead_zone: Millimetres(3.0 * width / 193.0),
             objects: 10,
             edge_rule: EdgeRule::Disc,
         }

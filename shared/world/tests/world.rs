@@ -3,9 +3,9 @@
 use pushq_world::{Action, EdgeRule, MAX_DEAD_ZONE_STEPS, Millimetres, Point, World, WorldConfig};
 
 /// Steps a random walk may leave a ball untouched in 4·10⁶ steps at the largest dead
-/// zone. Measured over seeds 21–23: at most 183 k; 617 k with the disc rule but the
-/// magnet held to the tool's range; 2.2–2.8 M (parked in a corner) with the centre rule
-/// and that magnet range, as before the fix.
+/// zone (4 steps of 2.2 mm). Measured over seeds 21–23: 62–101 k (63–71 k with the
+/// centre rule); 1.4–2.8 M, balls parked by an edge, with the magnet held to the tool's
+/// range as before (the tool then stays a dead zone short of every edge).
 const PARKED_BOUND: u64 = 500_000;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
