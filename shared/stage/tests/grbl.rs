@@ -292,3 +292,96 @@ fn many_commands_never_overflow_the_receive_buffer_nor_wait_for_the_planner() {
     );
     assert!(busy > 0, "jogs sent back to back meet a busy stage");
 }
+
+#[test]
+fn a_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified() {
+    // A second writer on the port (as pushq's old ack-timeout stop left it) fills a
+    // 2-block planner and leaves a third jog line waiting for room: GRBL plans that line
+    // after the jog cancel, to the target it had before (X3).
+    let sim = GrblSim::start(SimOptions {
+        planner_blocks: 2,
+        settings: Settings::fast(),
+        ..SimOptions::default()
+    })
+    .expect("pty pair");
+    let mut stage = open(&sim, 60.0, false);
+    let mut other = std::fs::OpenOptions::new()
+        .write(true)
+        .open(sim.path())
+        .unwrap();
+    use std::io::Write;
+    other
+        .write_all(b"$J=G91X1F60\n$J=G91X1F60\n$J=G91X1F60\n")
+        .unwrap();
+    assert!(
+        sim.wait_for(WAIT, |s| s.planned_jogs == 2 && s.mpos[0] > 0.05)
+            .is_some()
+    );
+    let ack = stage.stop().unwrap();
+    let stop = ack.stop.expect("a verified stop");
+    assert_eq!(ack.outcome, Outcome::Stopped);
+    assert_eq!(
+        stop.escalation,
+        pushq_stage::Escalation::FeedHold,
+        "{stop:?}"
+    );
+    assert!(stop.distance_mm < STEP.0, "{stop:?}");
+    assert!(stop.duration < Duration::from_millis(300), "{stop:?}");
+    let at = sim.snapshot();
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(sim.snapshot().mpos, at.mpos, "stays put after the stop");
+    assert!(at.mpos[0] < 1.5, "not driven to the old target X3: {at:?}");
+    assert_eq!(sim.counters().held_lines, 1);
+}
+
+/// Not a test: prints the stop figures of a stop requested in the middle of a jog
+/// during continuous jogging, on stock and on tuned settings (`cargo test --release -p pushq-stage --test grbl
+/// measure_stop -- --ignored --nocapture`), for docs/hardware.md.
+#[test]
+#[ignore]
+fn measure_stop_figures() {
+    // Each stop is requested half a step time after the last jog's ok: mid-motion.
+    for (name, settings, half_step) in [
+        ("stock", Settings::stock(), 380),
+        ("fast", Settings::fast(), 15),
+    ] {
+        let sim = GrblSim::start(SimOptions {
+            settings,
+            ..SimOptions::default()
+        })
+        .expect("pty pair");
+        let mut stage = open(&sim, 3107.0, false);
+        let axes = AxisMap::default();
+        let (mut dist, mut time, mut n) = (Vec::new(), Vec::new(), 0);
+        for round in 0..10 {
+            let until = std::time::Instant::now() + Duration::from_millis(400);
+            while std::time::Instant::now() < until {
+                let a = Action::ALL[(round * 2) % 8];
+                stage.jog(axes.action_move(a, STEP)).unwrap();
+                n += 1;
+                std::thread::sleep(Duration::from_millis(40));
+            }
+            while stage
+                .jog(axes.action_move(Action::ALL[(round * 2) % 8], STEP))
+                .unwrap()
+                .outcome
+                != Outcome::Moved
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            std::thread::sleep(Duration::from_millis(half_step));
+            let s = stage.stop().unwrap().stop.unwrap();
+            dist.push(s.distance_mm);
+            time.push(s.duration.as_secs_f64() * 1000.0);
+        }
+        let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "{name}: {n} jogs, 10 stops: distance mean {:.3} max {:.3} mm, time mean {:.0} max {:.0} ms",
+            mean(&dist),
+            max(&dist),
+            mean(&time),
+            max(&time)
+        );
+    }
+}
