@@ -88,13 +88,19 @@ fn real_main() -> anyhow::Result<()> {
     rx.recv()?;
     let c = sim.counters();
     tracing::info!(
-        "pushq-grbl-sim: {} lines, {} jogs, {} status queries, {} jog cancels ({} ignored), \
+        "pushq-grbl-sim: {} lines, {} jogs ({} in Run, {} waited for planner room), {} status \
+         queries, {} jog cancels ({} ignored), {} feed holds, {} soft resets, alarms {:?}, \
          {} overflowed bytes; machine at {:?}",
         c.lines.len(),
         c.jogs_accepted,
+        c.run_races,
+        c.held_lines,
         c.status_queries,
         c.jog_cancels,
         c.jog_cancels_ignored,
+        c.feed_holds,
+        c.soft_resets,
+        c.alarms,
         c.overflowed_bytes,
         sim.snapshot().mpos
     );

@@ -17,7 +17,8 @@ pub enum MotorOutcome {
     Stopped = 1,
     /// `--dry-run`: logged, nothing sent.
     DryRun = 2,
-    /// The controller refused the line (`error:N`); `code` holds N.
+    /// The controller refused the line (`error:N`); `code` holds N (15 also for a jog
+    /// pushq did not send because it would leave the travel bounds).
     Rejected = 3,
     /// The controller is in alarm (`ALARM:N`); `code` holds N.
     Alarm = 4,

@@ -292,6 +292,9 @@ pub fn run(
     };
     // Stop before the port closes, whatever the reason the loop ended.
     let stop = lp.stage.stop();
+    if let Ok(ack) = &stop {
+        lp.log_stop(ack);
+    }
     result?;
     stop?;
     let s = lp.summary;

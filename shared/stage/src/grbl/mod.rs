@@ -1098,7 +1098,8 @@ impl Stage for GrblStage {
                     self.io.device()
                 );
                 let _ = self.io.write(&[JOG_CANCEL, FEED_HOLD]);
-                std::thread::sleep(self.stop_budget());
+                // Time to decelerate before the reset, bounded: the settings may be unknown.
+                std::thread::sleep(self.stop_budget().min(Duration::from_secs(1)));
                 let _ = self.io.write(&[SOFT_RESET]);
             }
         }
