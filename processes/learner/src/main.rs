@@ -2,6 +2,7 @@
 //! pipeline) learns and acts on tracked state.
 
 mod reproduce;
+mod restore;
 mod run;
 mod train;
 
@@ -23,6 +24,8 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// The pipeline's learner: act on tracked state, publish motor commands.
     Run(run::RunArgs),
+    /// Make a kept checkpoint of a learner's folder (best/ by default) its current table.
+    Restore(restore::RestoreArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,5 +34,6 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Run(args) => run::run(args),
+        Command::Restore(args) => restore::run(args),
     })
 }

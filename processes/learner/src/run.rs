@@ -2,10 +2,13 @@
 //! back up what the last command did, choose the next, publish it; stats and atomic
 //! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
-use pushq_learning::table_file::{self, TableMeta};
-use pushq_learning::{Agent, Config, Grid, OnlineConfig, OnlineLearner, QTable, SeenBall};
+use pushq_learning::table_file::{self, Checkpoints, TableMeta};
+use pushq_learning::{
+    Agent, Collapse, CollapseGuard, Config, CurvePoint, Grid, OnlineConfig, OnlineLearner, QTable,
+    SeenBall,
+};
 use pushq_messages::{
     CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
     TrackedState, monotonic_ns, waitset,
@@ -13,9 +16,9 @@ use pushq_messages::{
 use pushq_process::Throttle;
 use pushq_world::Point;
 use std::cell::RefCell;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
-use tracing::{info, warn};
+use tracing::{error, info, warn};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -26,9 +29,17 @@ pub struct RunArgs {
     /// Without it, the learner continues from the table in --out if there is one.
     #[arg(long, value_name = "TABLE")]
     table: Option<PathBuf>,
-    /// Start from an empty table even if --out holds one.
+    /// Start from an empty table. Refused when --out holds a table (it would be
+    /// overwritten) unless --force.
     #[arg(long, conflicts_with = "table")]
     fresh: bool,
+    /// Let --fresh, or --table, overwrite the table that --out holds (its checkpoints/
+    /// and best/ stay).
+    #[arg(long)]
+    force: bool,
+    /// Checkpoints kept in --out/checkpoints/ besides the current table and best/.
+    #[arg(long, default_value_t = 5)]
+    keep: usize,
     /// Act on the table without changing it (no checkpoints).
     #[arg(long)]
     frozen: bool,
@@ -71,6 +82,25 @@ pub fn run(args: RunArgs) -> Result<()> {
         .validate()
         .map_err(|(field, message)| anyhow::anyhow!("{field}: {message}"))?;
     let grid = Grid::new(config.grid, &config.world);
+    // Never overwrite a table this run did not load: a fresh or another table's run
+    // would checkpoint over it.
+    let out_holds = table_file::holds_table(&args.out);
+    let elsewhere = args
+        .table
+        .as_ref()
+        .is_some_and(|t| !same_table(t, &args.out));
+    if out_holds && !args.frozen && !args.force && (args.fresh || elsewhere) {
+        bail!(
+            "{}: holds a table that this run would overwrite ({}); choose another --out, \
+             or add --force (its checkpoints/ and best/ stay)",
+            args.out.join(table_file::TABLE_FILE).display(),
+            if args.fresh {
+                "--fresh".to_string()
+            } else {
+                format!("--table {}", args.table.as_ref().unwrap().display())
+            }
+        );
+    }
     let start_from = match &args.table {
         Some(path) => Some(path.clone()),
         None if !args.fresh && args.out.join(table_file::TABLE_FILE).exists() => {
@@ -78,17 +108,23 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         None => None,
     };
-    let (table, prior_steps) = match &start_from {
+    let mut checkpoints = Checkpoints::open(&args.out, args.keep);
+    let (table, prior_steps, start_score) = match &start_from {
         Some(path) => {
             let (table, meta) = table_file::load(path, config.grid)?;
             info!(table = %path.display(), steps = meta.steps, "starting from a trained table");
-            (table, meta.steps)
+            (table, meta.steps, meta.score)
         }
         None => {
             info!("starting from an empty table");
-            (QTable::zeros(grid.states()), 0)
+            (QTable::zeros(grid.states()), 0, None)
         }
     };
+    let mut guard = CollapseGuard::new(
+        CollapseGuard::DEFAULT_FRACTION,
+        CollapseGuard::DEFAULT_WINDOWS,
+        checkpoints.best().or(start_score),
+    );
     let mut learner = OnlineLearner::new(
         Agent::new(table, config.agent),
         grid,
@@ -131,9 +167,24 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
     // A stalled sim or motor would otherwise log one line per frame.
     let (mut undelivered, mut silent) = (Throttle::default(), Throttle::default());
-    let save = |learner: &OnlineLearner, checkpoint: &mut CheckpointState| -> Result<()> {
-        let meta = TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed);
-        table_file::save(&args.out, learner.agent().table(), &meta)?;
+    // The score of a checkpoint: the newest window, if one closed since the last save.
+    let mut score: Option<f64> = None;
+    let mut save = |learner: &OnlineLearner,
+                    checkpoint: &mut CheckpointState,
+                    score: Option<f64>|
+     -> Result<()> {
+        let meta = TableMeta {
+            score,
+            ..TableMeta::for_config(&config, prior_steps + learner.steps(), args.seed)
+        };
+        let saved = checkpoints.save(learner.agent().table(), &meta)?;
+        if saved.new_best {
+            info!(
+                score,
+                steps = meta.steps,
+                "best table so far: kept in best/"
+            );
+        }
         *checkpoint = CheckpointState {
             step: learner.steps(),
             at_ns: monotonic_ns(),
@@ -149,7 +200,11 @@ pub fn run(args: RunArgs) -> Result<()> {
                 return Ok(true);
             };
             let mut l = learner.borrow_mut();
-            let command = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
+            let (command, window) = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
+            if let Some(w) = window {
+                score = Some(w.avg_reward);
+                on_window(&mut guard, w.avg_reward, &args.out);
+            }
             last_frame = s.frame_seq;
             if let Err(e) = commands.send(command)
                 && let Some(held) = undelivered.ready()
@@ -168,7 +223,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         } else if id.has_event_from(&tick) {
             let l = learner.borrow();
             if l.is_learning() && prior_steps + l.steps() != last_saved {
-                save(&l, &mut checkpoint)?;
+                save(&l, &mut checkpoint, score.take())?;
                 last_saved = prior_steps + l.steps();
             }
         }
@@ -183,7 +238,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     ));
     let l = learner.into_inner();
     if l.is_learning() {
-        save(&l, &mut checkpoint).context("final checkpoint")?;
+        save(&l, &mut checkpoint, score.take()).context("final checkpoint")?;
         info!(steps = l.steps(), out = %args.out.display(), "table saved");
     }
     ended.map(|_| ())
@@ -194,16 +249,47 @@ struct CheckpointState {
     at_ns: u64,
 }
 
-/// One pipeline step for one tracked frame: learn from it, answer it.
+/// Says so, loudly, when the windowed reward collapses (and when it comes back).
+fn on_window(guard: &mut CollapseGuard, avg_reward: f64, out: &Path) {
+    match guard.push(avg_reward) {
+        Collapse::Started { threshold, best } => error!(
+            "online reward collapsed: {} windows in a row below {threshold:.3} (half the best, \
+             {best:.3}); the best table is kept in {}; `pushq-learner restore --out {}` brings \
+             it back",
+            CollapseGuard::DEFAULT_WINDOWS,
+            out.join(table_file::BEST_DIR).display(),
+            out.display()
+        ),
+        Collapse::Ended => warn!(avg_reward, "online reward back above half the best"),
+        Collapse::Steady => {}
+    }
+}
+
+/// Whether two table paths (a folder or its q.npy) name the same table.
+fn same_table(a: &Path, b: &Path) -> bool {
+    let dir = |p: &Path| {
+        let p = if p.is_dir() {
+            p.to_path_buf()
+        } else {
+            p.parent().unwrap_or(Path::new(".")).to_path_buf()
+        };
+        p.canonicalize().unwrap_or(p)
+    };
+    dir(a) == dir(b)
+}
+
+/// One pipeline step for one tracked frame: learn from it, answer it. Also returns the
+/// reward window this step closed, if any.
 fn step(
     learner: &mut OnlineLearner,
     s: &TrackedState,
     seen: &mut Vec<SeenBall>,
     command_seq: &mut u64,
     test_delay: Duration,
-) -> MotorCommand {
+) -> (MotorCommand, Option<CurvePoint>) {
     let mut stamps = s.stamps;
     stamps.learner_received = monotonic_ns();
+    let mut window = None;
     let action = match s.tool() {
         Some(tool) => {
             seen.clear();
@@ -211,7 +297,9 @@ fn step(
                 id: b.id,
                 at: Point::new(b.mm[0], b.mm[1]),
             }));
-            Some(learner.observe(Point::new(tool.mm[0], tool.mm[1]), seen).0)
+            let (action, closed) = learner.observe(Point::new(tool.mm[0], tool.mm[1]), seen);
+            window = closed;
+            Some(action)
         }
         None => {
             // Without the tool there is no state: hold still and start afresh.
@@ -224,7 +312,10 @@ fn step(
         std::thread::sleep(test_delay);
     }
     stamps.learner_published = monotonic_ns();
-    MotorCommand::new(s.frame_seq, *command_seq, stamps, action)
+    (
+        MotorCommand::new(s.frame_seq, *command_seq, stamps, action),
+        window,
+    )
 }
 
 fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStats {

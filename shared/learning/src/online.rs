@@ -175,3 +175,71 @@ impl OnlineLearner {
         &self.agent
     }
 }
+
+/// Watches an online learner's windowed reward for a collapse: `windows` windows in a row
+/// below `fraction` of the best window seen (or of a reference given at start, e.g. the
+/// best checkpoint's score). A table that stops pushing while it learns is caught within
+/// those windows, and the best checkpoint is still there to go back to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollapseGuard {
+    fraction: f64,
+    windows: u64,
+    best: Option<f64>,
+    low: u64,
+}
+
+/// What one closed window changed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Collapse {
+    /// No change.
+    Steady,
+    /// The reward has just been low for `windows` windows in a row: below `threshold`.
+    Started { threshold: f64, best: f64 },
+    /// A window at or above the threshold again after a collapse.
+    Ended,
+}
+
+impl CollapseGuard {
+    /// Half the best for 20 windows: 20 × 250 steps is 200 s at 25 frames/s, far longer
+    /// than the spread of healthy windows (0.3–0.8 at N = 10) ever stays low.
+    pub const DEFAULT_FRACTION: f64 = 0.5;
+    pub const DEFAULT_WINDOWS: u64 = 20;
+
+    pub fn new(fraction: f64, windows: u64, reference: Option<f64>) -> CollapseGuard {
+        CollapseGuard {
+            fraction,
+            windows: windows.max(1),
+            best: reference.filter(|r| r.is_finite()),
+            low: 0,
+        }
+    }
+
+    /// Takes one closed window's average reward.
+    pub fn push(&mut self, avg_reward: f64) -> Collapse {
+        let Some(best) = self.best.filter(|&b| b > 0.0) else {
+            self.best = Some(avg_reward);
+            return Collapse::Steady;
+        };
+        let threshold = best * self.fraction;
+        if avg_reward >= threshold {
+            let was = self.is_collapsed();
+            self.low = 0;
+            self.best = Some(best.max(avg_reward));
+            return if was {
+                Collapse::Ended
+            } else {
+                Collapse::Steady
+            };
+        }
+        self.low += 1;
+        if self.low == self.windows {
+            Collapse::Started { threshold, best }
+        } else {
+            Collapse::Steady
+        }
+    }
+
+    pub fn is_collapsed(&self) -> bool {
+        self.low >= self.windows
+    }
+}

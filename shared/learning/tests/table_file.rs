@@ -18,6 +18,7 @@ fn meta() -> TableMeta {
         agent: AgentParams::default(),
         reward: RewardRule::default(),
         world: WorldConfig::default(),
+        score: None,
     }
 }
 
@@ -147,4 +148,61 @@ fn a_table_without_its_meta_or_a_missing_file_is_refused() {
         e.contains("nothing-here") && e.contains("No such file"),
         "{e}"
     );
+}
+
+fn table_with(v: f64) -> QTable {
+    let mut table = QTable::zeros(GridConfig::default().states());
+    table.set(StateIndex(7), Action::East, v);
+    table
+}
+
+fn value_in(dir: &Path) -> f64 {
+    let (t, _) = table_file::load(dir, GridConfig::default()).unwrap();
+    t.get(StateIndex(7), Action::East)
+}
+
+#[test]
+fn checkpoints_rotate_and_only_a_better_score_replaces_the_best() {
+    use table_file::{BEST_DIR, CHECKPOINTS_DIR, Checkpoints};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cp = Checkpoints::open(dir.path(), 3);
+    // Scores rise, then collapse to 0 (an online table gone bad).
+    for (steps, score) in [(10, 0.4), (20, 0.6), (30, 0.5), (40, 0.0), (50, 0.0)] {
+        let m = TableMeta {
+            steps,
+            score: Some(score),
+            ..meta()
+        };
+        cp.save(&table_with(steps as f64), &m).unwrap();
+    }
+    assert_eq!(cp.list(), vec![30, 40, 50], "the last 3 kept");
+    assert!(!dir.path().join(CHECKPOINTS_DIR).join("10").exists());
+    assert_eq!(
+        value_in(dir.path()),
+        50.0,
+        "the current table is the newest"
+    );
+    assert_eq!(
+        value_in(&dir.path().join(BEST_DIR)),
+        20.0,
+        "best: score 0.6"
+    );
+    assert_eq!(cp.best(), Some(0.6));
+    // A new run reads the best score back and keeps comparing against it.
+    let mut again = Checkpoints::open(dir.path(), 3);
+    assert_eq!(again.best(), Some(0.6));
+    let m = TableMeta {
+        steps: 60,
+        score: Some(0.55),
+        ..meta()
+    };
+    assert!(!again.save(&table_with(60.0), &m).unwrap().new_best);
+    assert_eq!(value_in(&dir.path().join(BEST_DIR)), 20.0);
+    // Restoring the best makes it current and keeps the collapsed one as a checkpoint.
+    let restored = again
+        .restore(&dir.path().join(BEST_DIR), GridConfig::default())
+        .unwrap();
+    assert_eq!(restored.steps, 20);
+    assert_eq!(value_in(dir.path()), 20.0);
+    assert_eq!(value_in(&dir.path().join(CHECKPOINTS_DIR).join("60")), 60.0);
 }
