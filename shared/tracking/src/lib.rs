@@ -472,7 +472,7 @@ mod tests {
         let p = dir.path().join("cal.toml");
         std::fs::write(
             &p,
-            "[camera]\nmm_per_px = 0.2\n\n[tracker]\nball_threshold = 200\n",
+            "[camera]\nmm_per_px = 0.2\n\n[tracker]\nball_contrast = 0.3\n",
         )
         .unwrap();
         let (m, t) = load_calibration(&p).unwrap();
@@ -480,7 +480,7 @@ mod tests {
             m.pixel_to_plane(nalgebra::Point2::new(0.0, 0.0)),
             nalgebra::Point2::new(0.1, 0.1)
         );
-        assert_eq!(t.unwrap().ball_threshold, 200);
+        assert_eq!(t.unwrap().ball_contrast, 0.3);
         std::fs::write(&p, "[camera]\nhomography = [[1.0, 0.0], [0.0, 1.0]]\n").unwrap();
         let err = load_calibration(&p).unwrap_err().to_string();
         assert!(

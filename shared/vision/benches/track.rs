@@ -1,4 +1,5 @@
-//! Tracker time per frame at three camera sizes with 10 and 50 balls, with OpenCV on one thread
+//! Tracker time per frame on frames of the realistic camera model at three camera sizes with 10
+//! and 50 balls, with OpenCV on one thread
 //! and on its default thread count; plus findContours vs connectedComponentsWithStats on the same
 //! ball mask, the choice the tracker's blob stage rests on. Ends with one summary table (median
 //! and p99 of single calls, measured again in the same run) and the goal: ≤ 0.5 ms per frame at
@@ -37,7 +38,7 @@ fn frame(w: usize, h: usize, n: usize) -> (WorldConfig, CameraModel, Vec<u8>) {
         ball_radius: Millimetres(cfg.ball_radius()),
     };
     let mut frame = vec![0; w * h];
-    Renderer::new(RenderConfig::default())
+    Renderer::new(RenderConfig::realistic())
         .render(&model, &scene, &mut frame, FrameLayout::packed(w, h))
         .unwrap();
     (cfg, model, frame)
@@ -76,11 +77,11 @@ fn blob_stage(c: &mut Criterion) {
     let (_, _, frame) = frame(w, h, 10);
     let src = Mat::new_rows_cols_with_data(h as i32, w as i32, &frame).unwrap();
     let mut mask = Mat::default();
-    imgproc::threshold(&src, &mut mask, 189.5, 255.0, imgproc::THRESH_BINARY).unwrap();
+    imgproc::threshold(&src, &mut mask, 160.0, 255.0, imgproc::THRESH_BINARY).unwrap();
     let mut contours = Vector::<Vector<Point>>::new();
     c.bench_function("768x576 threshold only", |b| {
         b.iter(|| {
-            imgproc::threshold(&src, &mut mask, 189.5, 255.0, imgproc::THRESH_BINARY).unwrap()
+            imgproc::threshold(&src, &mut mask, 160.0, 255.0, imgproc::THRESH_BINARY).unwrap()
         })
     });
     c.bench_function("768x576 findContours external", |b| {

@@ -2,6 +2,7 @@
 //! precise than binary moments, because edge pixels weigh by how much of the object they cover),
 //! local background estimates, and the k-means split of a blob holding several touching balls.
 
+use crate::background::Local;
 use nalgebra::{Point2, Vector2};
 
 /// A read-only Grey8 image with a row stride.
@@ -50,35 +51,22 @@ impl GreyView<'_> {
         &self.data[j * self.stride..j * self.stride + self.width]
     }
 
-    /// Median grey level of the window's outline: the background next to the blob, robust to a
-    /// neighbour crossing part of the outline.
-    pub fn border_median(&self, w: Window, scratch: &mut Vec<u8>) -> f64 {
-        scratch.clear();
-        scratch.extend_from_slice(&self.row(w.j0)[w.i0..=w.i1]);
-        if w.j1 > w.j0 {
-            scratch.extend_from_slice(&self.row(w.j1)[w.i0..=w.i1]);
-        }
-        for j in w.j0 + 1..w.j1 {
-            let r = self.row(j);
-            scratch.push(r[w.i0]);
-            if w.i1 > w.i0 {
-                scratch.push(r[w.i1]);
-            }
-        }
-        let mid = scratch.len() / 2;
-        *scratch.select_nth_unstable(mid).1 as f64
-    }
-
-    /// Intensity-weighted centroid of the pixels within `radius` of `centre`: weights are the
-    /// contrast to `background` in the object's direction, clipped at zero. Also returns how many
-    /// pixels pass `threshold` (the object's binary area).
+    /// Contrast-weighted centroid of the pixels within `radius` of `centre`: each pixel weighs
+    /// its contrast to the local background (`pixel / background − 1`, or its negative for dark
+    /// objects), clipped at zero. Dividing by the background, rather than subtracting one level,
+    /// is what removes the lighting: under a gradient or vignetting both the object and the
+    /// background are scaled by the same light, so the weights stay symmetric about the centre.
+    /// Weights up to `weight_floor` count as zero (pure background noise). Also returns how many
+    /// pixels exceed `half` contrast (the object's area at half contrast, where a blurred edge
+    /// crosses the true rim).
     pub fn disc_centroid(
         &self,
         centre: Point2<f64>,
         radius: f64,
-        background: f64,
+        bg: &Local,
         polarity: Polarity,
-        threshold: u8,
+        half: f32,
+        weight_floor: f32,
     ) -> Option<Centroid> {
         let j0 = (centre.y - radius).ceil().max(0.0) as usize;
         let j1 = ((centre.y + radius).floor()).min(self.height as f64 - 1.0);
@@ -89,11 +77,11 @@ impl GreyView<'_> {
         }
         let (j1, i0, i1) = (j1 as usize, i0f as usize, i1f as usize);
         let r2 = radius * radius;
-        // Integer weights: the background is a median grey level, so nothing is lost, and the
-        // inner loop vectorises.
-        let bg = background.round() as i32;
-        let thr = i32::from(threshold);
-        let (mut m0, mut mx, mut my) = (0i64, 0i64, 0i64);
+        let sign = match polarity {
+            Polarity::Light => 1.0f32,
+            Polarity::Dark => -1.0f32,
+        };
+        let (mut m0, mut mx, mut my) = (0f64, 0f64, 0f64);
         let mut area = 0u32;
         for j in j0..=j1 {
             let dy = j as f64 - centre.y;
@@ -108,31 +96,21 @@ impl GreyView<'_> {
                 continue;
             }
             let row = &self.row(j)[a..=b];
-            let (mut rs, mut rx, mut n) = (0i32, 0i32, 0u32);
-            match polarity {
-                Polarity::Light => {
-                    for (k, &v) in row.iter().enumerate() {
-                        let c = (i32::from(v) - bg).max(0);
-                        rs += c;
-                        rx += c * k as i32;
-                        n += u32::from(i32::from(v) >= thr);
-                    }
-                }
-                Polarity::Dark => {
-                    for (k, &v) in row.iter().enumerate() {
-                        let c = (bg - i32::from(v)).max(0);
-                        rs += c;
-                        rx += c * k as i32;
-                        n += u32::from(i32::from(v) <= thr);
-                    }
-                }
+            let (inv0, dinv) = bg.row(a, j);
+            let (mut rs, mut rx, mut n) = (0f32, 0f32, 0u32);
+            for (k, &v) in row.iter().enumerate() {
+                let inv = inv0 + dinv * k as f32;
+                let c = sign * (f32::from(v) * inv - 1.0);
+                let c = if c > weight_floor { c } else { 0.0 };
+                rs += c;
+                rx += c * k as f32;
+                n += u32::from(c > half);
             }
             area += n;
-            m0 += i64::from(rs);
-            mx += i64::from(rx) + i64::from(rs) * a as i64;
-            my += i64::from(rs) * j as i64;
+            m0 += f64::from(rs);
+            mx += f64::from(rx) + f64::from(rs) * a as f64;
+            my += f64::from(rs) * j as f64;
         }
-        let (m0, mx, my) = (m0 as f64, mx as f64, my as f64);
         (m0 > 0.0).then(|| Centroid {
             at: Point2::new(mx / m0, my / m0),
             mass: m0,
@@ -140,26 +118,30 @@ impl GreyView<'_> {
         })
     }
 
-    /// Pixels in `w` passing `threshold` in the object's direction.
-    pub fn count(&self, w: Window, polarity: Polarity, threshold: u8) -> usize {
+    /// Pixels in `w` brighter than the background by more than `half` contrast.
+    pub fn count_light(&self, w: Window, bg: &Local, half: f32) -> usize {
         (w.j0..=w.j1)
             .map(|j| {
-                let r = &self.row(j)[w.i0..=w.i1];
-                match polarity {
-                    Polarity::Light => r.iter().filter(|&&v| v >= threshold).count(),
-                    Polarity::Dark => r.iter().filter(|&&v| v <= threshold).count(),
-                }
+                let (inv0, dinv) = bg.row(w.i0, j);
+                self.row(j)[w.i0..=w.i1]
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, &v)| f32::from(v) * (inv0 + dinv * k as f32) - 1.0 > half)
+                    .count()
             })
             .sum()
     }
 
     /// Splits the light mass in `w` among `centres.len()` balls by weighted k-means (Lloyd). For
     /// two equal touching discs the partition converges to their common tangent, so each centre
-    /// lands on its disc's centre. `centres` holds the initial guesses and receives the result.
+    /// lands on its disc's centre. Weights are contrasts to the local background, so the split
+    /// does not depend on how bright the light is there. `centres` holds the initial guesses
+    /// and receives the result.
     pub fn split_light(
         &self,
         w: Window,
-        background: f64,
+        bg: &Local,
+        weight_floor: f32,
         centres: &mut [Point2<f64>],
         iterations: usize,
     ) {
@@ -167,17 +149,18 @@ impl GreyView<'_> {
         if k == 0 {
             return;
         }
-        let bg = background as f32;
         let mut sums = vec![(0.0f64, 0.0f64, 0.0f64); k];
         for _ in 0..iterations {
             sums.iter_mut().for_each(|s| *s = (0.0, 0.0, 0.0));
             for j in w.j0..=w.j1 {
                 let r = &self.row(j)[w.i0..=w.i1];
-                for (i, &v) in (w.i0..).zip(r) {
-                    let c = f64::from((f32::from(v) - bg).max(0.0));
-                    if c == 0.0 {
+                let (inv0, dinv) = bg.row(w.i0, j);
+                for (n, (i, &v)) in (w.i0..).zip(r).enumerate() {
+                    let c = f32::from(v) * (inv0 + dinv * n as f32) - 1.0;
+                    if c <= weight_floor {
                         continue;
                     }
+                    let c = f64::from(c);
                     let p = Point2::new(i as f64, j as f64);
                     let nearest = (0..k)
                         .min_by(|&a, &b| {
@@ -211,14 +194,16 @@ impl GreyView<'_> {
     pub fn principal_axis(
         &self,
         w: Window,
-        background: f64,
+        bg: &Local,
+        weight_floor: f32,
     ) -> Option<(Point2<f64>, Vector2<f64>, f64)> {
-        let bg = background as f32;
         let (mut m0, mut mx, mut my, mut mxx, mut myy, mut mxy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
         for j in w.j0..=w.j1 {
             let r = &self.row(j)[w.i0..=w.i1];
-            for (i, &v) in (w.i0..).zip(r) {
-                let c = f64::from((f32::from(v) - bg).max(0.0));
+            let (inv0, dinv) = bg.row(w.i0, j);
+            for (n, (i, &v)) in (w.i0..).zip(r).enumerate() {
+                let c = f32::from(v) * (inv0 + dinv * n as f32) - 1.0;
+                let c = if c > weight_floor { f64::from(c) } else { 0.0 };
                 let (x, y) = (i as f64, j as f64);
                 m0 += c;
                 mx += c * x;
@@ -265,9 +250,9 @@ fn floor(x: f64) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Centroid {
     pub at: Point2<f64>,
-    /// Sum of weights (contrast × covered area).
+    /// Sum of weights (relative contrast × covered area).
     pub mass: f64,
-    /// Pixels passing the threshold.
+    /// Pixels above half contrast.
     pub area: f64,
 }
 
@@ -296,6 +281,17 @@ mod tests {
         img
     }
 
+    fn flat(level: f64) -> Local {
+        Local {
+            x: 0.0,
+            y: 0.0,
+            level,
+            inv: (1.0 / level) as f32,
+            dinv_dx: 0.0,
+            dinv_dy: 0.0,
+        }
+    }
+
     #[test]
     fn disc_centroid_is_sub_pixel() {
         let c = Point2::new(20.3, 17.8);
@@ -307,7 +303,14 @@ mod tests {
             stride: 40,
         };
         let got = v
-            .disc_centroid(Point2::new(20.0, 18.0), 7.5, 100.0, Polarity::Light, 150)
+            .disc_centroid(
+                Point2::new(20.0, 18.0),
+                7.5,
+                &flat(100.0),
+                Polarity::Light,
+                0.5,
+                0.0,
+            )
             .unwrap();
         assert!((got.at - c).norm() < 0.02, "{:?}", got.at);
         assert!(
@@ -315,13 +318,8 @@ mod tests {
             "{}",
             got.area
         );
-        let w = Window {
-            i0: 0,
-            j0: 0,
-            i1: 39,
-            j1: 39,
-        };
-        assert_eq!(v.border_median(w, &mut Vec::new()), 100.0);
+        // Mass: relative contrast 1 over the disc's area.
+        assert!((got.mass / (std::f64::consts::PI * 36.0) - 1.0).abs() < 0.02);
     }
 
     #[test]
@@ -341,10 +339,13 @@ mod tests {
             i1: 44,
             j1: 44,
         };
-        let (mean, axis, sd) = v.principal_axis(w, 100.0).unwrap();
+        let bg = flat(100.0);
+        let (mean, axis, sd) = v.principal_axis(w, &bg, 0.0).unwrap();
         let mut c = [mean - axis * sd, mean + axis * sd];
-        v.split_light(w, 100.0, &mut c, 30);
+        v.split_light(w, &bg, 0.0, &mut c, 30);
         c.sort_by(|p, q| p.x.total_cmp(&q.x));
         assert!((c[0] - a).norm() < 0.1 && (c[1] - b).norm() < 0.1, "{c:?}");
+        let area = v.count_light(w, &bg, 0.5) as f64;
+        assert!((area / (2.0 * std::f64::consts::PI * r * r) - 1.0).abs() < 0.05);
     }
 }

@@ -1,5 +1,6 @@
-//! Tracker settings: object sizes (from the world), grey-level thresholds, blob size limits and
-//! the identity-linking limits; loadable from a `[tracker]` TOML table.
+//! Tracker settings: object sizes (from the world), detection contrasts relative to the
+//! background (no grey levels), blob size limits and the identity-linking limits; loadable from
+//! a `[tracker]` TOML table. Pixel sizes follow from these and the camera calibration.
 
 use pushq_world::{Millimetres, WorldConfig};
 use serde::Deserialize;
@@ -10,38 +11,48 @@ use serde::Deserialize;
 pub struct TrackerConfig {
     pub tool_radius: Millimetres,
     pub ball_radius: Millimetres,
-    /// Pixels at or below this grey level are tool candidates (the tool is dark).
-    pub tool_threshold: u8,
-    /// Pixels at or above this grey level are ball candidates (balls are light).
-    pub ball_threshold: u8,
+    /// A pixel darker than the background by at least this fraction of it may be the tool's.
+    pub tool_contrast: f64,
+    /// A pixel lighter than the background by at least this fraction of it may be a ball's.
+    pub ball_contrast: f64,
+    /// Detection thresholds are also at least this many standard deviations of the frame's
+    /// background noise (measured in every frame), so that noise never makes blobs.
+    pub noise_sigmas: f64,
+    /// Largest defocus blur expected (Gaussian σ, pixels): widens the measurement windows so a
+    /// blurred rim is measured whole.
+    pub blur_px: f64,
     /// Blobs smaller than this fraction of one object's area are noise. Below ½ so that a ball
     /// half outside the image is still seen.
     pub min_area_fraction: f64,
-    /// A light blob larger than this many ball areas is taken for touching balls (merged).
+    /// A light blob whose area at half contrast exceeds this many ball areas holds touching
+    /// balls (merged).
     pub merged_area_fraction: f64,
     /// Largest distance a ball may move between two frames and keep its identity.
     pub max_jump: Millimetres,
-    /// Detection looks at every n-th row (1: all); measurement always uses them all.
-    pub detect_step: usize,
+    /// Detection runs on the frame averaged over `n × n` pixels (1: full resolution; 0: the
+    /// largest of 1, 2, 4 that keeps a ball at least 4 detection pixels in radius).
+    pub detect_scale: usize,
     /// Frames an unseen ball keeps its identity (e.g. while merged with a neighbour), unless it
     /// was last seen at the image border, in which case it left the view and is dropped at once.
     pub keep_lost_frames: u32,
 }
 
 impl TrackerConfig {
-    /// Sizes from `world`; thresholds halfway between the sim renderer's default grey levels
-    /// (background 150, tool 40, balls 230); identities kept over jumps up to one ball diameter,
-    /// about 2.5 world steps, so that a ball never takes over a touching neighbour's identity.
+    /// Sizes from `world`; detection at 15 % (balls) and 25 % (tool) contrast, or 4 noise σ;
+    /// identities kept over jumps up to one ball diameter, about 2.5 world steps, so that a
+    /// ball never takes over a touching neighbour's identity.
     pub fn for_world(world: &WorldConfig) -> TrackerConfig {
         TrackerConfig {
             tool_radius: Millimetres(world.tool_radius()),
             ball_radius: Millimetres(world.ball_radius()),
-            tool_threshold: 95,
-            ball_threshold: 190,
+            tool_contrast: 0.25,
+            ball_contrast: 0.15,
+            noise_sigmas: 4.0,
+            blur_px: 1.5,
             min_area_fraction: 0.2,
             merged_area_fraction: 1.4,
             max_jump: world.ball_diameter,
-            detect_step: 2,
+            detect_scale: 0,
             keep_lost_frames: 10,
         }
     }
@@ -59,10 +70,10 @@ mod tests {
 
     #[test]
     fn toml_overrides_keep_other_defaults() {
-        let c: TrackerConfig = toml::from_str("ball_threshold = 200\nmax_jump = 2.5\n").unwrap();
-        assert_eq!(c.ball_threshold, 200);
+        let c: TrackerConfig = toml::from_str("ball_contrast = 0.3\nmax_jump = 2.5\n").unwrap();
+        assert_eq!(c.ball_contrast, 0.3);
         assert_eq!(c.max_jump, Millimetres(2.5));
-        assert_eq!(c.tool_threshold, TrackerConfig::default().tool_threshold);
+        assert_eq!(c.tool_contrast, TrackerConfig::default().tool_contrast);
         assert!(toml::from_str::<TrackerConfig>("ball_treshold = 200\n").is_err());
     }
 }

@@ -1,6 +1,9 @@
 //! The pushq tracker: finds the dark tool and the light balls in a Grey8 frame with OpenCV,
-//! refines sub-pixel centroids, converts them to plane millimetres and keeps stable ball identities.
+//! relative to the frame's own background illumination (so uneven light, vignetting and exposure
+//! changes do not matter), refines sub-pixel centroids, converts them to plane millimetres and
+//! keeps stable ball identities.
 
+mod background;
 mod blob;
 mod config;
 mod link;
@@ -8,5 +11,5 @@ mod result;
 mod tracker;
 
 pub use config::TrackerConfig;
-pub use result::{BallId, Flags, TrackResult, TrackedBall, TrackedBlob};
+pub use result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, TrackedBlob};
 pub use tracker::{TrackError, Tracker};

@@ -101,3 +101,33 @@ pub struct TrackResult {
     /// Identities seen in the previous frame but not in this one.
     pub lost: Vec<BallId>,
 }
+
+/// What one frame looked like to the tracker: the background it measured, the thresholds it
+/// derived, the contrasts it found and how many candidates of each kind. Contrasts and
+/// thresholds are fractions of the local background (negative: darker).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Typical (median block) background level, grey.
+    pub background: f64,
+    /// Lowest and highest block level: the lighting's spread over the frame.
+    pub background_range: (f64, f64),
+    /// Background noise, standard deviation in grey levels.
+    pub noise_sigma: f64,
+    /// Background blocks mostly covered by objects (replaced by their neighbours').
+    pub repaired_blocks: usize,
+    /// Detection thresholds used, as contrasts.
+    pub ball_threshold: f64,
+    pub tool_threshold: f64,
+    pub detect_scale: usize,
+    /// Measured mean contrast of lone balls (`None`: no lone ball to measure).
+    pub ball_contrast: Option<f64>,
+    /// Measured mean contrast of the tool.
+    pub tool_contrast: Option<f64>,
+    /// Dark blobs found, and how many had the tool's size.
+    pub dark_candidates: usize,
+    pub tool_candidates: usize,
+    /// Light blobs found, of them smaller than a ball's minimum and larger than one ball.
+    pub light_candidates: usize,
+    pub small_candidates: usize,
+    pub merged_candidates: usize,
+}

@@ -1,19 +1,22 @@
-//! The per-frame pipeline: wrap the caller's frame as a `Mat` without copying, subsample it for
-//! detection, threshold dark (tool) and light (ball) pixels into a reused scratch mask, find outer
-//! contours, measure each blob at full resolution on the grey frame, split merged balls, convert
-//! to millimetres and link identities.
+//! The per-frame pipeline: wrap the caller's frame as a `Mat` without copying, estimate the
+//! background illumination from the frame (`background`), average the frame down for detection,
+//! compare it with threshold maps that follow the background (a contrast, not a grey level),
+//! find outer contours, merge fragments, gate candidates by the area the calibration predicts,
+//! measure each on the full-resolution frame against the local background, split merged balls,
+//! convert to millimetres and link identities.
 //!
-//! Detection runs on every `detect_step`-th row (2 by default) through a strided `Mat` header,
-//! so subsampling costs nothing: blob finding costs in proportion to the pixels scanned and
-//! dominates the frame time, while a ball stays about ten detection rows high. All measurement
-//! is then done on the full-resolution frame.
+//! Detection runs on the frame averaged over `scale × scale` pixels (2 at 768 × 576): blob
+//! finding costs in proportion to the pixels scanned and dominates the frame time, and the
+//! averaging also divides the noise by `scale`, so thresholds can sit low without noise blobs.
+//! All measurement is done on the full-resolution frame.
 
+use crate::background::Background;
 use crate::blob::{GreyView, Polarity, Window};
 use crate::config::TrackerConfig;
 use crate::link::Linker;
-use crate::result::{BallId, Flags, TrackResult, TrackedBall, TrackedBlob};
+use crate::result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, TrackedBlob};
 use nalgebra::Point2;
-use opencv::core::{CV_8UC1, Mat, Point, Rect, Vector};
+use opencv::core::{CV_8UC1, Mat, Point, Rect, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::MatTraitConst;
 use pushq_camera::{CameraModel, FrameLayout, RenderError};
@@ -32,24 +35,34 @@ pub enum TrackError {
 }
 
 /// Extra window radius around a blob's expected rim, in pixels: covers the anti-aliased edge
-/// (pixel centres up to ≈0.7 px outside the rim) plus the error of the previous estimate.
+/// (pixel centres up to ≈0.7 px outside the rim) plus the error of the previous estimate; the
+/// blur setting widens it further.
 const RIM_MARGIN_PX: f64 = 1.2;
 /// The same for the first pass, which starts from the coarse detection (off by up to a
 /// detection pixel).
 const FIRST_MARGIN_PX: f64 = 2.5;
 /// Most balls one blob is split into; beyond it the area estimate is meaningless anyway.
 const MAX_SPLIT: usize = 16;
-/// Largest subsampling step accepted.
-const MAX_STEP: usize = 4;
+/// Largest detection scale.
+const MAX_SCALE: usize = 4;
+/// Background blocks are this many ball diameters wide: large enough that balls cover a
+/// minority of any block, small against the scale of the lighting's changes.
+const BLOCK_DIAMETERS: f64 = 3.0;
+/// A tool candidate's area must be within this range of the tool's expected area (a blob
+/// at the image border may be smaller, down to `min_area_fraction`).
+const TOOL_AREA: (f64, f64) = (0.5, 1.8);
+/// Weights under this many noise σ (relative) count as background in a centroid: they add
+/// only noise. Clipping a symmetric profile at a constant level keeps it symmetric.
+const WEIGHT_FLOOR_SIGMAS: f32 = 2.5;
 
 /// A blob found at detection resolution, in full-frame pixels.
 #[derive(Clone, Copy, Debug)]
 struct Candidate {
-    /// Contour polygon area (≈ pixel count minus half the perimeter), frame pixels².
+    /// Contour polygon area, frame pixels².
     area: f64,
     /// Contour centroid (bounding-box centre for degenerate contours).
     at: Point2<f64>,
-    /// Bounding box, grown to cover the frame pixels the detection pixels stand for.
+    /// Bounding box in frame pixels.
     rect: Rect,
     /// The blob reaches the frame border.
     at_edge: bool,
@@ -59,15 +72,23 @@ struct Candidate {
 pub struct Tracker {
     cfg: TrackerConfig,
     model: CameraModel,
+    background: Background,
+    small: Mat,
+    grid: Mat,
+    map: Mat,
     mask: Mat,
     contours: Vector<Vector<Point>>,
     tools: Vec<Candidate>,
     balls: Vec<Candidate>,
     linker: Linker,
     result: TrackResult,
-    scratch: Vec<u8>,
+    diagnostics: Diagnostics,
     centres: Vec<Point2<f64>>,
     seeds: Vec<(f64, Point2<f64>)>,
+    contrasts: Vec<f64>,
+    /// Relative noise σ of one frame pixel, and the weight floor derived from it.
+    noise_rel: f32,
+    ball_half: f32,
 }
 
 impl Tracker {
@@ -76,14 +97,21 @@ impl Tracker {
             linker: Linker::new(cfg.max_jump.get(), cfg.keep_lost_frames),
             cfg,
             model,
+            background: Background::default(),
+            small: Mat::default(),
+            grid: Mat::default(),
+            map: Mat::default(),
             mask: Mat::default(),
             contours: Vector::new(),
             tools: Vec::new(),
             balls: Vec::new(),
             result: TrackResult::default(),
-            scratch: Vec::new(),
+            diagnostics: Diagnostics::default(),
             centres: Vec::new(),
             seeds: Vec::new(),
+            contrasts: Vec::new(),
+            noise_rel: 0.0,
+            ball_half: 0.0,
         }
     }
 
@@ -98,6 +126,17 @@ impl Tracker {
     /// The latest result (empty before the first frame).
     pub fn result(&self) -> &TrackResult {
         &self.result
+    }
+
+    /// What the latest frame looked like to the tracker (for `pushq-tracker check`).
+    pub fn diagnostics(&self) -> &Diagnostics {
+        &self.diagnostics
+    }
+
+    /// Ball radius in pixels at the image centre.
+    fn ball_radius_px(&self, width: usize, height: usize) -> f64 {
+        let c = Point2::new((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+        self.expected(c, self.cfg.ball_radius.get()).0
     }
 
     /// Tracks one Grey8 frame of `height` rows of `width` pixels, row `j` at byte `j * stride`.
@@ -122,51 +161,28 @@ impl Tracker {
         self.result.balls.clear();
         self.result.lost.clear();
         self.result.flags = Flags::empty();
-        let step = self.cfg.detect_step.clamp(1, MAX_STEP);
-        let detect_rows = (rows - 1) / step as i32 + 1;
+        self.diagnostics = Diagnostics::default();
         if rows > 0 && cols > 0 {
-            // Detection sees rows 0, step, 2·step, … through a header whose row step is
-            // `step` rows: subsampling without touching a pixel.
-            // SAFETY: the header's last row starts at (detect_rows − 1)·step·stride ≤
-            // (height − 1)·stride and is `width` bytes long, inside `frame` (checked above);
-            // `frame` outlives `detect`, which is dropped at the end of this block, and
-            // `detect` is only read (threshold source), so the `*mut` cast never writes.
-            let detect = unsafe {
+            // SAFETY: the header's last row starts at (height − 1)·stride and is `width` bytes
+            // long, inside `frame` (checked above); `frame` outlives `full`, which is dropped
+            // at the end of this block, and `full` is only read (resize / compare source), so
+            // the `*mut` cast never writes.
+            let full = unsafe {
                 Mat::new_rows_cols_with_data_unsafe(
-                    detect_rows,
+                    rows,
                     cols,
                     CV_8UC1,
                     frame.as_ptr().cast::<c_void>().cast_mut(),
-                    stride * step,
+                    stride,
                 )
             }?;
-            let detect = &detect;
             let view = GreyView {
                 data: frame,
                 width,
                 height,
                 stride,
             };
-            find(
-                detect,
-                &mut self.mask,
-                &mut self.contours,
-                &mut self.tools,
-                &self.cfg,
-                Polarity::Dark,
-                step,
-                view,
-            )?;
-            find(
-                detect,
-                &mut self.mask,
-                &mut self.contours,
-                &mut self.balls,
-                &self.cfg,
-                Polarity::Light,
-                step,
-                view,
-            )?;
+            self.detect(&full, &view)?;
             self.result.tool = self.measure_tool(&view);
             self.measure_balls(&view);
         }
@@ -183,6 +199,147 @@ impl Tracker {
         Ok(&self.result)
     }
 
+    /// Background estimate, detection image, threshold maps, candidates.
+    fn detect(&mut self, full: &Mat, view: &GreyView<'_>) -> Result<(), TrackError> {
+        let (width, height) = (view.width, view.height);
+        let radius = self.ball_radius_px(width, height);
+        let scale = match self.cfg.detect_scale {
+            0 => {
+                let mut s = MAX_SCALE;
+                while s > 1 && radius / (s as f64) < 4.0 {
+                    s /= 2;
+                }
+                s
+            }
+            s => s.min(MAX_SCALE),
+        };
+        // A whole number of detection pixels per block, so threshold maps line up.
+        let block =
+            ((BLOCK_DIAMETERS * 2.0 * radius / scale as f64).round() as usize).max(4) * scale;
+        self.background.estimate(view, block);
+        let typical = self.background.typical();
+        let sigma = self.background.sigma;
+        self.noise_rel = (sigma / typical.max(1.0)) as f32;
+        // Averaging scale² pixels divides the noise by `scale`.
+        let det_noise = self.cfg.noise_sigmas * f64::from(self.noise_rel) / scale as f64;
+        let light = self.cfg.ball_contrast.max(det_noise);
+        let dark = self.cfg.tool_contrast.max(det_noise);
+        let (lo, hi) = self.background.range();
+        self.diagnostics = Diagnostics {
+            background: typical,
+            background_range: (lo, hi),
+            noise_sigma: sigma,
+            repaired_blocks: self.background.repaired,
+            ball_threshold: light,
+            tool_threshold: dark,
+            detect_scale: scale,
+            ..Diagnostics::default()
+        };
+
+        let (dw, dh) = ((width / scale) as i32, (height / scale) as i32);
+        if dw == 0 || dh == 0 {
+            self.tools.clear();
+            self.balls.clear();
+            return Ok(());
+        }
+        let mut small = std::mem::take(&mut self.small);
+        if scale > 1 {
+            let src = full.roi(Rect::new(0, 0, dw * scale as i32, dh * scale as i32))?;
+            imgproc::resize(
+                &src,
+                &mut small,
+                Size::new(dw, dh),
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )?;
+        }
+        let result = self.find_both(
+            if scale == 1 { full } else { &small },
+            scale,
+            dw,
+            dh,
+            dark,
+            light,
+        );
+        self.small = small;
+        result
+    }
+
+    /// Thresholds `detect` against both maps and lists the candidates.
+    fn find_both(
+        &mut self,
+        detect: &Mat,
+        scale: usize,
+        dw: i32,
+        dh: i32,
+        dark: f64,
+        light: f64,
+    ) -> Result<(), TrackError> {
+        for (polarity, fraction) in [(Polarity::Dark, dark), (Polarity::Light, light)] {
+            self.threshold_map(polarity, fraction, scale, dw, dh)?;
+            let map = self.map.roi(Rect::new(0, 0, dw, dh))?;
+            let op = match polarity {
+                Polarity::Dark => opencv::core::CMP_LT,
+                Polarity::Light => opencv::core::CMP_GT,
+            };
+            opencv::core::compare(detect, &map, &mut self.mask, op)?;
+            let radius_mm = match polarity {
+                Polarity::Dark => self.cfg.tool_radius.get(),
+                Polarity::Light => self.cfg.ball_radius.get(),
+            };
+            let mut found = std::mem::take(match polarity {
+                Polarity::Dark => &mut self.tools,
+                Polarity::Light => &mut self.balls,
+            });
+            find(&self.mask, &mut self.contours, &mut found, scale)?;
+            merge_fragments(&mut found, |at| self.expected(at, radius_mm).0);
+            match polarity {
+                Polarity::Dark => {
+                    self.diagnostics.dark_candidates = found.len();
+                    self.tools = found;
+                }
+                Polarity::Light => {
+                    self.diagnostics.light_candidates = found.len();
+                    self.balls = found;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `self.map` = the background grid × (1 ± `fraction`), interpolated to detection size.
+    fn threshold_map(
+        &mut self,
+        polarity: Polarity,
+        fraction: f64,
+        scale: usize,
+        dw: i32,
+        dh: i32,
+    ) -> Result<(), TrackError> {
+        let (nx, ny, block, levels) = self.background.grid();
+        let factor = match polarity {
+            Polarity::Dark => 1.0 - fraction,
+            Polarity::Light => 1.0 + fraction,
+        } as f32;
+        let bytes: Vec<u8> = levels
+            .iter()
+            .map(|&l| (l * factor).round().clamp(0.0, 255.0) as u8)
+            .collect();
+        self.grid = Mat::new_rows_cols_with_data(ny as i32, nx as i32, &bytes)?.try_clone()?;
+        let per = (block / scale) as i32;
+        let size = Size::new((nx as i32 * per).max(dw), (ny as i32 * per).max(dh));
+        imgproc::resize(
+            &self.grid,
+            &mut self.map,
+            size,
+            0.0,
+            0.0,
+            imgproc::INTER_LINEAR,
+        )?;
+        Ok(())
+    }
+
     /// Expected radius (px) and area (px²) of a disc of `radius_mm` seen near pixel `at`.
     fn expected(&self, at: Point2<f64>, radius_mm: f64) -> (f64, f64) {
         let mm = self.model.pixel_to_plane(at);
@@ -190,71 +347,145 @@ impl Tracker {
         ((area / std::f64::consts::PI).sqrt(), area)
     }
 
-    /// Refines a lone disc: local background from the box around its blob, then two passes of
-    /// intensity-weighted centroid, the second in a window re-centred on the first.
+    /// Weights below this are background noise: a number of noise σ relative to the local
+    /// level (the noise in grey levels is about the same everywhere, the level is not).
+    fn weight_floor(&self, bg: &crate::background::Local) -> f32 {
+        WEIGHT_FLOOR_SIGMAS * self.noise_rel * self.background.typical() as f32 / bg.level as f32
+    }
+
+    /// Extra window radius a blurred rim needs.
+    fn blur_margin(&self) -> f64 {
+        2.0 * self.cfg.blur_px.max(0.0)
+    }
+
+    /// Refines a lone disc: contrast-weighted centroid against the local background, three
+    /// passes, each in a window re-centred on the previous estimate (the window must be centred
+    /// for the clipped weights to stay symmetric).
     fn refine_disc(
-        &mut self,
+        &self,
         view: &GreyView<'_>,
-        c: &Candidate,
+        at: Point2<f64>,
         radius_px: f64,
         polarity: Polarity,
-    ) -> Option<(Point2<f64>, f64)> {
-        let margin = FIRST_MARGIN_PX.ceil() as i64 + 1;
-        let r = c.rect;
-        let w = window_around(view, r, margin);
-        let bg = view.border_median(w, &mut self.scratch);
-        let threshold = match polarity {
-            Polarity::Dark => self.cfg.tool_threshold,
-            Polarity::Light => self.cfg.ball_threshold,
-        };
-        let first =
-            view.disc_centroid(c.at, radius_px + FIRST_MARGIN_PX, bg, polarity, threshold)?;
-        let second =
-            view.disc_centroid(first.at, radius_px + RIM_MARGIN_PX, bg, polarity, threshold)?;
-        Some((second.at, second.area))
+        half: f32,
+    ) -> Option<(Point2<f64>, f64, f64, f64)> {
+        let bg = self.background.local(at.x, at.y);
+        let floor = WEIGHT_FLOOR_SIGMAS
+            * self.noise_rel
+            * (bg.level as f32).recip()
+            * self.background.typical() as f32;
+        let blur = self.blur_margin();
+        let mut c = view.disc_centroid(
+            at,
+            radius_px + FIRST_MARGIN_PX + blur,
+            &bg,
+            polarity,
+            half,
+            floor,
+        )?;
+        for _ in 0..2 {
+            let bg = self.background.local(c.at.x, c.at.y);
+            c = view.disc_centroid(
+                c.at,
+                radius_px + RIM_MARGIN_PX + blur,
+                &bg,
+                polarity,
+                half,
+                floor,
+            )?;
+        }
+        Some((c.at, c.area, c.mass, bg.level))
     }
 
     fn measure_tool(&mut self, view: &GreyView<'_>) -> Option<TrackedBlob> {
         let radius = self.cfg.tool_radius.get();
-        // The tool is the largest dark blob of plausible size.
-        let mut best: Option<Candidate> = None;
+        // The tool is the dark blob whose size is nearest the tool's; a blob much larger (a
+        // dark corner, a shadow) or smaller (dirt) is not the tool.
+        let mut best: Option<(f64, Candidate)> = None;
         for c in &self.tools {
-            let (_, expect) = self.expected(c.at, radius);
-            if c.area >= self.cfg.min_area_fraction * expect && best.is_none_or(|b| c.area > b.area)
-            {
-                best = Some(*c);
+            let (radius_px, expect) = self.expected(c.at, radius);
+            let ratio = c.area / expect;
+            let lo = if c.at_edge {
+                self.cfg.min_area_fraction
+            } else {
+                TOOL_AREA.0
+            };
+            let side = f64::from(c.rect.width.max(c.rect.height));
+            let fits = (lo..=TOOL_AREA.1).contains(&ratio)
+                && side <= 2.0 * (radius_px + self.blur_margin()) + 4.0 * MAX_SCALE as f64;
+            let score = (ratio.ln()).abs();
+            if fits && best.is_none_or(|b| score < b.0) {
+                best = Some((score, *c));
             }
         }
-        let best = best?;
+        self.diagnostics.tool_candidates = usize::from(best.is_some());
+        let (_, best) = best?;
         let (radius_px, _) = self.expected(best.at, radius);
-        self.refine_disc(view, &best, radius_px, Polarity::Dark)
-            .map(|(px, area_px)| TrackedBlob {
-                px,
-                mm: self.model.pixel_to_plane(px),
-                area_px,
-            })
+        let half = (self.diagnostics.tool_threshold / 2.0) as f32;
+        let (px, area_px, mass, _) =
+            self.refine_disc(view, best.at, radius_px, Polarity::Dark, half)?;
+        let (_, expect) = self.expected(px, radius);
+        self.diagnostics.tool_contrast = Some(-mass / expect);
+        Some(TrackedBlob {
+            px,
+            mm: self.model.pixel_to_plane(px),
+            area_px,
+        })
     }
 
     fn measure_balls(&mut self, view: &GreyView<'_>) {
         let radius = self.cfg.ball_radius.get();
+        // The balls' contrast in this frame, from blobs of one ball's size: a blurred disc
+        // keeps its mass, so mass / area is the contrast whatever the blur. Half of it is
+        // where a blurred rim crosses the true one: the level for area counts.
+        self.contrasts.clear();
         for n in 0..self.balls.len() {
             let c = self.balls[n];
             let (radius_px, expect) = self.expected(c.at, radius);
-            if c.area < self.cfg.min_area_fraction * expect
-                && f64::from(c.rect.width.max(c.rect.height)) <= radius_px
+            if c.at_edge || !(0.6..=1.3).contains(&(c.area / expect)) {
+                continue;
+            }
+            if let Some((_, _, mass, _)) =
+                self.refine_disc(view, c.at, radius_px, Polarity::Light, 0.0)
             {
+                self.contrasts.push(mass / expect);
+            }
+        }
+        let contrast = if self.contrasts.is_empty() {
+            // No lone ball to measure: assume the threshold sits at 40 % of the contrast.
+            self.diagnostics.ball_threshold * 2.5
+        } else {
+            let m = self.contrasts.len() / 2;
+            *self.contrasts.select_nth_unstable_by(m, f64::total_cmp).1
+        };
+        self.diagnostics.ball_contrast = (!self.contrasts.is_empty()).then_some(contrast);
+        self.ball_half = (contrast / 2.0) as f32;
+        for n in 0..self.balls.len() {
+            let c = self.balls[n];
+            let (radius_px, expect) = self.expected(c.at, radius);
+            if c.area < self.cfg.min_area_fraction * expect {
+                self.diagnostics.small_candidates += 1;
                 continue;
             }
             if c.area <= self.cfg.merged_area_fraction * expect {
-                self.lone_ball(view, &c, radius_px, expect);
+                self.lone_ball(view, &c, c.at, radius_px, expect);
             } else {
+                self.diagnostics.merged_candidates += 1;
                 self.split(view, &c, radius_px, expect);
             }
         }
     }
 
-    fn lone_ball(&mut self, view: &GreyView<'_>, c: &Candidate, radius_px: f64, expect: f64) {
-        if let Some((px, area_px)) = self.refine_disc(view, c, radius_px, Polarity::Light)
+    fn lone_ball(
+        &mut self,
+        view: &GreyView<'_>,
+        c: &Candidate,
+        at: Point2<f64>,
+        radius_px: f64,
+        expect: f64,
+    ) {
+        if let Some((px, area_px, _, _)) =
+            self.refine_disc(view, at, radius_px, Polarity::Light, self.ball_half)
             && area_px >= self.cfg.min_area_fraction * expect
         {
             let flags = if c.at_edge {
@@ -266,20 +497,21 @@ impl Tracker {
         }
     }
 
-    /// A blob larger than one ball: estimate how many balls it holds from its full-resolution
-    /// area and split its light mass by k-means, seeded with earlier positions inside the blob
-    /// when there are enough. Parts that turn out separated by more than a pixel (subsampling
-    /// can bridge a narrow gap) are measured as lone balls instead.
+    /// A blob larger than one ball: count the balls it holds from its area at half the frame's
+    /// ball contrast (independent of how bright the light is there) and split its light mass
+    /// by k-means, seeded with earlier positions inside the blob when there are enough. Parts
+    /// that turn out separated by more than a pixel are reported as lone balls.
     fn split(&mut self, view: &GreyView<'_>, c: &Candidate, radius_px: f64, expect: f64) {
         let r = c.rect;
-        let w = window_around(view, r, 2);
-        let count = view.count(w, Polarity::Light, self.cfg.ball_threshold) as f64;
+        let w = window_around(view, r, 2 + self.blur_margin().ceil() as i64);
+        let centre = Point2::new((w.i0 + w.i1) as f64 / 2.0, (w.j0 + w.j1) as f64 / 2.0);
+        let bg = self.background.local(centre.x, centre.y);
+        let count = view.count_light(w, &bg, self.ball_half) as f64;
         let k = ((count / expect).round() as usize).clamp(1, MAX_SPLIT);
         if k == 1 {
-            self.lone_ball(view, c, radius_px, expect);
+            self.lone_ball(view, c, c.at, radius_px, expect);
             return;
         }
-        let bg = view.border_median(w, &mut self.scratch);
         self.seeds.clear();
         let (lo_x, hi_x) = (
             f64::from(r.x) - radius_px,
@@ -297,10 +529,13 @@ impl Tracker {
         }
         let mut centres = std::mem::take(&mut self.centres);
         centres.clear();
-        if self.seeds.len() >= k {
+        let floor = self.weight_floor(&bg);
+        // Two balls: the long axis is the exact start. More: earlier positions keep a
+        // cluster's partition (and so its identities) from flipping between frames.
+        if k > 2 && self.seeds.len() >= k {
             self.seeds.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
             centres.extend(self.seeds[..k].iter().map(|s| s.1));
-        } else if let Some((mean, axis, sd)) = view.principal_axis(w, bg) {
+        } else if let Some((mean, axis, sd)) = view.principal_axis(w, &bg, floor) {
             // Spread along the blob's long axis; for two touching discs ±sd is near their centres.
             let spread = sd * ((k - 1) as f64).sqrt();
             for n in 0..k {
@@ -308,7 +543,11 @@ impl Tracker {
                 centres.push(mean + axis * (t * spread));
             }
         }
-        view.split_light(w, bg, &mut centres, 20);
+        view.split_light(w, &bg, floor, &mut centres, 20);
+        // Each k-means centre is the contrast-weighted centroid of its own cell of the blob
+        // (its pixels nearer it than any other centre): for parts separated by a gap, that
+        // cell holds the whole disc and nothing of the neighbour's, as good as a lone ball's
+        // measurement. Only parts closer than a diameter plus a pixel actually touch.
         let apart = 2.0 * radius_px + 1.0;
         let mut any_merged = false;
         for (n, &p) in centres.iter().enumerate() {
@@ -316,22 +555,16 @@ impl Tracker {
                 .iter()
                 .enumerate()
                 .all(|(m, &q)| m == n || (q - p).norm() > apart);
+            let mut flags = if c.at_edge {
+                Flags::AT_EDGE
+            } else {
+                Flags::empty()
+            };
             if alone {
-                let part = Candidate { at: p, ..*c };
-                if let Some((px, _)) = self.refine_disc(view, &part, radius_px, Polarity::Light) {
-                    let flags = if c.at_edge {
-                        Flags::AT_EDGE
-                    } else {
-                        Flags::empty()
-                    };
-                    self.push_ball(px, flags, 1);
-                }
+                self.push_ball(p, flags, 1);
             } else {
                 any_merged = true;
-                let mut flags = Flags::BALLS_MERGED;
-                if c.at_edge {
-                    flags.insert(Flags::AT_EDGE);
-                }
+                flags.insert(Flags::BALLS_MERGED);
                 self.push_ball(p, flags, k as u8);
             }
         }
@@ -352,37 +585,13 @@ impl Tracker {
     }
 }
 
-/// Thresholds the detection image into `mask` and lists its blobs' outer contours as candidates
-/// in frame pixels.
-#[allow(clippy::too_many_arguments)]
+/// Lists the outer contours of `mask` (detection pixels) as candidates in frame pixels.
 fn find(
-    detect: &Mat,
-    mask: &mut Mat,
+    mask: &Mat,
     contours: &mut Vector<Vector<Point>>,
     candidates: &mut Vec<Candidate>,
-    cfg: &TrackerConfig,
-    polarity: Polarity,
-    step: usize,
-    view: GreyView<'_>,
+    scale: usize,
 ) -> Result<(), TrackError> {
-    match polarity {
-        // Dark: mask = pixel <= tool_threshold.
-        Polarity::Dark => imgproc::threshold(
-            detect,
-            mask,
-            f64::from(cfg.tool_threshold),
-            255.0,
-            imgproc::THRESH_BINARY_INV,
-        )?,
-        // Light: mask = pixel >= ball_threshold, i.e. pixel > ball_threshold − ½.
-        Polarity::Light => imgproc::threshold(
-            detect,
-            mask,
-            f64::from(cfg.ball_threshold) - 0.5,
-            255.0,
-            imgproc::THRESH_BINARY,
-        )?,
-    };
     imgproc::find_contours(
         mask,
         contours,
@@ -391,7 +600,9 @@ fn find(
         Point::default(),
     )?;
     let (cols, rows) = (mask.cols(), mask.rows());
-    let (s, si) = (step as f64, step as i32);
+    let s = scale as f64;
+    // A detection pixel k covers frame pixels k·s … k·s + s − 1: its centre is k·s + (s − 1)/2.
+    let to_frame = |v: f64| v * s + (s - 1.0) / 2.0;
     candidates.clear();
     for contour in contours.iter() {
         let m = imgproc::moments(&contour, false)?;
@@ -404,27 +615,57 @@ fn find(
                 f64::from(rect.y) + f64::from(rect.height - 1) / 2.0,
             )
         };
-        // A detection row stands for the `step` frame rows from its own onwards; the blob's
-        // true extent reaches up to a step beyond its sampled rows on each side.
-        let full = Rect::new(
-            rect.x,
-            rect.y * si - (si - 1),
-            rect.width,
-            rect.height * si + 2 * (si - 1),
-        );
         let at_edge = rect.x <= 0
             || rect.y <= 0
             || rect.x + rect.width >= cols
-            || rect.y + rect.height >= rows
-            || (full.y + full.height) as usize >= view.height;
+            || rect.y + rect.height >= rows;
+        let si = scale as i32;
+        // The contour polygon runs through boundary pixel centres: its area misses about half
+        // the perimeter. Add it back so areas compare with disc areas.
+        let perimeter = imgproc::arc_length(&contour, true)?;
         candidates.push(Candidate {
-            area: m.m00 * s,
-            at: Point2::new(at.x, at.y * s),
-            rect: full,
+            area: (m.m00 + perimeter / 2.0 + 1.0) * s * s,
+            at: Point2::new(to_frame(at.x), to_frame(at.y)),
+            rect: Rect::new(rect.x * si, rect.y * si, rect.width * si, rect.height * si),
             at_edge,
         });
     }
     Ok(())
+}
+
+/// Merges blobs that are fragments of one disc: noise near the threshold can cut a rim into
+/// pieces whose centroids lie closer together than a radius, which two distinct discs' never
+/// do (touching discs are one blob, their centres a diameter apart).
+fn merge_fragments(candidates: &mut Vec<Candidate>, radius_at: impl Fn(Point2<f64>) -> f64) {
+    let mut n = 0;
+    while n < candidates.len() {
+        let mut m = n + 1;
+        let mut merged = false;
+        while m < candidates.len() {
+            let (a, b) = (candidates[n], candidates[m]);
+            if (a.at - b.at).norm() < radius_at(a.at) {
+                let area = a.area + b.area;
+                let at = Point2::from((a.at.coords * a.area + b.at.coords * b.area) / area);
+                let x0 = a.rect.x.min(b.rect.x);
+                let y0 = a.rect.y.min(b.rect.y);
+                let x1 = (a.rect.x + a.rect.width).max(b.rect.x + b.rect.width);
+                let y1 = (a.rect.y + a.rect.height).max(b.rect.y + b.rect.height);
+                candidates[n] = Candidate {
+                    area,
+                    at,
+                    rect: Rect::new(x0, y0, x1 - x0, y1 - y0),
+                    at_edge: a.at_edge || b.at_edge,
+                };
+                candidates.swap_remove(m);
+                merged = true;
+            } else {
+                m += 1;
+            }
+        }
+        if !merged {
+            n += 1;
+        }
+    }
 }
 
 /// The blob's bounding rectangle grown by `margin` pixels, clipped to the frame.

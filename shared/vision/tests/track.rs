@@ -106,20 +106,20 @@ fn nearest(result: &TrackResult, p: Point2<f64>) -> Option<(f64, usize)> {
 
 #[test]
 fn random_layouts_are_found_accurately_with_no_missed_or_phantom_balls() {
-    for detect_step in [2, 1] {
+    for detect_scale in [0, 1] {
         let mut rig = Rig::sim();
         rig.tracker = Tracker::new(
             TrackerConfig {
-                detect_step,
+                detect_scale,
                 ..TrackerConfig::for_world(&rig.cfg)
             },
             rig.model,
         );
-        random_layouts(rig, detect_step);
+        random_layouts(rig, detect_scale);
     }
 }
 
-fn random_layouts(mut rig: Rig, detect_step: usize) {
+fn random_layouts(mut rig: Rig, detect_scale: usize) {
     let mut rng = Pcg64Mcg::seed_from_u64(11);
     let (mut tool_err, mut tool_n) = (0.0, 0);
     let (mut ball_err, mut ball_max, mut ball_n) = (0.0f64, 0.0f64, 0);
@@ -162,7 +162,7 @@ fn random_layouts(mut rig: Rig, detect_step: usize) {
     }
     let (tool_mean, ball_mean) = (tool_err / tool_n as f64, ball_err / ball_n as f64);
     eprintln!(
-        "detect_step {detect_step}: centroid error over {tool_n} layouts ({layouts_apart} with all balls apart): tool mean {tool_mean:.4} px, \
+        "detect_scale {detect_scale}: centroid error over {tool_n} layouts ({layouts_apart} with all balls apart): tool mean {tool_mean:.4} px, \
          balls mean {ball_mean:.4} px max {ball_max:.4} px over {ball_n} balls"
     );
     assert!(layouts_apart > 100);

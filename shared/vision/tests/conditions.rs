@@ -1,0 +1,441 @@
+//! The tracker with default settings and only the calibration, on frames of the realistic
+//! camera model over the condition range of issue 9: gradient up to ±10 % in any direction,
+//! vignetting up to 35 %, blur 0.8–2 px, noise σ 2–10 grey levels, background 100–170, gamma
+//! 0.8–1.2, 640 × 480 to 1280 × 1024, 10 / 30 / 60 balls, touching balls. Each test draws its
+//! conditions at random and prints the seed (`PUSHQ_SEED=N` replays one).
+
+use nalgebra::{Point2, Vector2};
+use pushq_camera::{CameraModel, Disc, FrameLayout, Grey, RenderConfig, Renderer, Scene};
+use pushq_vision::{BallId, Flags, TrackResult, Tracker, TrackerConfig};
+use pushq_world::{Action, Millimetres, World, WorldConfig};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+const SIZES: [(usize, usize); 4] = [(640, 480), (768, 576), (1024, 768), (1280, 1024)];
+const BALLS: [usize; 3] = [10, 30, 60];
+
+fn seed(test: &str) -> u64 {
+    let seed = std::env::var("PUSHQ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(1)
+        });
+    eprintln!("{test}: seed {seed} (replay with PUSHQ_SEED={seed})");
+    seed
+}
+
+/// One camera condition drawn from the documented range.
+fn condition(rng: &mut Pcg64Mcg) -> RenderConfig {
+    let background = rng.random_range(100..=170u8);
+    let sigma = rng.random_range(2.0..=10.0f64);
+    // Split σ² between read and shot noise at random.
+    let share = rng.random_range(0.0..=1.0f64);
+    let ball = (f64::from(background) * rng.random_range(1.4..=1.6)).min(250.0);
+    let tool = f64::from(background) * rng.random_range(0.2..=0.35);
+    RenderConfig {
+        background: Grey(background),
+        ball: Grey(ball as u8),
+        tool: Grey(tool as u8),
+        noise: 0,
+        seed: rng.random(),
+        gradient: rng.random_range(0.0..=0.10),
+        gradient_angle_deg: rng.random_range(0.0..360.0),
+        vignetting: rng.random_range(0.0..=0.35),
+        blur_px: rng.random_range(0.8..=2.0),
+        read_noise: sigma * share.sqrt(),
+        shot_noise: sigma * (1.0 - share).sqrt(),
+        gamma: rng.random_range(0.8..=1.2),
+        fixed_pattern: rng.random_range(0.0..=0.01),
+        drift: rng.random_range(0.0..=0.03),
+        drift_frames: 100.0,
+        flicker: rng.random_range(0.0..=0.01),
+        texture: rng.random_range(0.0..=0.015),
+    }
+}
+
+fn describe(c: &RenderConfig, w: usize, h: usize, n: usize) -> String {
+    format!(
+        "{w}x{h} {n} balls, bg {} ball {} tool {}, gradient {:.3} at {:.0}°, vignetting {:.2}, \
+         blur {:.2} px, noise σ {:.1} (read {:.1}, shot {:.1}), gamma {:.2}, fpn {:.3}, \
+         drift {:.3}, flicker {:.3}, texture {:.3}",
+        c.background.0,
+        c.ball.0,
+        c.tool.0,
+        c.gradient,
+        c.gradient_angle_deg,
+        c.vignetting,
+        c.blur_px,
+        c.noise_sigma(f64::from(c.background.0)),
+        c.read_noise,
+        c.shot_noise,
+        c.gamma,
+        c.fixed_pattern,
+        c.drift,
+        c.flicker,
+        c.texture
+    )
+}
+
+struct Rig {
+    world: WorldConfig,
+    model: CameraModel,
+    layout: FrameLayout,
+    camera: RenderConfig,
+    renderer: Renderer,
+    tracker: Tracker,
+    frame: Vec<u8>,
+}
+
+impl Rig {
+    fn new(camera: RenderConfig, w: usize, h: usize, n: usize) -> Rig {
+        let world = WorldConfig {
+            objects: n,
+            ..WorldConfig::default()
+        };
+        let model = CameraModel::for_plane(world.width.0, world.height.0, w, h);
+        let layout = FrameLayout::packed(w, h);
+        Rig {
+            tracker: Tracker::new(TrackerConfig::for_world(&world), model),
+            renderer: Renderer::new(camera),
+            frame: vec![0; layout.min_len()],
+            world,
+            model,
+            layout,
+            camera,
+        }
+    }
+
+    fn track(&mut self, tool: Option<Point2<f64>>, balls: &[Point2<f64>]) -> TrackResult {
+        let scene = Scene {
+            tool: tool.map(|centre| Disc {
+                centre,
+                radius: Millimetres(self.world.tool_radius()),
+            }),
+            balls,
+            ball_radius: Millimetres(self.world.ball_radius()),
+        };
+        self.renderer
+            .render(&self.model, &scene, &mut self.frame, self.layout)
+            .unwrap();
+        self.tracker
+            .track(
+                &self.frame,
+                self.layout.width,
+                self.layout.height,
+                self.layout.stride,
+            )
+            .unwrap()
+            .clone()
+    }
+
+    fn radius_px(&self) -> f64 {
+        self.world.ball_radius() / self.model.mm_per_px_at(Point2::new(70.0, 53.0)).x
+    }
+
+    /// Whole disc inside the image, with a pixel to spare.
+    fn inside(&self, p: Point2<f64>) -> bool {
+        let q = self.model.plane_to_pixel(p);
+        let r = self.radius_px() + 1.0 + 3.0 * self.camera.blur_px;
+        let (w, h) = (self.layout.width as f64, self.layout.height as f64);
+        q.x >= r && q.y >= r && q.x <= w - 1.0 - r && q.y <= h - 1.0 - r
+    }
+
+    /// The Cramér–Rao bound on the mean centre error (px) of a ball: the Fisher information of
+    /// the noise-free image's derivative along x and y under the camera's noise (plus 8-bit
+    /// quantisation), averaged over positions spread over the image, as the mean norm
+    /// √(π/2)·σ of an efficient estimator's 2-D error.
+    fn cramer_rao_floor(&self) -> f64 {
+        let quiet = RenderConfig {
+            read_noise: 0.0,
+            shot_noise: 0.0,
+            noise: 0,
+            flicker: 0.0,
+            drift: 0.0,
+            ..self.camera
+        };
+        let (w, h) = (self.layout.width, self.layout.height);
+        let plane = (self.world.width.0, self.world.height.0);
+        let spots: Vec<Point2<f64>> = (0..4)
+            .flat_map(|i| {
+                (0..3).map(move |j| {
+                    Point2::new(
+                        plane.0 * (0.12 + 0.25 * f64::from(i)),
+                        plane.1 * (0.17 + 0.33 * f64::from(j)),
+                    )
+                })
+            })
+            .collect();
+        let delta = 0.05 * self.model.mm_per_px_at(spots[0]).x;
+        let render = |shift: Vector2<f64>| {
+            let balls: Vec<Point2<f64>> = spots.iter().map(|p| p + shift).collect();
+            let mut f = vec![0u8; w * h];
+            let mut lin = vec![0f64; w * h];
+            // Average of many renders with tiny random offsets would be smoother; instead
+            // render at 16 sub-shifts so 8-bit rounding averages out of the derivative.
+            for k in 0..16 {
+                let jitter = Vector2::new(f64::from(k) * 1e-3, 0.0);
+                let b2: Vec<Point2<f64>> = balls.iter().map(|p| p + jitter).collect();
+                let scene = Scene {
+                    tool: None,
+                    balls: &b2,
+                    ball_radius: Millimetres(self.world.ball_radius()),
+                };
+                Renderer::new(RenderConfig {
+                    read_noise: 0.7,
+                    seed: self.camera.seed,
+                    ..quiet
+                })
+                .render(&self.model, &scene, &mut f, FrameLayout::packed(w, h))
+                .unwrap();
+                for (a, &v) in lin.iter_mut().zip(&f) {
+                    *a += f64::from(v) / 16.0;
+                }
+            }
+            lin
+        };
+        let mut floors = Vec::new();
+        let mm_per_px = self.model.mm_per_px_at(spots[0]);
+        let mut info = vec![[0.0f64; 2]; spots.len()];
+        for (axis, d) in [Vector2::new(delta, 0.0), Vector2::new(0.0, delta)]
+            .into_iter()
+            .enumerate()
+        {
+            let (plus, minus) = (render(d), render(-d));
+            let step_px = 2.0 * d.norm() / if axis == 0 { mm_per_px.x } else { mm_per_px.y };
+            for (s, p) in spots.iter().enumerate() {
+                let c = self.model.plane_to_pixel(*p);
+                let reach = (self.radius_px() + 4.0 * self.camera.blur_px + 3.0) as i64;
+                for j in (c.y as i64 - reach).max(0)..=(c.y as i64 + reach).min(h as i64 - 1) {
+                    for i in (c.x as i64 - reach).max(0)..=(c.x as i64 + reach).min(w as i64 - 1) {
+                        let k = j as usize * w + i as usize;
+                        let mu = (plus[k] + minus[k]) / 2.0;
+                        let slope = (plus[k] - minus[k]) / step_px;
+                        let var = self.camera.noise_sigma(mu).powi(2) + 1.0 / 12.0;
+                        info[s][axis] += slope * slope / var;
+                    }
+                }
+            }
+        }
+        for i in info {
+            let sx = 1.0 / i[0].sqrt();
+            let sy = 1.0 / i[1].sqrt();
+            floors.push((std::f64::consts::PI / 2.0).sqrt() * ((sx * sx + sy * sy) / 2.0).sqrt());
+        }
+        floors.iter().sum::<f64>() / floors.len() as f64
+    }
+}
+
+fn nearest(result: &TrackResult, p: Point2<f64>) -> Option<(f64, usize)> {
+    result
+        .balls
+        .iter()
+        .enumerate()
+        .map(|(k, b)| ((b.px - p).norm(), k))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+#[derive(Default)]
+struct Tally {
+    frames: usize,
+    tool_found: usize,
+    tool_wrong: usize,
+    free: usize,
+    missed: usize,
+    phantoms: usize,
+    switches: usize,
+    err: f64,
+    radial: f64,
+}
+
+/// Runs `frames` world steps under one condition; returns the tally.
+fn run_condition(rig: &mut Rig, rng: &mut Pcg64Mcg, frames: usize) -> Tally {
+    let mut world = World::new(rig.world.clone(), rng).unwrap();
+    let mut t = Tally::default();
+    let mut previous: Vec<Option<BallId>> = vec![None; world.balls().len()];
+    let (w, h) = (rig.layout.width as f64, rig.layout.height as f64);
+    let centre = Point2::new((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+    let gap = 1.0; // mm: "free" balls are at least this far from any other object
+    for _ in 0..frames {
+        let action = if rng.random::<f64>() < 0.5 {
+            Action::East
+        } else {
+            Action::from_index(rng.random_range(0..8)).unwrap()
+        };
+        world.step(action, rng);
+        let (tool, balls) = (world.tool(), world.balls().to_vec());
+        let result = rig.track(Some(tool), &balls);
+        t.frames += 1;
+        let truth_tool = rig.model.plane_to_pixel(tool);
+        if let Some(found) = result.tool {
+            t.tool_found += 1;
+            if (found.px - truth_tool).norm() > 1.0 {
+                t.tool_wrong += 1;
+            }
+        }
+        let rb = rig.world.ball_radius();
+        let free: Vec<bool> = balls
+            .iter()
+            .enumerate()
+            .map(|(i, &b)| {
+                rig.inside(b)
+                    && (b - tool).norm() >= rig.world.tool_radius() + rb + gap
+                    && balls
+                        .iter()
+                        .enumerate()
+                        .all(|(k, &o)| k == i || (o - b).norm() >= 2.0 * rb + gap)
+            })
+            .collect();
+        let mut ids = vec![None; balls.len()];
+        for (i, &b) in balls.iter().enumerate() {
+            let p = rig.model.plane_to_pixel(b);
+            let hit = nearest(&result, p).filter(|&(e, _)| e < 1.0);
+            if let Some((_, k)) = hit {
+                ids[i] = Some(result.balls[k].id);
+            }
+            if !free[i] {
+                continue;
+            }
+            t.free += 1;
+            match hit {
+                None => t.missed += 1,
+                Some((e, k)) => {
+                    let d = result.balls[k].px - p;
+                    t.err += e;
+                    let towards = centre - p;
+                    if towards.norm() > 1.0 {
+                        t.radial += d.dot(&towards.normalize());
+                    }
+                    if !world.report().was_replaced(i)
+                        && previous[i].is_some()
+                        && previous[i] != ids[i]
+                    {
+                        t.switches += 1;
+                    }
+                }
+            }
+        }
+        // A phantom: a tracked ball far from every true ball.
+        let r_px = rig.radius_px();
+        for b in &result.balls {
+            let close = balls
+                .iter()
+                .any(|&p| (rig.model.plane_to_pixel(p) - b.px).norm() < r_px);
+            if !close {
+                t.phantoms += 1;
+            }
+        }
+        previous = ids;
+    }
+    t
+}
+
+#[test]
+fn free_balls_and_the_tool_over_random_conditions() {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed("free_balls_and_the_tool"));
+    let mut worst_ratio: f64 = 0.0;
+    for case in 0..9 {
+        let (w, h) = SIZES[rng.random_range(0..SIZES.len())];
+        let n = BALLS[case % BALLS.len()];
+        let camera = condition(&mut rng);
+        let mut rig = Rig::new(camera, w, h, n);
+        let floor = rig.cramer_rao_floor();
+        let t = run_condition(&mut rig, &mut rng, 40);
+        let mean = t.err / (t.free - t.missed).max(1) as f64;
+        let radial = t.radial / (t.free - t.missed).max(1) as f64;
+        let tool_rate = t.tool_found as f64 / t.frames as f64;
+        eprintln!(
+            "case {case}: {}\n  tool {:.1} % ({} wrong), free balls {} (missed {}, phantoms {}, \
+             id switches {}), mean error {mean:.4} px vs Cramér–Rao floor {floor:.4} px \
+             ({:.2}×), radial bias {radial:+.4} px",
+            describe(&camera, w, h, n),
+            100.0 * tool_rate,
+            t.tool_wrong,
+            t.free,
+            t.missed,
+            t.phantoms,
+            t.switches,
+            mean / floor
+        );
+        worst_ratio = worst_ratio.max(mean / floor);
+        assert!(tool_rate >= 0.995, "case {case}: tool found in {tool_rate}");
+        assert_eq!(t.tool_wrong, 0, "case {case}: tool placed wrong");
+        assert!(t.free > 100, "case {case}: too few free balls ({})", t.free);
+        assert_eq!(t.missed, 0, "case {case}: free balls missed");
+        assert_eq!(t.phantoms, 0, "case {case}: phantom balls");
+        assert_eq!(t.switches, 0, "case {case}: identity switches");
+        assert!(
+            mean <= 2.0 * floor,
+            "case {case}: mean error {mean} px > 2 × floor {floor} px"
+        );
+        assert!(radial.abs() <= 0.02, "case {case}: radial bias {radial} px");
+    }
+    eprintln!("worst mean error / floor: {worst_ratio:.2}");
+}
+
+#[test]
+fn touching_balls_over_random_conditions() {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed("touching_balls"));
+    for case in 0..6 {
+        let (w, h) = SIZES[rng.random_range(0..SIZES.len())];
+        let camera = condition(&mut rng);
+        let mut rig = Rig::new(camera, w, h, 10);
+        let d = 2.0 * rig.world.ball_radius();
+        let (mut found, mut total, mut err) = (0, 0, 0.0);
+        for _ in 0..20 {
+            // Five touching pairs on a grid, random orientations, plus the tool.
+            let mut balls = Vec::new();
+            for k in 0..5 {
+                let a = Point2::new(20.0 + 25.0 * f64::from(k), rng.random_range(20.0..80.0));
+                let angle = rng.random_range(0.0..std::f64::consts::TAU);
+                balls.push(a);
+                balls.push(a + Vector2::new(angle.cos(), angle.sin()) * d);
+            }
+            let tool = Point2::new(rng.random_range(10.0..130.0), 97.0);
+            let result = rig.track(Some(tool), &balls);
+            for &b in &balls {
+                total += 1;
+                if let Some((e, _)) = nearest(&result, rig.model.plane_to_pixel(b))
+                    && e < 1.0
+                {
+                    found += 1;
+                    err += e;
+                }
+            }
+        }
+        let rate = f64::from(found) / f64::from(total);
+        let mean = err / f64::from(found.max(1));
+        eprintln!(
+            "case {case}: {}\n  touching: found {:.1} % of {total}, mean error {mean:.4} px",
+            describe(&camera, w, h, 10),
+            100.0 * rate
+        );
+        assert!(rate >= 0.95, "case {case}: found {rate}");
+        assert!(mean <= 0.3, "case {case}: mean error {mean} px");
+    }
+}
+
+#[test]
+fn a_frame_without_the_tool_is_flagged_not_filled_with_a_corner() {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed("no_tool"));
+    for _ in 0..6 {
+        let (w, h) = SIZES[rng.random_range(0..SIZES.len())];
+        let camera = RenderConfig {
+            vignetting: 0.35,
+            ..condition(&mut rng)
+        };
+        let mut rig = Rig::new(camera, w, h, 10);
+        let world = World::new(rig.world.clone(), &mut rng).unwrap();
+        let result = rig.track(None, world.balls());
+        assert!(
+            result.tool.is_none(),
+            "{}: {:?}",
+            describe(&camera, w, h, 10),
+            result.tool
+        );
+        assert!(!result.flags.contains(Flags::TOOL_FOUND));
+    }
+}
