@@ -35,6 +35,11 @@ struct Args {
     /// Seed of the world's layout, re-placements and sensor noise.
     #[arg(long, value_name = "S", default_value_t = 1)]
     seed: u64,
+    /// The camera: `realistic` (uneven light, blur, sensor noise), `flat` (pushq's original
+    /// even look) or a TOML file (`profile = "realistic"` plus any `pushq_camera::RenderConfig`
+    /// field; see docs/hardware.md).
+    #[arg(long, value_name = "PROFILE|FILE", default_value = "realistic")]
+    camera: String,
     #[arg(long, default_value_t = 768)]
     width: u32,
     #[arg(long, default_value_t = 576)]
@@ -76,6 +81,8 @@ fn real_main() -> anyhow::Result<()> {
         seed: args.seed,
         width: args.width,
         height: args.height,
+        camera: pushq_simulation::RenderConfig::from_spec(&args.camera)
+            .with_context(|| format!("--camera {}", args.camera))?,
     };
     let sim = Simulator::new(&settings)?;
     let pace = match args.pace {
@@ -91,6 +98,7 @@ fn real_main() -> anyhow::Result<()> {
         height = args.height,
         objects = settings.world.objects,
         seed = args.seed,
+        camera = %args.camera,
         motor_reports = !args.no_motor_report,
         "pushq-sim starting"
     );

@@ -169,7 +169,8 @@ fn lockstep_frames_flow_commands_move_the_tool_and_sigint_exits_cleanly() {
         seen.push(next);
     }
     for s in &seen {
-        assert!(s.mean > 120.0, "background around 150, got mean {}", s.mean);
+        // The realistic camera: background 128 in the centre, up to 30 % darker at the corners.
+        assert!(s.mean > 90.0, "background around 115, got mean {}", s.mean);
         assert!(
             (s.tool_pixel as f64) < s.mean - 60.0,
             "frame {}: tool pixel {} not darker than mean {}",

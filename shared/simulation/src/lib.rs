@@ -5,5 +5,6 @@
 mod run;
 mod sim;
 
+pub use pushq_camera::RenderConfig;
 pub use run::{Pace, RunOptions, RunSummary, StopReason, run};
 pub use sim::{SimError, SimSettings, Simulator};

@@ -16,6 +16,9 @@ pub struct SimSettings {
     /// Image size in pixels; the plane fills the image exactly.
     pub width: u32,
     pub height: u32,
+    /// The camera's look (`RenderConfig::realistic()` or `flat()`); its seed is replaced by one
+    /// derived from `seed`.
+    pub camera: RenderConfig,
 }
 
 /// A rig that cannot be simulated.
@@ -65,7 +68,7 @@ impl Simulator {
         let renderer = Renderer::new(RenderConfig {
             // Different stream from the world's, still reproducible from one seed.
             seed: settings.seed ^ 0x5eed_0fc0_ffee,
-            ..RenderConfig::default()
+            ..settings.camera
         });
         Ok(Simulator {
             world,
@@ -164,6 +167,7 @@ mod tests {
             seed: 7,
             width: 192,
             height: 144,
+            camera: RenderConfig::realistic(),
         }
     }
 
