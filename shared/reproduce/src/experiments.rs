@@ -25,7 +25,8 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// The full reproduction: 3 seeds a point, ≈1.4·10⁹ steps, 10–15 min on 2 cores.
+    /// The full reproduction: 3 seeds a point, 81 runs, 1.55·10⁹ steps (647 s measured on
+    /// 2 shared cores, docs/reproduction.md).
     pub fn full(base: Config) -> Plan {
         Plan {
             base,
@@ -40,7 +41,7 @@ impl Plan {
         }
     }
 
-    /// A smaller run with the same structure (2 seeds, fewer steps): under 2 minutes.
+    /// A smaller run with the same structure (2 seeds, fewer steps), for the tests.
     pub fn quick(base: Config) -> Plan {
         Plan {
             seeds: vec![1, 2],

@@ -221,7 +221,7 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
     );
     checks.push((
         format!(
-            "Fig. 8: plateau (mean over seeds) within {:.0} % of {paper8} ({lo:.3}–{hi:.3})",
+            "Fig. 8: plateau (mean over seeds) within {:.0} % of {paper8} ({lo:.4}–{hi:.4})",
             FIG8_TOLERANCE * 100.0
         ),
         spread_text(p8, 1.0, 3),
