@@ -341,18 +341,20 @@ fn a_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified() {
 #[ignore]
 fn measure_stop_figures() {
     // Each stop is requested half a step time after the last jog's ok: mid-motion.
-    for (name, settings, half_step) in [
-        ("stock", Settings::stock(), 380),
-        ("fast", Settings::fast(), 15),
+    for (name, settings, half_step, run_race_every) in [
+        ("stock", Settings::stock(), 380, None),
+        ("fast", Settings::fast(), 15, None),
+        ("fast, every jog in Run", Settings::fast(), 15, Some(1)),
     ] {
         let sim = GrblSim::start(SimOptions {
             settings,
+            run_race_every,
             ..SimOptions::default()
         })
         .expect("pty pair");
         let mut stage = open(&sim, 3107.0, false);
         let axes = AxisMap::default();
-        let (mut dist, mut time, mut n) = (Vec::new(), Vec::new(), 0);
+        let (mut dist, mut time, mut escalations, mut n) = (Vec::new(), Vec::new(), Vec::new(), 0);
         for round in 0..10 {
             let until = std::time::Instant::now() + Duration::from_millis(400);
             while std::time::Instant::now() < until {
@@ -371,17 +373,19 @@ fn measure_stop_figures() {
             }
             std::thread::sleep(Duration::from_millis(half_step));
             let s = stage.stop().unwrap().stop.unwrap();
+            escalations.push(s.escalation);
             dist.push(s.distance_mm);
             time.push(s.duration.as_secs_f64() * 1000.0);
         }
         let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
-            "{name}: {n} jogs, 10 stops: distance mean {:.3} max {:.3} mm, time mean {:.0} max {:.0} ms",
+            "{name}: {n} jogs, 10 stops: distance mean {:.3} max {:.3} mm, time mean {:.0} max {:.0} ms, by {:?}",
             mean(&dist),
             max(&dist),
             mean(&time),
-            max(&time)
+            max(&time),
+            escalations.iter().max()
         );
     }
 }

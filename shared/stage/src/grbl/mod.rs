@@ -817,6 +817,10 @@ impl GrblStage {
         let mut escalation = Escalation::JogCancel;
         let first = self.wait_any_status()?;
         let origin = first.position.or(self.position);
+        if first.state == State::Run {
+            // GRBL ignores the jog cancel in Run: hold at once, not a poll later.
+            self.escalate(&mut escalation, Escalation::FeedHold, &first);
+        }
         let mut prev = first;
         let mut phase = Instant::now();
         let mut phase_origin = origin;
