@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 use pushq_launch::{
-    DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SignalWaiter, StartError,
-    StatusMonitor, Wake, finish_domain, print_sink,
+    DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SignalWaiter, Stale, StartError,
+    StatusMonitor, Wake, clean_stale_domains, finish_domain, print_sink,
 };
 use pushq_messages::Domain;
 use pushq_messages::iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
@@ -27,10 +27,21 @@ const SAFETY_TICK: Duration = Duration::from_millis(200);
     version,
     about = "Start a pushq pipeline from a launch file and supervise it"
 )]
+#[command(args_conflicts_with_subcommands = true)]
 struct Args {
     /// Launch file (TOML) listing the processes to start, in order.
     #[arg(default_value = "launch/sim.toml")]
     launch_file: PathBuf,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Remove the files of every pushq domain that no live process uses (what killed
+    /// pipelines left in /dev/shm and /tmp/iceoryx2), and say what was removed. A domain
+    /// with a live node is never touched.
+    Clean,
 }
 
 /// How the pipeline ended, hence the exit code.
@@ -54,6 +65,14 @@ fn main() -> ExitCode {
     };
     init_tracing();
     let args = Args::parse();
+    if let Some(Command::Clean) = args.command {
+        let removed = clean_stale_domains(Stale::Idle, "");
+        for r in &removed {
+            info!("removed domain {}: {} file(s)", r.domain, r.files);
+        }
+        info!("{} stale domain(s) removed", removed.len());
+        return ExitCode::SUCCESS;
+    }
     let launch = match LaunchFile::load(&args.launch_file, &ProgramLookup::beside_current_exe()) {
         Ok(launch) => launch,
         Err(e) => {
@@ -74,6 +93,13 @@ fn main() -> ExitCode {
 fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
     let name = launch.resolve_domain(std::process::id());
     let domain = Domain::from_name(&name).with_context(|| launch.path.display().to_string())?;
+    // What supervisors killed with SIGKILL left (their children died with them).
+    for r in clean_stale_domains(Stale::DeadSupervisors, &name) {
+        info!(
+            "removed stale domain {} of a supervisor no longer running: {} file(s)",
+            r.domain, r.files
+        );
+    }
     info!(
         "domain {name} ({DOMAIN_ENV}={name}), launch file {}",
         launch.path.display()

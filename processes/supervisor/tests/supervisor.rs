@@ -180,11 +180,76 @@ fn sigkill_of_the_supervisor_kills_the_children() {
             || !alive(pid),
         );
     }
-    // The killed supervisor's own status node is dead; what it left can be cleaned up.
+    // The killed supervisor's own status node is dead, its files stay: the next start of a
+    // supervisor removes them (its pid is in the auto name and it no longer runs).
     let domain = pushq_messages::Domain::from_name(&format!("orphans-{}", sup.pid())).unwrap();
-    domain.cleanup_dead_nodes().unwrap();
+    assert!(domain.marker().is_some() || domain.has_leftovers());
+    let next = write_launch(dir.path(), "next.toml", &sh_process("c", "exit 0", ""));
+    let second = Supervisor::start(&next);
+    assert_eq!(second.wait().code(), Some(0), "{}", second.stderr());
+    assert!(
+        second.stderr().contains(&format!(
+            "removed stale domain orphans-{} of a supervisor no longer running",
+            sup.pid()
+        )),
+        "{}",
+        second.stderr()
+    );
     assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
-    domain.remove_marker().unwrap();
+    assert_eq!(domain.marker(), None);
+}
+
+/// `pushq-supervisor clean` removes a dead pipeline's domain and never a live one.
+#[test]
+fn clean_removes_dead_domains_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let live = write_launch(
+        dir.path(),
+        "live.toml",
+        &sh_process("a", "exec sleep 300", ""),
+    );
+    // A fixed name (no pid at its end): only `clean` may remove it, not another test's
+    // supervisor starting meanwhile.
+    let dead_name = format!("dead-{}-fixed", std::process::id());
+    let dead = write_launch(
+        dir.path(),
+        "dead.toml",
+        &format!(
+            "domain = \"{dead_name}\"\n{}",
+            sh_process("b", "exec sleep 300", "")
+        ),
+    );
+    let live_sup = Supervisor::start(&live);
+    live_sup.wait_for_err("[supervisor] status every ");
+    let dead_sup = Supervisor::start(&dead);
+    dead_sup.wait_for_err("[supervisor] status every ");
+    dead_sup.terminate(libc::SIGKILL);
+    let live_domain =
+        pushq_messages::Domain::from_name(&format!("live-{}", live_sup.pid())).unwrap();
+    let dead_domain = pushq_messages::Domain::from_name(&dead_name).unwrap();
+    let before = live_domain.leftovers();
+    assert!(!before.is_empty());
+    // `clean` leaves files that changed within the last 2 s alone (a pipeline starting).
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_pushq-supervisor"))
+        .arg("clean")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains(&format!("removed domain {dead_name}")),
+        "{err}"
+    );
+    assert!(!err.contains(&format!("live-{}", live_sup.pid())), "{err}");
+    assert!(dead_domain.leftovers().is_empty() && dead_domain.marker().is_none());
+    assert_eq!(
+        live_domain.leftovers(),
+        before,
+        "the live domain is untouched"
+    );
+    live_sup.signal(libc::SIGINT);
+    assert_eq!(live_sup.wait().code(), Some(0), "{}", live_sup.stderr());
 }
 
 #[test]

@@ -10,7 +10,7 @@ pub mod signals;
 pub mod status;
 
 pub use child::{Decision, ExitReport, LogSink, SpawnError, Stream, SupervisedChild, print_sink};
-pub use domain::finish_domain;
+pub use domain::{Removed, Stale, clean_stale_domains, finish_domain};
 pub use file::{
     DomainChoice, LaunchFile, LaunchFileError, Location, ProcessSpec, ProgramLookup, RestartPolicy,
 };

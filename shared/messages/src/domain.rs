@@ -255,6 +255,31 @@ impl Domain {
     }
 }
 
+/// The names of every pushq domain with a file on this host (in `/dev/shm` or under
+/// iceoryx2's root), sorted: what `pushq.<name>.` prefixes are found.
+pub fn domains_on_host() -> Vec<String> {
+    let root = PathBuf::from(
+        iceoryx2::config::Config::default()
+            .global
+            .root_path()
+            .to_string(),
+    );
+    let mut found = Vec::new();
+    collect_prefixed(Path::new(SHM_DIR), "pushq.", false, &mut found);
+    collect_prefixed(&root, "pushq.", true, &mut found);
+    let mut names: Vec<String> = found
+        .iter()
+        .filter_map(|p| {
+            let name = p.file_name()?.to_str()?.strip_prefix("pushq.")?;
+            let domain = name.split('.').next()?;
+            Domain::from_name(domain).ok().map(|_| domain.to_string())
+        })
+        .collect();
+    names.sort();
+    names.dedup();
+    names
+}
+
 /// Alive / dead / other nodes of a domain.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct NodeCounts {

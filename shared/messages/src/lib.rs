@@ -37,7 +37,7 @@ mod truth;
 
 pub use clock::monotonic_ns;
 pub use command::{InvalidAction, MotorCommand, decode_action, encode_action};
-pub use domain::{DOMAIN_ENV, Domain, DomainError, MAX_DOMAIN_LEN, NodeCounts};
+pub use domain::{DOMAIN_ENV, Domain, DomainError, MAX_DOMAIN_LEN, NodeCounts, domains_on_host};
 pub use frame::{FrameError, FrameHeader, PixelFormat};
 pub use motor::{MotorOutcome, MotorReport};
 pub use process_loop::{LoopEnd, run, signal_pending, waitset};
