@@ -525,7 +525,9 @@ impl GrblStage {
                         tracing::info!("port {}: {g}", self.device());
                     }
                 }
-                Some(Reply::Ok | Reply::Error(_)) if handshake => {
+                // Send-response leaves no line in flight here: an answer is a late one (to a
+                // line an alarm interrupted, or from before the handshake).
+                Some(Reply::Ok | Reply::Error(_)) => {
                     tracing::debug!("port {}: stale answer {line:?}", self.device());
                 }
                 Some(Reply::Greeting(g)) => return Err(self.reset_error(g)),
