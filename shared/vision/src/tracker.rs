@@ -86,6 +86,8 @@ pub struct Tracker {
     centres: Vec<Point2<f64>>,
     seeds: Vec<(f64, Point2<f64>)>,
     contrasts: Vec<f64>,
+    /// Lone-ball candidates measured: index, centre, mass in ball areas.
+    lone: Vec<(usize, Point2<f64>, f64)>,
     /// Relative noise σ of one frame pixel, and the weight floor derived from it.
     noise_rel: f32,
     ball_half: f32,
@@ -110,6 +112,7 @@ impl Tracker {
             centres: Vec::new(),
             seeds: Vec::new(),
             contrasts: Vec::new(),
+            lone: Vec::new(),
             noise_rel: 0.0,
             ball_half: 0.0,
         }
@@ -358,8 +361,8 @@ impl Tracker {
         2.0 * self.cfg.blur_px.max(0.0)
     }
 
-    /// Refines a lone disc: contrast-weighted centroid against the local background, three
-    /// passes, each in a window re-centred on the previous estimate (the window must be centred
+    /// Refines a lone disc: contrast-weighted centroid against the local background, two
+    /// passes, the second in a window re-centred on the first (the window must be centred
     /// for the clipped weights to stay symmetric).
     fn refine_disc(
         &self,
@@ -383,7 +386,7 @@ impl Tracker {
             half,
             floor,
         )?;
-        for _ in 0..2 {
+        {
             let bg = self.background.local(c.at.x, c.at.y);
             c = view.disc_centroid(
                 c.at,
@@ -435,20 +438,30 @@ impl Tracker {
 
     fn measure_balls(&mut self, view: &GreyView<'_>) {
         let radius = self.cfg.ball_radius.get();
-        // The balls' contrast in this frame, from blobs of one ball's size: a blurred disc
-        // keeps its mass, so mass / area is the contrast whatever the blur. Half of it is
-        // where a blurred rim crosses the true one: the level for area counts.
+        // Lone-ball candidates are measured once; blobs of one ball's size also give the
+        // balls' contrast in this frame: a blurred disc keeps its mass, so mass / area is the
+        // contrast whatever the blur. Half of it is where a blurred rim crosses the true one:
+        // the level for area counts.
         self.contrasts.clear();
+        let mut lone = std::mem::take(&mut self.lone);
+        lone.clear();
         for n in 0..self.balls.len() {
             let c = self.balls[n];
             let (radius_px, expect) = self.expected(c.at, radius);
-            if c.at_edge || !(0.6..=1.3).contains(&(c.area / expect)) {
+            if c.area < self.cfg.min_area_fraction * expect {
+                self.diagnostics.small_candidates += 1;
                 continue;
             }
-            if let Some((_, _, mass, _)) =
+            if c.area > self.cfg.merged_area_fraction * expect {
+                continue;
+            }
+            if let Some((px, _, mass, _)) =
                 self.refine_disc(view, c.at, radius_px, Polarity::Light, 0.0)
             {
-                self.contrasts.push(mass / expect);
+                if !c.at_edge && (0.6..=1.3).contains(&(c.area / expect)) {
+                    self.contrasts.push(mass / expect);
+                }
+                lone.push((n, px, mass / expect));
             }
         }
         let contrast = if self.contrasts.is_empty() {
@@ -460,16 +473,22 @@ impl Tracker {
         };
         self.diagnostics.ball_contrast = (!self.contrasts.is_empty()).then_some(contrast);
         self.ball_half = (contrast / 2.0) as f32;
+        for &(n, px, relative_mass) in &lone {
+            // The disc's area in ball areas is its mass over the balls' contrast.
+            if relative_mass >= self.cfg.min_area_fraction * contrast {
+                let flags = if self.balls[n].at_edge {
+                    Flags::AT_EDGE
+                } else {
+                    Flags::empty()
+                };
+                self.push_ball(px, flags, 1);
+            }
+        }
+        self.lone = lone;
         for n in 0..self.balls.len() {
             let c = self.balls[n];
             let (radius_px, expect) = self.expected(c.at, radius);
-            if c.area < self.cfg.min_area_fraction * expect {
-                self.diagnostics.small_candidates += 1;
-                continue;
-            }
-            if c.area <= self.cfg.merged_area_fraction * expect {
-                self.lone_ball(view, &c, c.at, radius_px, expect);
-            } else {
+            if c.area > self.cfg.merged_area_fraction * expect {
                 self.diagnostics.merged_candidates += 1;
                 self.split(view, &c, radius_px, expect);
             }
