@@ -1,5 +1,6 @@
-//! `pushq-tracker`: command line over [`pushq_tracking::run`] (live, the default) and
-//! [`pushq_tracking::offline`] (a video or image sequence to a positions CSV).
+//! `pushq-tracker`: command line over [`pushq_tracking::run`] (live, the default),
+//! [`pushq_tracking::offline`] (a video or image sequence to a positions CSV) and
+//! [`pushq_tracking::check`] (what the tracker sees in a few frames, and what to change).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -8,7 +9,8 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 use pushq_messages::{DOMAIN_ENV, Domain};
 use pushq_tracking::{
-    OfflineOptions, RunOptions, calibration_from_args, offline, parse_plane, run,
+    CheckOptions, OfflineOptions, RunOptions, calibration_from_args, check, offline, parse_plane,
+    run,
 };
 
 /// Finds the tool and balls in every frame of `pushq/frames` and publishes them on
@@ -30,6 +32,22 @@ enum Command {
     /// `frame,id,kind,x_px,y_px,x_mm,y_mm` (frame = recorded seq, else 0-based index;
     /// id = ball track id, empty for the tool).
     Offline(OfflineArgs),
+    /// Track the first frames of a video file or image sequence and report what the tracker
+    /// sees (background level and spread, contrast of tool and balls, candidates by size) and
+    /// which setting to change when detection is marginal.
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Args)]
+struct CheckArgs {
+    /// A video file or an image-sequence pattern, as for `offline`.
+    #[arg(long, value_name = "SPEC")]
+    input: String,
+    /// Frames to look at.
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    frames: u64,
+    #[command(flatten)]
+    calibration: CalibrationArgs,
 }
 
 /// Where pixels are on the plane (both modes).
@@ -102,6 +120,19 @@ fn real_main() -> anyhow::Result<()> {
                 calibration,
                 tracker: tracker.unwrap_or_default(),
             })?;
+            Ok(())
+        }
+        Some(Command::Check(args)) => {
+            let c = args.calibration;
+            let (calibration, tracker) = calibration_from_args(c.calibration, c.plane_mm)?;
+            threads(c.opencv_threads)?;
+            let report = check(&CheckOptions {
+                input: args.input,
+                frames: args.frames,
+                calibration,
+                tracker: tracker.unwrap_or_default(),
+            })?;
+            print!("{report}");
             Ok(())
         }
     }

@@ -426,6 +426,202 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
     Ok(summary)
 }
 
+/// What `pushq-tracker check` needs: a few frames of a file or image sequence.
+#[derive(Clone, Debug)]
+pub struct CheckOptions {
+    pub input: String,
+    pub frames: u64,
+    pub calibration: Calibration,
+    pub tracker: TrackerConfig,
+}
+
+/// What the tracker saw in the frames `check` read, with advice where detection is marginal.
+#[derive(Clone, Debug, Default)]
+pub struct CheckReport {
+    pub frames: u64,
+    pub width: u32,
+    pub height: u32,
+    /// One line per finding, most useful first.
+    pub lines: Vec<String>,
+    /// Settings to change (empty: detection has margin everywhere).
+    pub advice: Vec<String>,
+}
+
+impl std::fmt::Display for CheckReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{} frames of {}×{} checked",
+            self.frames, self.width, self.height
+        )?;
+        for l in &self.lines {
+            writeln!(f, "  {l}")?;
+        }
+        if self.advice.is_empty() {
+            writeln!(f, "detection has margin: nothing to change")?;
+        } else {
+            for a in &self.advice {
+                writeln!(f, "advice: {a}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Tracks the first `options.frames` frames of `options.input` and reports, per the tracker's
+/// diagnostics, the background level and spread, the contrast of tool and balls, the
+/// candidates by size, and which setting to change when detection is marginal.
+pub fn check(options: &CheckOptions) -> Result<CheckReport, TrackingError> {
+    let spec = pushq_video::SourceSpec::parse(&options.input);
+    if spec.is_live() {
+        return Err(TrackingError::LiveInput(spec.to_string()));
+    }
+    let mut source = pushq_video::VideoSource::open(&spec)?;
+    let (w, h) = (source.width(), source.height());
+    let model = options.calibration.model(w as usize, h as usize);
+    let cfg = options.tracker;
+    let mut tracker = Tracker::new(cfg, model);
+    let mut pixels = vec![0u8; w as usize * h as usize];
+    let mut report = CheckReport {
+        width: w,
+        height: h,
+        ..CheckReport::default()
+    };
+    let (mut tools, mut balls, mut merged) = (0u64, 0usize, 0usize);
+    let mut diags = Vec::new();
+    while report.frames < options.frames.max(1)
+        && source.next_into(PixelFormat::GREY8, &mut pixels)?.is_some()
+    {
+        let result = match tracker.track(&pixels, w as usize, h as usize, w as usize) {
+            Ok(r) => r,
+            Err(e) => {
+                warn!(frame = report.frames, "frame not tracked: {e}");
+                continue;
+            }
+        };
+        tools += u64::from(result.tool.is_some());
+        balls += result.balls.len();
+        merged += result
+            .balls
+            .iter()
+            .filter(|b| b.flags.contains(pushq_vision::Flags::BALLS_MERGED))
+            .count();
+        diags.push(*tracker.diagnostics());
+        report.frames += 1;
+    }
+    let n = diags.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&pushq_vision::Diagnostics) -> f64| diags.iter().map(f).sum::<f64>() / n;
+    let bg = mean(&|d| d.background);
+    let (lo, hi) = (
+        mean(&|d| d.background_range.0),
+        mean(&|d| d.background_range.1),
+    );
+    let sigma = mean(&|d| d.noise_sigma);
+    let ball_thr = mean(&|d| d.ball_threshold);
+    let tool_thr = mean(&|d| d.tool_threshold);
+    let ball_c: Vec<f64> = diags.iter().filter_map(|d| d.ball_contrast).collect();
+    let tool_c: Vec<f64> = diags.iter().filter_map(|d| d.tool_contrast).collect();
+    let avg = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let centre = nalgebra::Point2::new((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0);
+    let mm_per_px = model.mm_per_px_at(model.pixel_to_plane(centre));
+    let ball_px = cfg.ball_radius.get() / mm_per_px.x;
+    let tool_px = cfg.tool_radius.get() / mm_per_px.x;
+    let lines = &mut report.lines;
+    let advice = &mut report.advice;
+    lines.push(format!(
+        "calibration: {:.4} mm/px at the centre: ball radius {ball_px:.1} px, tool radius {tool_px:.1} px",
+        mm_per_px.x
+    ));
+    lines.push(format!(
+        "background: {bg:.0} grey typical, {lo:.0}–{hi:.0} over the frame ({:.0} % of the brightest at the darkest), noise σ {sigma:.1} grey ({:.1} %)",
+        100.0 * lo / hi.max(1.0),
+        100.0 * sigma / bg.max(1.0)
+    ));
+    lines.push(format!(
+        "thresholds: balls +{:.0} %, tool −{:.0} % of the background (settings {:.0} % / {:.0} %, or {} noise σ)",
+        100.0 * ball_thr,
+        100.0 * tool_thr,
+        100.0 * cfg.ball_contrast,
+        100.0 * cfg.tool_contrast,
+        cfg.noise_sigmas
+    ));
+    match avg(&ball_c) {
+        Some(c) => lines.push(format!(
+            "ball contrast: +{:.0} % (lone balls' mean)",
+            100.0 * c
+        )),
+        None => lines.push("ball contrast: no lone ball of the expected size seen".into()),
+    }
+    match avg(&tool_c) {
+        Some(c) => lines.push(format!("tool contrast: {:.0} %", 100.0 * c)),
+        None => lines.push("tool contrast: no tool seen".into()),
+    }
+    let sum = |f: &dyn Fn(&pushq_vision::Diagnostics) -> usize| diags.iter().map(f).sum::<usize>();
+    lines.push(format!(
+        "candidates per frame: light {:.1} (too small {:.1}, larger than one ball {:.1}), dark {:.1} (of the tool's size {:.1})",
+        sum(&|d| d.light_candidates) as f64 / n,
+        sum(&|d| d.small_candidates) as f64 / n,
+        sum(&|d| d.merged_candidates) as f64 / n,
+        sum(&|d| d.dark_candidates) as f64 / n,
+        sum(&|d| d.tool_candidates) as f64 / n,
+    ));
+    lines.push(format!(
+        "found: tool in {tools} of {} frames, {:.1} balls per frame ({:.1} in merged blobs)",
+        report.frames,
+        balls as f64 / n,
+        merged as f64 / n
+    ));
+
+    if lo < 0.5 * hi {
+        advice.push(format!(
+            "the light falls to {:.0} % of its peak: even out the illumination (the tracker corrects it, but contrast over noise suffers where it is dark)",
+            100.0 * lo / hi.max(1.0)
+        ));
+    }
+    if ball_thr > cfg.ball_contrast + 1e-9 {
+        advice.push(format!(
+            "noise (σ {sigma:.1} grey) sets the ball threshold above `ball_contrast`: more light or less gain would lower it"
+        ));
+    }
+    match avg(&ball_c) {
+        Some(c) if c < 2.0 * ball_thr => advice.push(format!(
+            "balls are only +{:.0} % above the background, under twice the threshold: set `ball_contrast = {:.2}` in the [tracker] table, or raise the balls' contrast (lighting)",
+            100.0 * c,
+            (c / 2.0).max(0.02)
+        )),
+        Some(c) if bg * (1.0 + c) >= 250.0 => advice.push(
+            "balls reach saturation (255): lower the exposure or gain".to_string(),
+        ),
+        Some(_) => {}
+        None => advice.push(format!(
+            "no lone ball of {ball_px:.1} px radius found: check the calibration (mm/px) and `ball_radius`, or lower `ball_contrast`"
+        )),
+    }
+    match avg(&tool_c) {
+        Some(c) if -c < 2.0 * tool_thr => advice.push(format!(
+            "the tool is only {:.0} % darker than the background, under twice the threshold: set `tool_contrast = {:.2}`",
+            -100.0 * c,
+            (-c / 2.0).max(0.02)
+        )),
+        Some(_) => {}
+        None if sum(&|d| d.dark_candidates) > 0 => advice.push(format!(
+            "dark blobs were found but none of the tool's size ({tool_px:.1} px radius): check the calibration and `tool_radius`"
+        )),
+        None => advice.push(format!(
+            "no dark blob at all: the tool is less than {:.0} % darker than the background; lower `tool_contrast`",
+            100.0 * tool_thr
+        )),
+    }
+    if tools < report.frames && tools > 0 {
+        advice.push(format!(
+            "the tool was missed in {} of {} frames",
+            report.frames - tools,
+            report.frames
+        ));
+    }
+    Ok(report)
+}
+
 /// For `main`: the default calibration file path is none; kept here so `main` stays thin.
 pub fn calibration_from_args(
     file: Option<PathBuf>,
