@@ -14,7 +14,10 @@ use std::path::PathBuf;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-const STEP_MM: f64 = 1.4647;
+/// `pushq-motor`'s default step: the world's (the step tables are trained with).
+fn step_mm() -> f64 {
+    pushq_learning::Config::default().world.step.0
+}
 const LONG: Duration = Duration::from_secs(30);
 /// The plane direction of each action byte (pushq_world::Action: y points down).
 const DIRECTIONS: [(f64, f64); 8] = [
@@ -160,11 +163,11 @@ fn commands_move_the_stage_and_reports_carry_the_serial_leg() {
         // Default axes x,-y: machine Y is minus plane y.
         let (mx, my) = (after[0] - before[0], after[1] - before[1]);
         assert!(
-            (mx - dx * STEP_MM).abs() < 2e-3,
+            (mx - dx * step_mm()).abs() < 2e-3,
             "action {seq}: X moved {mx}"
         );
         assert!(
-            (my + dy * STEP_MM).abs() < 2e-3,
+            (my + dy * step_mm()).abs() < 2e-3,
             "action {seq}: Y moved {my}"
         );
     }
@@ -206,7 +209,7 @@ fn silence_stops_the_stage_once() {
         .expect("stage stopped");
     assert_eq!(sim.counters().jog_cancels, 1, "log:\n{}", m.log());
     assert!(
-        stopped.mpos[0] < STEP_MM,
+        stopped.mpos[0] < step_mm(),
         "cancelled, not finished: {stopped:?}"
     );
     let r = next_report(&rx, &m);
@@ -217,7 +220,7 @@ fn silence_stops_the_stage_once() {
     );
     assert_eq!(r.stamps.motor_received, 0);
     assert!(
-        r.stop_distance_mm < STEP_MM && r.stop_ns < 300_000_000,
+        r.stop_distance_mm < step_mm() && r.stop_ns < 300_000_000,
         "{r:?}"
     );
     assert_stays_put(&sim, &r, &m);
@@ -307,7 +310,7 @@ fn sigint_stops_the_stage_before_exiting() {
     let s = sim.snapshot();
     assert_eq!(s.state, MachineState::Idle, "log:\n{log}");
     assert_eq!(sim.counters().jog_cancels, 1);
-    assert!(s.mpos[1] < STEP_MM);
+    assert!(s.mpos[1] < step_mm());
     assert!(log.contains("stage stopped"), "{log}");
     assert!(domain.leftovers().is_empty());
 }
@@ -481,7 +484,7 @@ fn line_protocol_controller_is_driven_and_stopped() {
     m.interrupt();
     assert_eq!(
         ctl.requests(),
-        ["S", "M 1.465 0.000", "M 0.000 1.465", "S"],
+        ["S", "M 2.197 0.000", "M 0.000 2.197", "S"],
         "handshake stop, two moves, the stop on SIGINT"
     );
 }
@@ -553,7 +556,7 @@ fn stock_settings_are_adapted_to_and_the_run_lasts() {
     let sim = sim_with(SimOptions::default());
     let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
     assert!(
-        m.log().contains("adapted: feed 500 mm/min (asked 3107)"),
+        m.log().contains("adapted: feed 500 mm/min (asked 4661)"),
         "{}",
         m.log()
     );
@@ -608,7 +611,7 @@ fn strict_settings_refuse_stock_grbl_naming_the_settings() {
         &path,
         "$110=500 $111=500 (mm/min) and $120=10 $121=10",
     );
-    assert!(err.contains("set $110 and $111 to at least 3107"), "{err}");
+    assert!(err.contains("set $110 and $111 to at least 4661"), "{err}");
 }
 
 #[test]
@@ -640,7 +643,7 @@ fn a_limit_alarm_mid_run_is_reset_and_unlocked() {
     assert_eq!(r.outcome(), Some(MotorOutcome::Moved), "log:\n{}", m.log());
     let after = idle(&sim);
     assert!(
-        (after[0] - before[0] + STEP_MM).abs() < 2e-3,
+        (after[0] - before[0] + step_mm()).abs() < 2e-3,
         "{before:?} {after:?}"
     );
     let c = sim.counters();
@@ -704,11 +707,11 @@ fn a_watchdog_stop_in_run_escalates_and_is_verified() {
     let r = next_report(&rx, &m);
     assert!(stopped(&r), "{r:?}; log:\n{}", m.log());
     assert_eq!(r.stop_escalation, 2, "feed hold needed: {r:?}");
-    assert!(r.stop_distance_mm < STEP_MM, "{r:?}");
+    assert!(r.stop_distance_mm < step_mm(), "{r:?}");
     assert!(r.stop_ns < 300_000_000, "{r:?}");
     assert_eq!(r.code, 0, "a hold at rest and a reset leave no alarm");
     let s = sim.snapshot();
-    assert!(s.mpos[0] < STEP_MM - 0.1, "cut short: {s:?}");
+    assert!(s.mpos[0] < step_mm() - 0.1, "cut short: {s:?}");
     assert!((r.position_x_mm - s.mpos[0]).abs() < 2e-3, "{r:?} {s:?}");
     assert_stays_put(&sim, &r, &m);
     let c = sim.counters();
@@ -821,7 +824,7 @@ fn homing_bounds_the_travel_by_the_machine_space() {
     tx.send(command_msg(1, 4)).unwrap();
     assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
     let s = idle(&sim);
-    assert!((s[0] + 1.0 + STEP_MM).abs() < 2e-3, "{s:?}");
+    assert!((s[0] + 1.0 + step_mm()).abs() < 2e-3, "{s:?}");
     drop((tx, rx, node));
     m.interrupt();
 }

@@ -30,8 +30,9 @@ struct Args {
     protocol: Protocol,
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
-    /// Move per axis of one action (diagonals move this on both axes).
-    #[arg(long, value_name = "MM", default_value_t = 1.4647)]
+    /// Move per axis of one action (diagonals move this on both axes); default: the
+    /// world's step, the one the tables are trained with (`[world] step`).
+    #[arg(long, value_name = "MM", default_value_t = pushq_world::WorldConfig::default().step.0)]
     step_mm: f64,
     /// Jog feed rate along the path; default: a diagonal step (the longest move, sqrt 2 x
     /// step, as GRBL's F is the feed along the path) per frame period.
