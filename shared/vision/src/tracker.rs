@@ -248,14 +248,21 @@ impl Tracker {
         let mut small = std::mem::take(&mut self.small);
         if scale > 1 {
             let src = full.roi(Rect::new(0, 0, dw * scale as i32, dh * scale as i32))?;
-            imgproc::resize(
-                &src,
-                &mut small,
-                Size::new(dw, dh),
-                0.0,
-                0.0,
-                imgproc::INTER_AREA,
-            )?;
+            // Halving by 2 × 2 area averages has OpenCV's fast SIMD path; a direct 4 × 4 does
+            // not (tracking a 1280 × 1024 frame took 1.5 ms with it, 0.68 ms with two halvings).
+            let half = Size::new(dw * scale as i32 / 2, dh * scale as i32 / 2);
+            imgproc::resize(&src, &mut small, half, 0.0, 0.0, imgproc::INTER_AREA)?;
+            if scale == 4 {
+                let first = small.try_clone()?;
+                imgproc::resize(
+                    &first,
+                    &mut small,
+                    Size::new(dw, dh),
+                    0.0,
+                    0.0,
+                    imgproc::INTER_AREA,
+                )?;
+            }
         }
         let result = self.find_both(
             if scale == 1 { full } else { &small },
