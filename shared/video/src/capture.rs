@@ -189,6 +189,18 @@ impl Loop<'_> {
     }
 }
 
+impl Loop<'_> {
+    /// The next frame, unless the frame limit is reached (then `ended` says so): whether
+    /// the loop goes on.
+    fn advance(&mut self, ended: &mut StopReason) -> Result<bool, CaptureError> {
+        if self.limit_reached() {
+            *ended = StopReason::FrameLimit;
+            return Ok(false);
+        }
+        self.publish_next()
+    }
+}
+
 /// An early SIGINT must stop the loop cleanly, before the first frame.
 fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<StopReason> {
     signal_pending(ws).then_some(StopReason::Signal)
@@ -275,11 +287,7 @@ pub fn run(
                     );
                 }
                 lp.answered_once |= answered;
-                if lp.limit_reached() {
-                    ended = StopReason::FrameLimit;
-                    return Ok(false);
-                }
-                lp.publish_next()
+                lp.advance(&mut ended)
             })?;
             Ok(lp.summary(stop_of(end, ended)))
         }
@@ -297,11 +305,7 @@ pub fn run(
                 if !id.has_event_from(&tick) {
                     return Ok(true);
                 }
-                if lp.limit_reached() {
-                    ended = StopReason::FrameLimit;
-                    return Ok(false);
-                }
-                lp.publish_next()
+                lp.advance(&mut ended)
             })?;
             Ok(lp.summary(stop_of(end, ended)))
         }
