@@ -180,10 +180,11 @@ fn lockstep_frames_flow_commands_move_the_tool_and_sigint_exits_cleanly() {
         );
         assert_eq!(s.truth.ball_count, 3);
     }
-    // The first move only takes up the dead zone; after it every command drags the
-    // tool by exactly one step.
+    // The first move only takes up the dead zone (all of it when the dead zone is one
+    // step, the default since f2a132f); after it every command drags the tool by exactly
+    // one step.
     let x: Vec<f64> = seen.iter().map(|s| s.truth.tool_mm[0]).collect();
-    assert!(dir * (x[1] - x[0]) > 0.0);
+    assert!(dir * (x[1] - x[0]) >= 0.0);
     for k in 2..x.len() {
         let dx = x[k] - x[k - 1];
         assert!(
