@@ -96,6 +96,26 @@ impl Pipeline {
         Domain::from_name(&self.domain).unwrap()
     }
 
+    /// The pid of this pipeline's process `program` (e.g. `pushq-tracker`).
+    fn pid_of(&self, program: &str) -> u32 {
+        pids_in_domain(&self.domain)
+            .into_iter()
+            // /proc's comm keeps 15 characters of the name.
+            .find(|(_, n)| program.starts_with(n.as_str()))
+            .unwrap_or_else(|| panic!("{program} not running; log:\n{}", self.log()))
+            .0
+    }
+
+    /// Waits up to 10 s for a state newer than `after`: how long it took and the newest seq.
+    fn states_back(&self, after: u64) -> (Duration, u64) {
+        let since = Instant::now();
+        let (seen, _) = watch(self, Duration::from_secs(10), false, |s, _| {
+            s.iter().any(|s| s.frame_seq > after)
+        });
+        let newest = seen.iter().map(|s| s.frame_seq).max().unwrap_or(0);
+        (since.elapsed(), newest)
+    }
+
     /// Stops with `sig` and checks that nothing of the pipeline is left.
     fn stop(mut self, sig: libc::c_int) {
         signal(&self.child, sig);
@@ -325,20 +345,12 @@ fn pause_each_process(tag: &str, sim_args: &[&str]) {
     assert!(before.len() >= 20, "log:\n{}", p.log());
     let mut last_seq = before.last().unwrap().frame_seq;
     for name in ["pushq-sim", "pushq-tracker", "pushq-learner"] {
-        let (pid, _) = pids_in_domain(&p.domain)
-            .into_iter()
-            .find(|(_, n)| name.starts_with(n.as_str()))
-            .unwrap_or_else(|| panic!("{name} not running; log:\n{}", p.log()));
+        let pid = p.pid_of(name);
         // SAFETY: kill(2) on a process this test's pipeline started.
         assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) }, 0);
         std::thread::sleep(Duration::from_secs(3));
         assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGCONT) }, 0);
-        let resumed = Instant::now();
-        let (after, _) = watch(&p, Duration::from_secs(10), false, |s, _| {
-            s.iter().any(|s| s.frame_seq > last_seq)
-        });
-        let back = resumed.elapsed();
-        let newest = after.iter().map(|s| s.frame_seq).max().unwrap_or(0);
+        let (back, newest) = p.states_back(last_seq);
         // The goal is 1 s; 2 s leaves room for a loaded CI machine.
         eprintln!("{name}: states back {back:?} after SIGCONT");
         assert!(
@@ -418,18 +430,10 @@ fn a_tracker_killed_six_times_comes_back_fast_each_time() {
     assert!(before.len() >= 20, "log:\n{}", p.log());
     let mut last_seq = before.last().unwrap().frame_seq;
     for kill in 1..=6 {
-        let (pid, _) = pids_in_domain(&p.domain)
-            .into_iter()
-            .find(|(_, n)| n.starts_with("pushq-tracker"))
-            .unwrap_or_else(|| panic!("kill {kill}: no tracker; log:\n{}", p.log()));
+        let pid = p.pid_of("pushq-tracker");
         // SAFETY: kill(2) on a process this test's pipeline started.
         assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) }, 0);
-        let killed = Instant::now();
-        let (after, _) = watch(&p, Duration::from_secs(10), false, |s, _| {
-            s.iter().any(|s| s.frame_seq > last_seq + 1)
-        });
-        let back = killed.elapsed();
-        let newest = after.iter().map(|s| s.frame_seq).max().unwrap_or(0);
+        let (back, newest) = p.states_back(last_seq + 1);
         // The goal is 1 s (≈ 0.5 s backoff + start); 2 s leaves room for a loaded CI machine.
         eprintln!("kill {kill}: states back after {back:?}");
         assert!(

@@ -153,7 +153,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     );
 
     let learner = RefCell::new(learner);
-    let mut last_saved = prior_steps;
     let mut command_seq = 0u64;
     let (mut frames, mut last_frame) = (0u64, 0u64);
     let test_delay = Duration::from_micros(args.test_delay_us);
@@ -222,9 +221,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             learner.borrow_mut().interrupt();
         } else if id.has_event_from(&tick) {
             let l = learner.borrow();
-            if l.is_learning() && prior_steps + l.steps() != last_saved {
+            // `checkpoint.step` is what the last save held (0 at start: the loaded table).
+            if l.is_learning() && l.steps() != checkpoint.step {
                 save(&l, &mut checkpoint, score.take())?;
-                last_saved = prior_steps + l.steps();
             }
         }
         Ok(true)
