@@ -328,18 +328,35 @@ pub struct OfflineSummary {
     pub mean_track_ns: u64,
 }
 
+/// Opens a recorded input (a file, pattern or sequence, never a live camera) and the
+/// camera model its frame size gives: what the offline modes start from.
+fn open_recorded(
+    input: &str,
+    calibration: &Calibration,
+) -> Result<
+    (
+        pushq_video::SourceSpec,
+        pushq_video::VideoSource,
+        CameraModel,
+    ),
+    TrackingError,
+> {
+    let spec = pushq_video::SourceSpec::parse(input);
+    if spec.is_live() {
+        return Err(TrackingError::LiveInput(spec.to_string()));
+    }
+    let source = pushq_video::VideoSource::open(&spec)?;
+    let model = calibration.model(source.width() as usize, source.height() as usize);
+    Ok((spec, source, model))
+}
+
 /// Runs the live tracker's code over every frame of `options.input` and writes
 /// [`OFFLINE_HEADER`] rows to `options.out` (written aside and renamed when complete, so a
 /// failed run leaves no file).
 pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError> {
     use std::io::Write as _;
-    let spec = pushq_video::SourceSpec::parse(&options.input);
-    if spec.is_live() {
-        return Err(TrackingError::LiveInput(spec.to_string()));
-    }
-    let mut source = pushq_video::VideoSource::open(&spec)?;
+    let (spec, mut source, model) = open_recorded(&options.input, &options.calibration)?;
     let (w, h) = (source.width(), source.height());
-    let model = options.calibration.model(w as usize, h as usize);
     info!(
         source = %spec,
         width = w,
@@ -472,13 +489,8 @@ impl std::fmt::Display for CheckReport {
 /// diagnostics, the background level and spread, the contrast of tool and balls, the
 /// candidates by size, and which setting to change when detection is marginal.
 pub fn check(options: &CheckOptions) -> Result<CheckReport, TrackingError> {
-    let spec = pushq_video::SourceSpec::parse(&options.input);
-    if spec.is_live() {
-        return Err(TrackingError::LiveInput(spec.to_string()));
-    }
-    let mut source = pushq_video::VideoSource::open(&spec)?;
+    let (_, mut source, model) = open_recorded(&options.input, &options.calibration)?;
     let (w, h) = (source.width(), source.height());
-    let model = options.calibration.model(w as usize, h as usize);
     let cfg = options.tracker;
     let mut tracker = Tracker::new(cfg, model);
     let mut pixels = vec![0u8; w as usize * h as usize];
