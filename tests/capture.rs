@@ -648,8 +648,10 @@ fn ctrl_c_finishes_an_ffv1_recording_that_replays_whole() {
         "no rows; {}",
         std::fs::read_to_string(log("record")).unwrap_or_default()
     );
-    stop(recorder, "recorder", &log("record"));
+    // The sim first: stopped the other way round, the recorder can hold a frame whose
+    // truth the sim had not sent yet (seen once on a loaded machine).
     stop(sim, "sim", &log("sim"));
+    stop(recorder, "recorder", &log("record"));
     assert_domain_clean(&domain);
     let rec_log = std::fs::read_to_string(log("record")).unwrap();
     assert!(rec_log.contains("stop=Signal"), "{rec_log}");
