@@ -13,17 +13,19 @@ PUSHQ_APT_PACKAGES=(
   python3 python3-venv
 )
 
-# The iceoryx2 Python package, same version as the Rust crate, for tests/clients.rs.
+# The iceoryx2 Python package, same version as the Rust crate, for tests/clients.rs; the
+# Rerun SDK of pushq-view's rerun crate (its wheel ships the `rerun` viewer), for
+# tests/view.rs and the live view.
 PUSHQ_PYTHON_VENV=target/pyenv
-PUSHQ_PYTHON_PACKAGE=iceoryx2==0.10.0
+PUSHQ_PYTHON_PACKAGES=(iceoryx2==0.10.0 rerun-sdk==0.36.3)
 
 pushq_ensure_python_client() {
-  if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2' 2>/dev/null; then
+  if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2, rerun' 2>/dev/null; then
     return
   fi
-  echo "pushq: creating $PUSHQ_PYTHON_VENV with $PUSHQ_PYTHON_PACKAGE (for the Python client test)" >&2
+  echo "pushq: creating $PUSHQ_PYTHON_VENV with ${PUSHQ_PYTHON_PACKAGES[*]} (Python client and view tests)" >&2
   /usr/bin/python3 -m venv "$PUSHQ_PYTHON_VENV"
-  "$PUSHQ_PYTHON_VENV/bin/pip" install -q --disable-pip-version-check "$PUSHQ_PYTHON_PACKAGE"
+  "$PUSHQ_PYTHON_VENV/bin/pip" install -q --disable-pip-version-check "${PUSHQ_PYTHON_PACKAGES[@]}"
 }
 
 pushq_ensure_deps() {
