@@ -15,7 +15,8 @@ use pushq_messages::{DOMAIN_ENV, Domain};
 /// pushq/motor (each motor report carries its command's stamps), polled every 2 ms. Without
 /// motor reports (sim --no-motor-report, no pushq-motor) only the tracker-side stages are
 /// measured. Prints a table every second; on exit (--duration over, SIGINT or SIGTERM)
-/// writes DIR/summary.json, DIR/samples.csv and DIR/latency.png.
+/// writes DIR/summary.json, DIR/samples.csv and DIR/latency.png. A domain in which no
+/// pushq process comes alive within 5 s (a typo'd --domain) is refused, nothing written.
 #[derive(Debug, Parser)]
 #[command(version, args_conflicts_with_subcommands = true)]
 struct Cli {

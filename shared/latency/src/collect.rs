@@ -17,8 +17,6 @@ pub const CHAIN_TIMEOUT: Duration = Duration::from_secs(2);
 const MAX_OPEN: usize = 8192;
 /// Closed frames remembered, so that a straggler for one of them is not a new frame.
 const REMEMBER_CLOSED: usize = 8192;
-/// A state this many frames below the newest means the source started counting again.
-const RESTART_GAP: u64 = 10_000;
 
 /// How far a frame's chain got, as far as the profiler can see it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
@@ -73,8 +71,12 @@ pub struct Received {
     pub unstamped: u64,
     /// A second state for a frame that already had one (a second publisher).
     pub duplicates: u64,
-    /// Messages for a frame whose chain had already been closed.
+    /// Messages for a frame whose chain had already been closed, or from before the
+    /// frame source last restarted.
     pub late: u64,
+    /// Times the frame source started numbering again (a restarted sim or capture): each
+    /// starts a new epoch of frame seqs.
+    pub source_restarts: u64,
 }
 
 /// Losses in the pipeline, from sequence gaps. The two after the tracker need motor
@@ -176,6 +178,80 @@ impl SeqRange {
     }
 }
 
+/// Stops kept one by one in the summary; beyond, only the counts and extremes grow.
+const STOPS_LISTED: usize = 1000;
+
+/// One verified stop as a motor report gave it (`stop_escalation` ≠ 0).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StopFigures {
+    pub frame_seq: u64,
+    pub command_seq: u64,
+    /// The watchdog's (no command asked for it) or a commanded STOP.
+    pub watchdog: bool,
+    /// `jog_cancel`, `feed_hold`, `soft_reset` (or `invalid_N`).
+    pub escalation: String,
+    /// Path travelled after the stop was asked for (`None`: not measured).
+    pub distance_mm: Option<f64>,
+    /// From the stop request to the stage seen at rest.
+    pub time_ms: f64,
+    /// The alarm the controller is left in (3 after a soft reset while moving), else 0.
+    pub alarm: u32,
+}
+
+/// The verified stops of the run: how often each escalation was needed, the longest
+/// distance and time, and the stops themselves (the first [`STOPS_LISTED`]).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Stops {
+    pub count: u64,
+    pub jog_cancel: u64,
+    pub feed_hold: u64,
+    pub soft_reset: u64,
+    pub max_distance_mm: Option<f64>,
+    pub max_time_ms: Option<f64>,
+    pub list: Vec<StopFigures>,
+}
+
+impl Stops {
+    fn see(&mut self, r: &MotorReport) {
+        if r.stop_escalation == 0 || r.outcome() != Some(MotorOutcome::Stopped) {
+            return;
+        }
+        self.count += 1;
+        let escalation = match r.stop_escalation {
+            1 => {
+                self.jog_cancel += 1;
+                "jog_cancel".to_string()
+            }
+            2 => {
+                self.feed_hold += 1;
+                "feed_hold".to_string()
+            }
+            3 => {
+                self.soft_reset += 1;
+                "soft_reset".to_string()
+            }
+            n => format!("invalid_{n}"),
+        };
+        let distance_mm = r.stop_distance_mm.is_finite().then_some(r.stop_distance_mm);
+        let time_ms = r.stop_ns as f64 / 1e6;
+        if let Some(d) = distance_mm {
+            self.max_distance_mm = Some(self.max_distance_mm.map_or(d, |m| m.max(d)));
+        }
+        self.max_time_ms = Some(self.max_time_ms.map_or(time_ms, |m| m.max(time_ms)));
+        if self.list.len() < STOPS_LISTED {
+            self.list.push(StopFigures {
+                frame_seq: r.frame_seq,
+                command_seq: r.command_seq,
+                watchdog: is_watchdog_stop(r),
+                escalation,
+                distance_mm,
+                time_ms,
+                alarm: r.code,
+            });
+        }
+    }
+}
+
 /// pushq-motor's watchdog stop: it answers no command, so it has no `motor_received`
 /// (a stop commanded by the learner or the sim has), and it repeats the last command's
 /// seqs. Its outcome is `Stopped`, or `Rejected` / `Alarm` if the controller refused it.
@@ -199,6 +275,11 @@ pub struct Collector {
     range: SeqRange,
     /// Frames missing from earlier runs of the source.
     missing_before: u64,
+    /// The newest frame of this epoch: (frame seq, captured stamp).
+    newest: Option<(u64, u64)>,
+    /// Captured stamp of this epoch's first frame: older messages belong to an earlier run.
+    epoch_start_ns: u64,
+    stops: Stops,
     skipped: u64,
     missed_states: u64,
     reports: SeqGaps,
@@ -222,6 +303,9 @@ impl Collector {
             received: Received::default(),
             range: SeqRange::default(),
             missing_before: 0,
+            newest: None,
+            epoch_start_ns: 0,
+            stops: Stops::default(),
             skipped: 0,
             missed_states: 0,
             reports: SeqGaps::default(),
@@ -236,15 +320,8 @@ impl Collector {
             self.received.unstamped += 1;
             return;
         }
-        if self.range.distinct > 0 && s.frame_seq + RESTART_GAP < self.range.max {
-            tracing::info!(
-                frame_seq = s.frame_seq,
-                newest = self.range.max,
-                "frame numbering started again (source restarted): closing every chain"
-            );
-            self.close_all();
-            self.missing_before += self.range.missing();
-            self.range = SeqRange::default();
+        if !self.in_epoch(s.frame_seq, s.stamps.captured) {
+            return;
         }
         if let Some(chain) = self.chain(s.frame_seq, now_ns) {
             if chain.has_state {
@@ -260,6 +337,7 @@ impl Collector {
     /// the last message of its frame's chain, so it closes it.
     pub fn on_report(&mut self, r: &MotorReport, now_ns: u64) {
         self.received.motor_reports += 1;
+        self.stops.see(r);
         if is_watchdog_stop(r) {
             self.received.watchdog_stops += 1;
             return;
@@ -267,6 +345,9 @@ impl Collector {
         self.reports.see(r.command_seq);
         if r.stamps.captured == 0 {
             self.received.unstamped += 1;
+            return;
+        }
+        if !self.in_epoch(r.frame_seq, r.stamps.captured) {
             return;
         }
         if let Some(chain) = self.chain(r.frame_seq, now_ns) {
@@ -336,10 +417,54 @@ impl Collector {
         }
     }
 
+    /// The verified stops reported so far.
+    pub fn stops(&self) -> &Stops {
+        &self.stops
+    }
+
     pub fn missed(&self) -> ProfilerMissed {
         ProfilerMissed {
             states: self.missed_states,
         }
+    }
+
+    /// Whether a message of frame `seq` captured at `captured` belongs to the current
+    /// epoch of frame seqs, starting a new one when the source restarted. A source numbers
+    /// its frames in capture order, so a frame seq not above the newest one with a later
+    /// capture stamp is a new run counting from 0 again (a straggler of an older frame
+    /// has an older stamp; the same frame, the same stamp). Messages captured before the
+    /// current epoch began are late.
+    fn in_epoch(&mut self, seq: u64, captured: u64) -> bool {
+        if captured < self.epoch_start_ns {
+            self.received.late += 1;
+            return false;
+        }
+        match self.newest {
+            Some((newest, at)) if seq <= newest && captured > at => {
+                tracing::info!(
+                    frame_seq = seq,
+                    newest,
+                    "frame numbering started again (source restarted): a new epoch of frame seqs"
+                );
+                self.close_all();
+                self.missing_before += self.range.missing();
+                self.range = SeqRange::default();
+                // The old epoch's frame seqs come again: none of them is a straggler now.
+                self.closed.clear();
+                self.closed_order.clear();
+                self.received.source_restarts += 1;
+                self.epoch_start_ns = captured;
+                self.newest = Some((seq, captured));
+            }
+            Some((newest, _)) if seq <= newest => {}
+            _ => {
+                if self.newest.is_none() {
+                    self.epoch_start_ns = captured;
+                }
+                self.newest = Some((seq, captured));
+            }
+        }
+        true
     }
 
     /// The open chain of `seq`, created if new; `None` for a frame already closed.
@@ -634,18 +759,94 @@ mod tests {
         assert_eq!(c.histogram(Stage::LearnerCompute).count(), 0);
     }
 
+    /// Frame `seq` of a source (re)started at `t0_ms`: its trail shifted in time.
+    fn state_at(seq: u64, t0_ms: u64) -> TrackedState {
+        let mut s = state(seq);
+        for stamp in Stamp::ALL {
+            let ns = stamp.get(&s.stamps);
+            if ns != 0 {
+                stamp.set(&mut s.stamps, ns + t0_ms * MS);
+            }
+        }
+        s
+    }
+
+    fn report_at(seq: u64, command_seq: u64, t0_ms: u64) -> MotorReport {
+        let mut r = report(seq, command_seq);
+        r.stamps = trail(seq, 50);
+        for stamp in Stamp::ALL {
+            let ns = stamp.get(&r.stamps);
+            stamp.set(&mut r.stamps, ns + t0_ms * MS);
+        }
+        r
+    }
+
     #[test]
-    fn a_restarted_source_is_not_a_huge_gap() {
+    fn a_restarted_source_starts_a_new_epoch_of_frame_seqs() {
         let mut c = Collector::new();
-        for seq in [50_000, 50_001, 50_003] {
-            c.on_state(&state(seq), 0);
+        // First run: frames 0..=1999 and 2003 (2000..=2002 lost), all chained.
+        let mut cs = 0;
+        for seq in (0..2000).chain([2003]) {
+            c.on_state(&state_at(seq, 0), 0);
+            cs += 1;
+            c.on_report(&report_at(seq, cs, 0), 0);
         }
-        for seq in [0, 1, 2] {
-            c.on_state(&state(seq), 0);
+        // The source restarts a minute later and counts from 0 again; the learner's
+        // command seqs go on.
+        let later = 2003 * 100 + 60_000;
+        for seq in 0..1500 {
+            c.on_state(&state_at(seq, later), 0);
+            cs += 1;
+            c.on_report(&report_at(seq, cs, later), 0);
         }
-        assert_eq!(c.drops().tracker_dropped_frames, 1);
+        // A straggler of the first run (its report delayed) is late, not a new frame.
+        c.on_report(&report_at(1999, 1, 0), 0);
         c.close_all();
-        assert_eq!(c.chains(), 6);
+        let r = c.received();
+        assert_eq!(r.source_restarts, 1);
+        assert_eq!(r.late, 1, "{r:?}");
+        assert_eq!(c.chains(), 2001 + 1500);
+        assert_eq!(c.histogram(Stage::EndToEndAck).count(), 2001 + 1500);
+        assert_eq!(c.drops().tracker_dropped_frames, 3);
+        assert_eq!(c.drops().learner_skipped_states, Some(0));
+        // Within an epoch a late straggler of an older frame is still just late.
+        c.on_state(&state_at(10, later), 0);
+        assert_eq!((c.received().late, c.received().source_restarts), (2, 1));
+    }
+
+    #[test]
+    fn verified_stops_are_counted_by_escalation_with_their_figures() {
+        let mut c = Collector::new();
+        let mut w = watchdog(1, 1);
+        w.stop_escalation = 2;
+        w.stop_distance_mm = 0.75;
+        w.stop_ns = 120_000_000;
+        c.on_report(&w, 0);
+        // A commanded STOP that needed a soft reset: left in ALARM:3.
+        let mut s = MotorReport::new(2, 2, trail(2, 50), MotorOutcome::Stopped);
+        s.stop_escalation = 3;
+        s.stop_distance_mm = 2.5;
+        s.stop_ns = 90_000_000;
+        s.code = 3;
+        c.on_report(&s, 0);
+        // No figures: an open-loop stop, and a move.
+        c.on_report(&watchdog(2, 2), 0);
+        c.on_report(&report(3, 3), 0);
+        let st = c.stops();
+        assert_eq!(
+            (st.count, st.jog_cancel, st.feed_hold, st.soft_reset),
+            (2, 0, 1, 1)
+        );
+        assert_eq!(st.max_distance_mm, Some(2.5));
+        assert_eq!(st.max_time_ms, Some(120.0));
+        assert_eq!(st.list.len(), 2);
+        assert!(st.list[0].watchdog && !st.list[1].watchdog);
+        assert_eq!(st.list[0].escalation, "feed_hold");
+        assert_eq!(
+            (st.list[1].escalation.as_str(), st.list[1].alarm),
+            ("soft_reset", 3)
+        );
+        assert_eq!(st.list[1].distance_mm, Some(2.5));
     }
 
     #[test]

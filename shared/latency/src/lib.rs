@@ -14,11 +14,12 @@ pub mod table;
 
 pub use collect::{
     CHAIN_TIMEOUT, ChainRow, Collector, PipelineDrops, ProfilerMissed, Reached, Received,
+    StopFigures, Stops,
 };
 pub use histogram::{Percentiles, StageHistogram};
 pub use monitor::{
-    Outputs, PLOT_FILE, PROFILER_NODE, ProfileError, ProfileOptions, SAMPLES_FILE, SUMMARY_FILE,
-    Stop, TableOutput, profile,
+    Outputs, PIPELINE_WAIT, PLOT_FILE, PROFILER_NODE, ProfileError, ProfileOptions, SAMPLES_FILE,
+    SUMMARY_FILE, Stop, TableOutput, profile, wait_for_pipeline,
 };
 pub use report::{
     CsvWriter, ReportError, SUMMARY_VERSION, StageSamples, StageSummary, Summary, csv_header,

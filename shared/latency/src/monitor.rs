@@ -27,6 +27,10 @@ const TABLE_EVERY: Duration = Duration::from_secs(1);
 /// queues (16 states, 64 reports, both latest-wins) cover 8,000 frames/s at this period;
 /// a stalled profiler loses its own oldest samples and never blocks or fails a sender.
 const POLL_EVERY: Duration = Duration::from_millis(2);
+/// How long the profiler waits for a process of the pipeline to be alive in its domain
+/// before it takes the domain for a typo: long enough for a pipeline started at the same
+/// time (a launch file) to open its nodes on a loaded machine.
+pub const PIPELINE_WAIT: Duration = Duration::from_secs(5);
 
 /// Where the live table goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,6 +62,51 @@ pub enum ProfileError {
     Report(#[from] ReportError),
     #[error("--duration: expected a positive number of seconds")]
     ZeroDuration,
+    #[error(
+        "no pushq process running in it (waited {} s); {} (check --domain)",
+        waited.as_secs_f64(),
+        running_list(running)
+    )]
+    NoPipeline {
+        waited: Duration,
+        running: Vec<String>,
+    },
+}
+
+fn running_list(running: &[String]) -> String {
+    if running.is_empty() {
+        "no domain on this host has one".to_string()
+    } else {
+        format!("running domains: {}", running.join(", "))
+    }
+}
+
+/// The domains on this host with a live node.
+fn running_domains() -> Vec<String> {
+    pushq_messages::domains_on_host()
+        .into_iter()
+        .filter(|name| {
+            Domain::from_name(name)
+                .and_then(|d| d.node_counts())
+                .is_ok_and(|c| c.alive > 0)
+        })
+        .collect()
+}
+
+/// Waits up to `wait` for a live node in `domain`: a profiler attached to a domain
+/// without a pipeline (a typo'd name) would run and write empty files.
+pub fn wait_for_pipeline(domain: &Domain, wait: Duration) -> Result<(), ProfileError> {
+    let start = Instant::now();
+    while domain.node_counts()?.alive == 0 {
+        if start.elapsed() >= wait {
+            return Err(ProfileError::NoPipeline {
+                waited: wait,
+                running: running_domains(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
 }
 
 /// Why the profiler stopped.
@@ -140,11 +189,13 @@ fn early_stop(ws: &WaitSet<ipc::Service>) -> Option<Stop> {
 }
 
 /// Profiles `domain` until the duration is over or a signal comes, then writes
-/// summary.json, samples.csv and latency.png into `opts.out`.
+/// summary.json, samples.csv and latency.png into `opts.out`. Refuses (nothing written)
+/// a domain in which no process comes alive within [`PIPELINE_WAIT`].
 pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, ProfileError> {
     if opts.duration.is_some_and(|d| d.is_zero()) {
         return Err(ProfileError::ZeroDuration);
     }
+    wait_for_pipeline(domain, PIPELINE_WAIT)?;
     std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
     let files = Outputs::in_dir(&opts.out);
     let mut csv = CsvWriter::create(&files.samples)?;

@@ -8,14 +8,15 @@ use std::time::Duration;
 
 use pushq_messages::MotorOutcome;
 
-use crate::collect::{ChainRow, Collector, PipelineDrops, ProfilerMissed, Received};
+use crate::collect::{ChainRow, Collector, PipelineDrops, ProfilerMissed, Received, Stops};
 use crate::histogram::Percentiles;
 use crate::stage::{Stage, StageKind, Stamp};
 
 /// Version of the JSON layout; bumped on incompatible changes. 2: no `pushq/command`
 /// subscription (`received.commands` and `profiler_missed.commands`/`motor_reports` gone,
 /// `received.watchdog_stops` new), the losses after the tracker `null` without reports.
-pub const SUMMARY_VERSION: u32 = 2;
+/// 3: `stops` (the verified stops' escalations, distances and times).
+pub const SUMMARY_VERSION: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
@@ -69,6 +70,8 @@ pub struct Summary {
     pub drops: PipelineDrops,
     /// The profiler's own losses, not the pipeline's.
     pub profiler_missed: ProfilerMissed,
+    /// Verified stops from the motor reports (watchdog and commanded).
+    pub stops: Stops,
 }
 
 impl Summary {
@@ -92,6 +95,7 @@ impl Summary {
                 .collect(),
             drops: collector.drops(),
             profiler_missed: collector.missed(),
+            stops: collector.stops().clone(),
         }
     }
 

@@ -63,6 +63,19 @@ pub fn render(collector: &Collector, domain: &str, elapsed: Duration) -> String 
             );
         }
     }
+    let st = collector.stops();
+    if st.count > 0 {
+        let mm = st.max_distance_mm.map_or("-".into(), |d| format!("{d:.3}"));
+        let _ = writeln!(
+            t,
+            "stops: {} verified ({} jog cancel, {} feed hold, {} soft reset), longest {mm} mm, slowest {:.0} ms",
+            st.count,
+            st.jog_cancel,
+            st.feed_hold,
+            st.soft_reset,
+            st.max_time_ms.unwrap_or(0.0)
+        );
+    }
     let _ = writeln!(
         t,
         "profiler's own misses (not the pipeline's): {} states",
@@ -100,6 +113,27 @@ mod tests {
         assert!(learner.trim_end().ends_with('-'), "{learner}");
         assert!(
             lines[lines.len() - 2].contains("NO MOTOR REPORTS"),
+            "{text}"
+        );
+        assert!(!text.contains("stops:"), "no stop, no stop line\n{text}");
+    }
+
+    #[test]
+    fn verified_stops_show_their_escalation_distance_and_time() {
+        use pushq_messages::{MotorOutcome, MotorReport};
+        let mut c = Collector::new();
+        for (escalation, mm, ms) in [(1u8, 0.25, 40u64), (2, 1.5, 180)] {
+            let mut r = MotorReport::new(3, 3, Timestamps::NONE, MotorOutcome::Stopped);
+            r.stop_escalation = escalation;
+            r.stop_distance_mm = mm;
+            r.stop_ns = ms * 1_000_000;
+            c.on_report(&r, 0);
+        }
+        let text = render(&c, "d1", Duration::from_secs(3));
+        assert!(
+            text.contains(
+                "stops: 2 verified (1 jog cancel, 1 feed hold, 0 soft reset), longest 1.500 mm, slowest 180 ms"
+            ),
             "{text}"
         );
     }
