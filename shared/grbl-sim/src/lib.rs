@@ -7,7 +7,7 @@
 //! planner.c, report.c, settings.c, defaults.h) and its interface documents:
 //! - the stock settings (`$110=500` mm/min, `$120=10` mm/s², `$10=1`, [`Settings`])
 //!   unless told otherwise, `$$` printed as the firmware prints it, `$N=V` with its
-//!   checks, `$I` (`[VER:1.1h.20190830:]`, `[OPT:V,15,128]`), `$G`, `$#`, `$`;
+//!   checks, `$I` (`[VER:1.1h.20190830:]`, `[OPT:V,15,128]` with the planner's blocks), `$G`, `$#`, `$`;
 //! - greeting `Grbl 1.1h ['$' for help]` at start and after a soft reset (0x18);
 //! - a 127-byte serial receive buffer: bytes arriving while it is full are dropped and
 //!   counted in [`Counters::overflowed_bytes`];
@@ -33,7 +33,10 @@
 //!   `[-$13x, 0]` of its physical travel, motion killed at once) and soft limits are
 //!   critical: then `[MSG:Reset to continue]` and no answer to anything, `?` included,
 //!   until a 0x18 (one sent during the 500 ms is forgotten, as the firmware clears it);
-//!   after the reset `[MSG:'$H'|'$X' to unlock]` and Alarm until `$X`;
+//!   after the reset `[MSG:'$H'|'$X' to unlock]` and Alarm until `$X`. A switch still
+//!   pressed at a reset or power-up (the carriage at an end of its travel, `$21=1`)
+//!   adds `[MSG:Check Limits]` and locks without `ALARM:N`; leaving a pressed switch is
+//!   `ALARM:1` again (the stock firmware alarms on any limit pin change);
 //! - homing `$H` with `$22=1` (else `error:5`; and an Alarm at power-up): `Home` for the
 //!   seek time, then the machine position is GRBL's (`-$27` on each axis); `$` commands
 //!   other than `$$`/`$G`/`$X`/`$J` need Idle or Alarm (`error:8`).
@@ -170,6 +173,8 @@ pub struct Counters {
     pub unlocks: u64,
     pub soft_resets: u64,
     pub homings: u64,
+    /// Power-ups and resets that found a limit switch pressed (`[MSG:Check Limits]`).
+    pub check_limits: u64,
     /// Every `ALARM:N` sent, in order.
     pub alarms: Vec<u32>,
     /// Every `error:N` sent, in order.
@@ -413,7 +418,7 @@ impl Machine {
         } else {
             MachineState::Idle
         };
-        Machine {
+        let mut m = Machine {
             options,
             state,
             planner,
@@ -430,7 +435,23 @@ impl Machine {
             reports: 0,
             alarm_delay: None,
             critical: false,
+        };
+        // CHECK_LIMITS_AT_INIT: a switch pressed at power-up locks too; the greeting
+        // says so (without greeting, nothing is said).
+        if m.options.settings.hard_limits() && m.limit_pressed() {
+            m.state = MachineState::Alarm;
         }
+        m
+    }
+
+    /// Whether a limit switch is pressed: the carriage at (or past) an end of its
+    /// physical travel `[-$13x, 0]`, where the switches are.
+    fn limit_pressed(&self) -> bool {
+        const AT: f64 = 1e-9;
+        self.physical().iter().enumerate().any(|(i, &p)| {
+            let travel = self.options.settings.max_travel(i);
+            p >= -AT || p <= -travel + AT
+        })
     }
 
     fn physical(&self) -> [f64; 3] {
@@ -461,6 +482,13 @@ impl Machine {
         // GRBL prints an empty line first.
         self.emit("");
         self.emit(GREETING);
+        // protocol_main_loop (CHECK_LIMITS_AT_INIT): a switch still pressed after a
+        // reset, with hard limits on, locks the machine with this message, no ALARM:N.
+        if self.options.settings.hard_limits() && self.limit_pressed() {
+            self.state = MachineState::Alarm;
+            self.counters.check_limits += 1;
+            self.emit("[MSG:Check Limits]");
+        }
         if self.state == MachineState::Alarm {
             self.emit("[MSG:'$H'|'$X' to unlock]");
         }
@@ -480,8 +508,9 @@ impl Machine {
                 break;
             }
             self.clock += dt;
+            let pressed = self.limit_pressed();
             self.planner.step();
-            self.check_hard_limits();
+            self.check_hard_limits(pressed);
             self.settle();
         }
         self.settle();
@@ -502,9 +531,16 @@ impl Machine {
         }
     }
 
-    /// `$21=1`: a limit switch at either end of the physical travel kills the motion.
-    fn check_hard_limits(&mut self) {
+    /// `$21=1`: a limit switch at either end of the physical travel kills the motion; so
+    /// does leaving a switch that was `pressed` before this step (limits.c: the stock
+    /// firmware alarms on any pin change, a release included).
+    fn check_hard_limits(&mut self, pressed: bool) {
         if !self.options.settings.hard_limits() || self.state == MachineState::Alarm {
+            return;
+        }
+        if pressed && !self.limit_pressed() {
+            let at = self.clock;
+            self.enter_alarm(1, at);
             return;
         }
         let phys = self.physical();
@@ -963,7 +999,9 @@ impl Machine {
             }
             "I" => {
                 self.emit("[VER:1.1h.20190830:]");
-                self.emit("[OPT:V,15,128]");
+                // report.c prints BLOCK_BUFFER_SIZE-1 (the usable planner blocks).
+                let opt = format!("[OPT:V,{},128]", self.options.planner_blocks);
+                self.emit(&opt);
             }
             "#" => {
                 for p in [
@@ -1266,6 +1304,41 @@ mod tests {
         assert_eq!((s.state, s.physical[0]), (MachineState::Alarm, 0.0));
         assert_eq!(b.wait(600), "[MSG:Reset to continue]\r\n");
         assert!(b.m.snapshot().critical);
+    }
+
+    #[test]
+    fn a_switch_still_pressed_at_reset_says_check_limits_and_its_release_alarms() {
+        let mut b = Bench::new(SimOptions {
+            settings: Settings::stock().with(21, 1.0).with(120, 1000.0),
+            start: [-1.0, -100.0, -100.0],
+            ..SimOptions::default()
+        });
+        b.send(b"$J=G91X5F500\n");
+        b.wait(500);
+        b.wait(600);
+        assert_eq!(
+            b.send(&[SOFT_RESET]),
+            "\r\nGrbl 1.1h ['$' for help]\r\n[MSG:Check Limits]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+        );
+        assert_eq!(b.m.counters.check_limits, 1);
+        assert_eq!(b.m.state, MachineState::Alarm);
+        assert_eq!(b.send(b"$X\n"), "[MSG:Caution: Unlocked]\r\nok\r\n");
+        // Off the switch: the pin change is a hard limit alarm on the stock firmware.
+        assert_eq!(b.send(b"$J=G91X-2F500\n"), "ok\r\n");
+        assert_eq!(b.wait(50), "ALARM:1\r\n");
+        let s = b.m.snapshot();
+        assert!(s.physical[0] < 0.0 && s.physical[0] > -0.01, "{s:?}");
+        b.wait(600);
+        // Released now: the next reset is a plain one.
+        assert_eq!(
+            b.send(&[SOFT_RESET]),
+            "\r\nGrbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+        );
+        assert_eq!(b.send(b"$X\n"), "[MSG:Caution: Unlocked]\r\nok\r\n");
+        assert_eq!(b.send(b"$J=G91X-2F500\n"), "ok\r\n");
+        b.wait(1000);
+        assert_eq!(b.m.state, MachineState::Idle);
+        assert!(b.m.counters.alarms == [1, 1], "{:?}", b.m.counters.alarms);
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! `$J=G91 G21 X.. Y.. F..` line per move, streamed send-response (at most one line of
 //! ≤ 80 bytes unacknowledged, far under the 127-byte receive buffer), at most
 //! [`MAX_JOGS_IN_CONTROLLER`] jogs in the controller so that no jog line ever waits for
-//! planner room, a stop that is verified and escalated, alarms that recover, the
+//! planner room (on a planner of at most that many blocks, `$I`, each jog only after a
+//! status report shows room), a stop that is verified and escalated, alarms that recover, the
 //! controller's settings checked at connect and the travel bounded.
 //!
 //! Policies (each outcome is one log line):
@@ -18,6 +19,9 @@
 //! - alarms: the hard and soft limit alarms (1, 2) lock GRBL until a soft reset, so pushq
 //!   waits for `[MSG:Reset to continue]`, sends 0x18 and waits for the greeting; then,
 //!   as for every alarm, `$X` with `--unlock-on-alarm`, otherwise commands report `Alarm`.
+//!   `[MSG:Check Limits]` after the reset (a switch still pressed) locks the same way
+//!   without an `ALARM:N`; leaving the switch then raises `ALARM:1` once more (the stock
+//!   firmware alarms on any limit pin change), recovered in the same way.
 
 mod reply;
 pub mod settings;
@@ -42,6 +46,8 @@ const FEED_HOLD: u8 = b'!';
 const SOFT_RESET: u8 = 0x18;
 /// GRBL's feedback after a critical alarm (hard or soft limit): only a reset helps.
 const CRITICAL_EVENT: &str = "[MSG:Reset to continue]";
+/// GRBL's feedback when a reset or power-up finds a limit switch pressed (hard limits on).
+const CHECK_LIMITS: &str = "[MSG:Check Limits]";
 /// GRBL's longest line (LINE_BUFFER_SIZE 80, newline included).
 const MAX_LINE: usize = 80;
 /// Jogs pushq keeps in GRBL's planner (the running one and one queued behind it): the
@@ -483,6 +489,21 @@ impl GrblStage {
                 if text == CRITICAL_EVENT {
                     self.needs_reset = true;
                 }
+                if text == CHECK_LIMITS {
+                    // Locked without an ALARM:N line.
+                    self.alarm.get_or_insert(0);
+                    let then = if self.options.unlock_on_alarm {
+                        "pushq resets and unlocks again"
+                    } else {
+                        "clear it by hand ($X), or move off with $21=0 or home with $H"
+                    };
+                    tracing::warn!(
+                        "port {}: {CHECK_LIMITS}: a limit switch is still pressed after the reset; \
+                         GRBL stays locked, and moving off the switch raises ALARM:1 once more \
+                         (stock GRBL alarms on any limit pin change): {then}",
+                        self.device()
+                    );
+                }
                 tracing::debug!("port {}: {text}", self.device());
                 None
             }
@@ -689,11 +710,15 @@ impl GrblStage {
     }
 
     /// Jogs still in the controller: the estimate, and when it says full, the controller's
-    /// word (Idle, or `Bf:`).
+    /// word (Idle, or `Bf:`). On a planner with no block to spare beyond pushq's jogs
+    /// only the controller's word counts.
     fn jogs_in_controller(&mut self) -> Result<usize, StageError> {
         let now = Instant::now();
         while self.in_controller.front().is_some_and(|end| *end <= now) {
             self.in_controller.pop_front();
+        }
+        if self.planner_blocks <= MAX_JOGS_IN_CONTROLLER {
+            return self.jogs_in_tight_planner(now);
         }
         if self.in_controller.len() < self.limit()
             || self.room_checked.is_some_and(|t| t.elapsed() < ROOM_CHECK)
@@ -706,6 +731,28 @@ impl GrblStage {
             let queued = self.planner_blocks.saturating_sub(free as usize);
             while self.in_controller.len() > queued {
                 self.in_controller.pop_front();
+            }
+        }
+        Ok(self.in_controller.len())
+    }
+
+    /// The estimate (motion time from the settings) may free a block a moment before the
+    /// firmware does, and on a planner pushq's jogs fill that moment would leave the next
+    /// line waiting for room: before a jog is sent, a status report must show room (Idle,
+    /// or `Bf:` with a free block; moving without `Bf:` counts as full).
+    fn jogs_in_tight_planner(&mut self, now: Instant) -> Result<usize, StageError> {
+        let s = self.refresh()?;
+        if s.state != State::Idle {
+            let queued = match s.free_blocks {
+                Some(free) => self.planner_blocks.saturating_sub(free as usize),
+                None => self.planner_blocks,
+            };
+            while self.in_controller.len() > queued {
+                self.in_controller.pop_front();
+            }
+            while self.in_controller.len() < queued {
+                let end = self.in_controller.back().copied().unwrap_or(now).max(now);
+                self.in_controller.push_back(end);
             }
         }
         Ok(self.in_controller.len())
