@@ -42,7 +42,10 @@ fn the_documented_python_client_reads_live_states() {
     assert!(snippet.contains("pushq.node(\"mydomain\")"), "{snippet}");
     assert!(snippet.contains("while True:"), "{snippet}");
     let script = snippet
-        .replace("pushq.node(\"mydomain\")", &format!("pushq.node(\"{domain}\")"))
+        .replace(
+            "pushq.node(\"mydomain\")",
+            &format!("pushq.node(\"{domain}\")"),
+        )
         .replace("while True:", "for _ in range(20):");
 
     let spawn = |name: &str, args: &[&str]| {
@@ -93,7 +96,10 @@ fn the_documented_python_client_reads_live_states() {
     // The zero-copy view has the sim's default 768 x 576 and shows a picture, not zeros.
     assert!(!frames.is_empty(), "no frame read: {stdout}");
     for f in &frames {
-        let v: Vec<u64> = f[6..].split_whitespace().map(|x| x.parse().unwrap()).collect();
+        let v: Vec<u64> = f[6..]
+            .split_whitespace()
+            .map(|x| x.parse().unwrap())
+            .collect();
         assert_eq!(v[1..3], [576, 768], "{f}");
         assert!((10..=245).contains(&v[3]), "mean grey {}: {f}", v[3]);
     }

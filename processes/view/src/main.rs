@@ -1,0 +1,175 @@
+//! `pushq-view`: command line over [`pushq_view::run`]: picks the Rerun sinks (file,
+//! viewer, web viewer) and refuses a domain with no pipeline.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_view::{ViewOptions, run, wait_for_pipeline};
+
+/// Logs a running pipeline to Rerun: the camera image with the tracked balls (labelled
+/// by id), the tool and its trail, the chosen action, the sim's truth; reward, ε, steps,
+/// per-stage latency, frames/s and drops; the learner's policy. It only reads: what it
+/// cannot keep up with is dropped and counted. Ctrl-C finishes the file and exits 0.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// iceoryx2 domain of the pipeline.
+    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
+    domain: String,
+    /// Write everything to this .rrd file (open it later with `rerun FILE`).
+    #[arg(long, value_name = "FILE")]
+    save: Option<PathBuf>,
+    /// Send to a Rerun viewer, starting one (`--viewer`) unless one already listens
+    /// on the URL's port.
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_URL)]
+    connect: Option<String>,
+    /// Serve the web viewer on http://localhost:PORT (the `rerun` binary of --viewer
+    /// serves it; this process connects to it).
+    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "9090")]
+    web: Option<u16>,
+    /// The Rerun viewer binary (`pip install rerun-sdk==0.36.3` ships it) [default:
+    /// target/pyenv/bin/rerun if it exists, else rerun from PATH].
+    #[arg(long, value_name = "PATH", env = "PUSHQ_RERUN")]
+    viewer: Option<PathBuf>,
+    /// Frames logged per second at most (a camera-paced loop is logged whole; a
+    /// lock-step one is sampled).
+    #[arg(long, value_name = "HZ", default_value_t = 60.0)]
+    max_rate: f64,
+    /// Log the image of every K-th logged frame (1 = all).
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    image_every: u64,
+    /// Shrink logged images by this integer factor (1 = full size).
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=16))]
+    downscale: u32,
+    /// Tool positions kept in the trail.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    trail: usize,
+    /// Learner folder whose table is drawn as the policy ("none" = no policy).
+    #[arg(long, value_name = "DIR", default_value = "runs/learner")]
+    table: PathBuf,
+    /// Seconds between checks of the table for a new checkpoint.
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    policy_every_s: f64,
+    /// Relative cells around the tool in the greedy field (-R..=R on both axes).
+    #[arg(long, value_name = "R", default_value_t = 12)]
+    policy_radius: i32,
+    /// Events waiting for the logging thread before new ones are dropped (and counted).
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    queue: usize,
+    /// Stop after this many seconds (0 = until SIGINT / SIGTERM).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    duration_s: f64,
+    /// How long to wait for the domain's pipeline before refusing it.
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    wait_s: f64,
+}
+
+const DEFAULT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+/// The viewer of the project's Python environment (launch/deps.sh), from the repository root.
+const VENV_RERUN: &str = "target/pyenv/bin/rerun";
+
+fn main() -> ExitCode {
+    pushq_process::run("pushq-view", real_main)
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    if args.save.is_none() && args.connect.is_none() && args.web.is_none() {
+        bail!("nothing to log to: give --save FILE.rrd, --connect [URL] or --web [PORT]");
+    }
+    let domain = Domain::from_name(&args.domain)?;
+    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)))?;
+    let rec = recording(&args, &domain)?;
+    let opts = ViewOptions {
+        max_rate: args.max_rate,
+        image_every: args.image_every.max(1),
+        downscale: args.downscale,
+        trail: args.trail,
+        queue: args.queue,
+        table: (args.table.as_os_str() != "none").then_some(args.table.clone()),
+        policy_every: Duration::from_secs_f64(args.policy_every_s.max(0.1)),
+        policy_radius: args.policy_radius.max(0),
+        arrow_px: 30.0,
+        duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
+    };
+    let s = run(&domain, rec, &opts).with_context(|| format!("domain {}", domain.name()))?;
+    tracing::info!(
+        frames = s.frames,
+        missed = s.missed,
+        images = s.images,
+        messages = s.messages,
+        dropped = s.dropped,
+        policies = s.policies,
+        stop = ?s.stop,
+        "pushq-view stopped"
+    );
+    Ok(())
+}
+
+/// The recording with every sink asked for.
+fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStream> {
+    let builder = rerun::RecordingStreamBuilder::new("pushq")
+        .recording_name(format!("pushq {}", domain.name()));
+    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+    if let Some(path) = &args.save {
+        let sink = rerun::sink::FileSink::new(path)
+            .with_context(|| format!("--save {}", path.display()))?;
+        sinks.push(Box::new(sink));
+    }
+    let viewer = args.viewer.clone().unwrap_or_else(|| {
+        let venv = PathBuf::from(VENV_RERUN);
+        if venv.exists() {
+            venv
+        } else {
+            PathBuf::from("rerun")
+        }
+    });
+    let mut url = args.connect.clone();
+    if let Some(port) = args.web {
+        // The viewer binary serves the web viewer and a gRPC proxy that this process
+        // sends to; browsers opening the page get what it buffered.
+        let grpc_port = port.checked_add(1).context("--web: port too large")?;
+        let child = std::process::Command::new(&viewer)
+            .args(["--serve-web", "--web-viewer-port", &port.to_string()])
+            .args(["--port", &grpc_port.to_string()])
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .with_context(|| format!("--web: start {}", viewer.display()))?;
+        tracing::info!(pid = child.id(), "web viewer on http://localhost:{port}");
+        url = Some(format!("rerun+http://127.0.0.1:{grpc_port}/proxy"));
+    } else if let Some(u) = &url {
+        spawn_viewer(&viewer, u)?;
+    }
+    if let Some(u) = url {
+        let sink = rerun::sink::GrpcSink::new(
+            u.parse::<rerun::external::re_uri::ProxyUri>()
+                .with_context(|| format!("--connect {u}"))?,
+        );
+        sinks.push(Box::new(sink));
+    }
+    let rec = builder.buffered().context("rerun: recording stream")?;
+    rec.set_sinks(sinks);
+    Ok(rec)
+}
+
+/// Starts the viewer binary for `url` (Rerun's spawn does nothing when a viewer already
+/// listens on the port).
+fn spawn_viewer(viewer: &std::path::Path, url: &str) -> anyhow::Result<()> {
+    let port = url
+        .rsplit(':')
+        .next()
+        .and_then(|t| t.split('/').next())
+        .and_then(|p| p.parse::<u16>().ok())
+        .with_context(|| format!("--connect {url}: expected rerun+http://HOST:PORT/proxy"))?;
+    rerun::spawn(&rerun::SpawnOptions {
+        port,
+        executable_path: Some(viewer.to_string_lossy().into_owned()),
+        ..Default::default()
+    })
+    .with_context(|| format!("--connect: start {}", viewer.display()))?;
+    Ok(())
+}
