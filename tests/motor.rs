@@ -262,6 +262,9 @@ fn a_killed_publisher_stops_the_stage() {
     // fills up and keeps moving after the publisher is gone unless the motor cancels.
     // A 1 s watchdog: a publisher starved by a loaded machine must not trip it early.
     let m = Motor::with_sim(&sim, &["--feed-mm-min", "1000", "--deadline-ms", "1000"]);
+    // Reports queue up while the publisher runs (64 deep, the oldest dropped first).
+    let node = m.domain().node("e2e-test").unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
     let mut publisher = std::process::Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "publisher_child", "--ignored", "--nocapture"])
         .env(PUBLISH_ENV, &m.domain)
@@ -279,17 +282,24 @@ fn a_killed_publisher_stops_the_stage() {
     let stops = |c: &pushq_grbl_sim::Counters| c.jog_cancels + c.jog_cancels_ignored;
     publisher.kill().unwrap();
     publisher.wait().unwrap();
-    let stopped = eventually(LONG, || stops(&sim.counters()) > stops(&before));
+    let cancelled = eventually(LONG, || stops(&sim.counters()) > stops(&before));
     assert!(
-        stopped,
+        cancelled,
         "no stop after the publisher died; log:\n{}",
         m.log()
     );
-    let s = idle(&sim);
+    idle(&sim);
     assert!(m.log().contains("no command for 1000 ms"), "{}", m.log());
-    std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(sim.snapshot().mpos, s, "the stage stays put");
+    let r = loop {
+        let r = next_report(&rx, &m);
+        if stopped(&r) {
+            break r;
+        }
+    };
+    assert_eq!(r.stamps.motor_received, 0, "the watchdog's stop: {r:?}");
+    assert_stays_put(&sim, &r, &m);
     assert_eq!(sim.counters().overflowed_bytes, 0);
+    drop((rx, node));
     m.interrupt();
 }
 
@@ -312,6 +322,8 @@ fn sigint_stops_the_stage_before_exiting() {
     assert_eq!(sim.counters().jog_cancels, 1);
     assert!(s.mpos[1] < step_mm());
     assert!(log.contains("stage stopped"), "{log}");
+    std::thread::sleep(Duration::from_millis(400));
+    assert_eq!(sim.snapshot().mpos, s.mpos, "moved after the stop on exit");
     assert!(domain.leftovers().is_empty());
 }
 
@@ -636,21 +648,39 @@ fn a_limit_alarm_mid_run_is_reset_and_unlocked() {
         sim.counters().alarms.contains(&1),
         "East into the switch: {outcomes:?}"
     );
-    // West, away from the switch: the motor reset, unlocked and moves again.
-    let before = sim.snapshot().mpos;
-    tx.send(command_msg(10, 4)).unwrap();
-    let r = next_report(&rx, &m);
-    assert_eq!(r.outcome(), Some(MotorOutcome::Moved), "log:\n{}", m.log());
-    let after = idle(&sim);
+    // West, away from the switch: the motor resets and unlocks. The switch is still
+    // pressed after the reset ([MSG:Check Limits]), and leaving it is ALARM:1 once more
+    // on the stock firmware (any pin change): recovered the same way, then it moves.
+    let mut seq = 10;
+    let off = |s: &pushq_grbl_sim::Snapshot| s.state == MachineState::Idle && s.physical[0] < -1.0;
+    while !off(&sim.snapshot()) && seq < 16 {
+        tx.send(command_msg(seq, 4)).unwrap();
+        next_report(&rx, &m);
+        seq += 1;
+        sim.wait_for(Duration::from_millis(1500), off);
+    }
+    let s = sim.snapshot();
     assert!(
-        (after[0] - before[0] + step_mm()).abs() < 2e-3,
-        "{before:?} {after:?}"
+        off(&s),
+        "not off the switch after {seq} commands: {s:?}; log:\n{}",
+        m.log()
     );
+    // Whole steps from the switch (the release alarm stopped within a ms of it).
+    assert!((s.physical[0] + step_mm()).abs() < 0.02, "{s:?}");
     let c = sim.counters();
-    assert!(c.soft_resets >= 1 && c.unlocks >= 1, "{c:?}");
+    assert!(c.soft_resets >= 2 && c.unlocks >= 2, "{c:?}");
+    // East into a pressed switch alarms again; the release once more.
+    assert!(
+        c.alarms.len() >= 2 && c.alarms.iter().all(|&a| a == 1) && c.check_limits >= 1,
+        "{c:?}"
+    );
     let log = m.log();
     assert!(log.contains("ALARM:1 (hard limit"), "{log}");
     assert!(log.contains("soft reset after ALARM:1"), "{log}");
+    assert!(
+        log.contains("[MSG:Check Limits]: a limit switch is still pressed"),
+        "{log}"
+    );
     drop((tx, rx, node));
     m.interrupt();
 }
@@ -857,5 +887,164 @@ fn a_thousand_jogs_in_a_row_never_overflow_nor_wait_for_the_planner() {
     assert!(stopped(&r));
     assert_stays_put(&sim, &r, &m);
     drop((tx, rx, node));
+    m.interrupt();
+}
+
+/// The profiler's summary.json after SIGINT.
+fn profile_summary(
+    mut profiler: Child,
+    out: &std::path::Path,
+    log: &std::path::Path,
+) -> serde_json::Value {
+    signal(&profiler, libc::SIGINT);
+    let status = wait_with_limit(&mut profiler, LONG);
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    assert!(status.success(), "profiler: {status}\n{text}");
+    let summary = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap_or_else(|e| panic!("summary.json: {e}\n{text}"));
+    serde_json::from_str(&summary).expect("summary.json is JSON")
+}
+
+#[test]
+fn on_a_one_block_planner_no_line_waits_and_the_watchdog_stop_shows_in_the_profiler() {
+    // A firmware built with a 1-block planner ($I says [OPT:V,1,128]): two jogs in the
+    // controller, pushq's usual number, would leave the second line waiting for room.
+    let sim = sim_with(SimOptions {
+        planner_blocks: 1,
+        settings: Settings::fast().with(10, 3.0),
+        ..SimOptions::default()
+    });
+    // 1500 mm/min: a step takes ~90 ms, commands come every 40 ms.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "1500", "--deadline-ms", "200"]);
+    let dir = tempfile::tempdir().unwrap();
+    let (out, plog) = (dir.path().join("profile"), dir.path().join("profile.log"));
+    let out_arg = out.display().to_string();
+    let profiler = spawn_in_domain(
+        "pushq-profile",
+        &m.domain,
+        &["--out", &out_arg, "--quiet"],
+        &plog,
+    );
+    assert!(
+        eventually(LONG, || std::fs::read_to_string(&plog)
+            .unwrap_or_default()
+            .contains("profiling")),
+        "{}",
+        std::fs::read_to_string(&plog).unwrap_or_default()
+    );
+    let node = m.domain().node("e2e-test").unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let publisher = publish(&m.domain, Duration::from_millis(40), &stop, |s| {
+        if s % 2 == 0 { 0 } else { 4 }
+    });
+    let mut reports = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(100));
+        reports.extend(drain(&rx));
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    publisher.join().unwrap();
+    let r = loop {
+        let r = next_report(&rx, &m);
+        reports.push(r);
+        if stopped(&r) {
+            break r;
+        }
+    };
+    assert_eq!(r.stamps.motor_received, 0, "the watchdog's stop: {r:?}");
+    assert_eq!(r.stop_escalation, 1, "a jog cancel was enough: {r:?}");
+    assert!(
+        r.stop_distance_mm < step_mm() && r.stop_ns < 300_000_000,
+        "{r:?}"
+    );
+    assert_stays_put(&sim, &r, &m);
+    let moved = reports
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Moved))
+        .count();
+    let busy = reports
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Skipped) && r.code > 0)
+        .count();
+    assert!(
+        moved > 10 && busy > 10,
+        "moved {moved}, busy {busy}; log:\n{}",
+        m.log()
+    );
+    let c = sim.counters();
+    assert_eq!(
+        (c.held_lines, c.max_planned),
+        (0, 1),
+        "no line waited: {c:?}"
+    );
+    assert_eq!(c.overflowed_bytes, 0);
+
+    let summary = profile_summary(profiler, &out, &plog);
+    let stops = &summary["stops"];
+    assert_eq!(stops["count"], 1, "{summary}");
+    assert_eq!(stops["jog_cancel"], 1, "{summary}");
+    let listed = &stops["list"][0];
+    assert_eq!(listed["watchdog"], true, "{listed}");
+    assert_eq!(listed["escalation"], "jog_cancel", "{listed}");
+    let mm = listed["distance_mm"].as_f64().unwrap();
+    assert!((mm - r.stop_distance_mm).abs() < 1e-9, "{listed} vs {r:?}");
+    let ms = listed["time_ms"].as_f64().unwrap();
+    assert!(
+        (ms - r.stop_ns as f64 / 1e6).abs() < 1e-6,
+        "{listed} vs {r:?}"
+    );
+    assert_eq!(summary["received"]["watchdog_stops"], 1, "{summary}");
+    drop((rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn a_watchdog_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified() {
+    // A 2-block planner holds pushq's two jogs. A second sender on the port (as pushq's
+    // old ack-timeout stop was) fills it and leaves a line waiting for room: after the
+    // jog cancel GRBL plans that line to the target it was parsed with.
+    let sim = sim_with(SimOptions {
+        planner_blocks: 2,
+        settings: Settings::fast(),
+        ..SimOptions::default()
+    });
+    // 60 mm/min: the one jog lasts ~2.2 s, far beyond the 200 ms watchdog.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "60", "--deadline-ms", "200"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    let mut other = std::fs::OpenOptions::new()
+        .write(true)
+        .open(sim.path())
+        .unwrap();
+    use std::io::Write;
+    other.write_all(b"$J=G91X1F60\n$J=G91X1F60\n").unwrap();
+    assert!(
+        eventually(LONG, || sim.counters().held_lines == 1),
+        "{:?}",
+        sim.counters()
+    );
+    let r = next_report(&rx, &m);
+    assert!(stopped(&r), "{r:?}; log:\n{}", m.log());
+    assert_eq!(r.stamps.motor_received, 0, "the watchdog's stop: {r:?}");
+    assert_eq!(
+        r.stop_escalation, 2,
+        "the waiting line moved on: feed hold {r:?}"
+    );
+    assert!(r.stop_distance_mm < step_mm(), "within one step: {r:?}");
+    assert!(r.stop_ns < 300_000_000, "{r:?}");
+    let s = sim.snapshot();
+    assert!(s.mpos[0] < step_mm(), "not driven to the old target: {s:?}");
+    assert!((r.position_x_mm - s.mpos[0]).abs() < 2e-3, "{r:?} {s:?}");
+    assert_stays_put(&sim, &r, &m);
+    let c = sim.counters();
+    assert!(c.jog_cancels >= 1 && c.feed_holds >= 1, "{c:?}");
+    assert!(c.alarms.is_empty(), "{c:?}");
+    assert!(m.log().contains("sending feed hold (!)"), "{}", m.log());
+    drop((tx, rx, node, other));
     m.interrupt();
 }
