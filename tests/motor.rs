@@ -997,7 +997,11 @@ fn on_a_one_block_planner_no_line_waits_and_the_watchdog_stop_shows_in_the_profi
     );
     assert_eq!(summary["received"]["watchdog_stops"], 1, "{summary}");
     drop((rx, node));
+    let domain = m.domain();
     m.interrupt();
+    // The profiler's node made this domain's marker outlive the test otherwise.
+    assert!(domain.leftovers().is_empty());
+    domain.remove_marker().unwrap();
 }
 
 #[test]

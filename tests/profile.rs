@@ -52,6 +52,11 @@ fn log(dir: &Path, name: &str) -> String {
     std::fs::read_to_string(dir.join(format!("{name}.log"))).unwrap_or_default()
 }
 
+/// The profiler has subscribed (it logs this once its ports are open).
+fn attached(dir: &Path) -> bool {
+    log(dir, "profile").contains("profiling pushq/state")
+}
+
 fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()
 }
@@ -135,13 +140,18 @@ fn profile_a_run_with(
         "pushq-profile",
         &strings(&["--domain", &name, "--duration", "600", "--out", &out]),
     );
-    assert!(exists("pushq/motor"), "{}", log(d, "profile"));
+    // The profiler waits for a live process in its domain before it attaches.
     let mut learner_args = strings(&["run", "--domain", &name, "--fresh", "--frozen", "--out"]);
     learner_args.push(d.join("learner").display().to_string());
     learner_args.extend(strings(learner_extra));
     let mut learner = spawn(d, "learner", "pushq-learner", &learner_args);
     // Only the learner opens pushq/stats, only the tracker (so far) pushq/frames.
     assert!(exists("pushq/stats"), "{}", log(d, "learner"));
+    assert!(
+        eventually(PATIENCE, || attached(d)),
+        "{}",
+        log(d, "profile")
+    );
     let mut tracker = spawn(
         d,
         "tracker",
@@ -277,7 +287,10 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     let s = &p.summary;
     let logs = p.logs();
     assert_eq!(s["stop"], "signal", "{s}");
-    assert_eq!(s["version"], 2, "{s}");
+    assert_eq!(s["version"], 3, "{s}");
+    // The sim plays the motor open-loop: no verified stop.
+    assert_eq!(s["stops"]["count"], 0, "{s}");
+    assert_eq!(s["received"]["source_restarts"], 0, "{s}");
     assert_eq!(s["motor_reports_seen"], true, "{s}");
     let frames = p.sim["frames"];
     let reports = p.sim["reports"];
@@ -426,6 +439,9 @@ fn a_duration_ends_the_profiler_by_itself_and_bad_input_is_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let name = unique_domain("idle");
     let out = dir.path().join("idle");
+    // A domain with a live process (this test's node) but no frames.
+    let domain = Domain::from_name(&name).unwrap();
+    let node = domain.node("e2e-test").unwrap();
     let mut child = command("pushq-profile")
         .args(["--domain", &name, "--duration", "0.5", "--quiet", "--out"])
         .arg(&out)
@@ -449,7 +465,7 @@ fn a_duration_ends_the_profiler_by_itself_and_bad_input_is_one_line() {
         "header only"
     );
     decode_png(&out.join("latency.png"));
-    let domain = Domain::from_name(&name).unwrap();
+    drop(node);
     assert_eq!(domain.leftovers(), Vec::<PathBuf>::new());
     domain.remove_marker().unwrap();
 
@@ -478,6 +494,138 @@ fn a_duration_ends_the_profiler_by_itself_and_bad_input_is_one_line() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--duration"));
     assert!(bin("pushq-profile").exists());
+}
+
+#[test]
+fn a_domain_without_a_pipeline_is_refused_after_a_short_wait() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique_domain("typo");
+    let out = dir.path().join("typo");
+    let start = std::time::Instant::now();
+    let o = command("pushq-profile")
+        .args(["--domain", &name, "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let waited = start.elapsed();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with(&format!(
+            "pushq-profile: error: domain {name}: no pushq process running in it (waited 5 s); "
+        )) && err.trim_end().ends_with("(check --domain)"),
+        "{err}"
+    );
+    assert!(
+        waited >= Duration::from_secs(5) && waited < PATIENCE,
+        "{waited:?}"
+    );
+    assert!(!out.exists(), "nothing written");
+    // A live domain is named among the running ones.
+    let live = unique_domain("live");
+    let node = Domain::from_name(&live).unwrap().node("e2e-test").unwrap();
+    let o = command("pushq-profile")
+        .args(["--domain", &name, "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("running domains: ") && err.contains(&live),
+        "{err}"
+    );
+    drop(node);
+    let d = Domain::from_name(&live).unwrap();
+    assert_eq!(d.leftovers(), Vec::<PathBuf>::new());
+    d.remove_marker().unwrap();
+    let d = Domain::from_name(&name).unwrap();
+    assert_eq!(d.leftovers(), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn a_restarted_sim_starts_a_new_epoch_and_nothing_is_discarded_as_late() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let name = unique_domain("restart");
+    let domain = Domain::from_name(&name).unwrap();
+    let out = d.join("profile").display().to_string();
+    let mut others = pushq_e2e::DomainProcesses::new(&name);
+    let mut learner_args = strings(&["run", "--domain", &name, "--fresh", "--frozen", "--out"]);
+    learner_args.push(d.join("learner").display().to_string());
+    others.push(spawn(d, "learner", "pushq-learner", &learner_args));
+    let exists =
+        |service: &str| eventually(PATIENCE, || domain.service_exists(service).unwrap_or(false));
+    assert!(exists("pushq/stats"), "{}", log(d, "learner"));
+    let mut profile = spawn(
+        d,
+        "profile",
+        "pushq-profile",
+        &strings(&["--domain", &name, "--out", &out]),
+    );
+    assert!(
+        eventually(PATIENCE, || attached(d)),
+        "{}",
+        log(d, "profile")
+    );
+    others.push(spawn(
+        d,
+        "tracker",
+        "pushq-tracker",
+        &strings(&["--domain", &name]),
+    ));
+    assert!(exists("pushq/frames"), "{}", log(d, "tracker"));
+    let sim_args = |frames: &str| {
+        strings(&[
+            "--domain",
+            &name,
+            "--pace",
+            "lockstep",
+            "--objects",
+            "3",
+            "--frames",
+            frames,
+        ])
+    };
+    // The first sim is killed mid-run, after a few thousand frames.
+    let mut first = spawn(d, "sim", "pushq-sim", &sim_args("1000000"));
+    assert!(
+        eventually(PATIENCE, || states_in_table(&log(d, "profile")) > 3000),
+        "{}",
+        log(d, "profile")
+    );
+    signal(&first, libc::SIGKILL);
+    wait_with_limit(&mut first, PATIENCE);
+    // What the supervisor does before a restart: the dead sim's ports go.
+    domain.cleanup_dead_nodes().unwrap();
+    let before = states_in_table(&log(d, "profile"));
+    // A new sim numbers its frames from 0 again.
+    let mut second = spawn(d, "sim2", "pushq-sim", &sim_args("3000"));
+    let status = wait_with_limit(&mut second, PATIENCE);
+    assert!(status.success(), "sim: {status}\n{}", log(d, "sim2"));
+    signal(&profile, libc::SIGINT);
+    let status = wait_with_limit(&mut profile, PATIENCE);
+    assert!(status.success(), "profile: {status}\n{}", log(d, "profile"));
+    assert_eq!(others.stop(), Vec::<PathBuf>::new());
+
+    let text = std::fs::read_to_string(d.join("profile/summary.json")).unwrap();
+    let summary: Value = serde_json::from_str(&text).unwrap();
+    let received = &summary["received"];
+    assert_eq!(received["source_restarts"], 1, "{summary}");
+    // At most what was in flight when the first sim died comes late.
+    assert!(received["late"].as_u64().unwrap() <= 16, "{summary}");
+    let sim2 = sim_summary(&log(d, "sim2"));
+    let chains = summary["chains"].as_u64().unwrap();
+    assert!(
+        chains >= before + sim2["frames"] * 9 / 10,
+        "{chains} chains: {before} states before the restart, {} frames after\n{summary}",
+        sim2["frames"]
+    );
+    // The frames the second sim sent were not counted as a huge gap.
+    let dropped = summary["drops"]["tracker_dropped_frames"].as_u64().unwrap();
+    assert!(dropped < 300, "{summary}");
+    assert!(log(d, "profile").contains("a new epoch of frame seqs"));
 }
 
 /// The latest "received: N states" of the profiler's table.
