@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Parser;
 use pushq_launch::{
     DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SignalWaiter, Stale, StartError,
-    StatusMonitor, Wake, clean_stale_domains, finish_domain, print_sink,
+    StatusMonitor, Wake, clean_stale_domains, finish_domain, list_domains, print_sink,
 };
 use pushq_messages::Domain;
 use pushq_messages::iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
@@ -21,6 +21,8 @@ use tracing_subscriber::registry::LookupSpan;
 
 /// Longest sleep of the main loop; SIGCHLD and messages wake it earlier.
 const SAFETY_TICK: Duration = Duration::from_millis(200);
+/// Loop period while a restarted process is to become ready again.
+const READINESS_TICK: Duration = Duration::from_millis(20);
 
 #[derive(Parser)]
 #[command(
@@ -42,6 +44,9 @@ enum Command {
     /// pipelines left in /dev/shm and /tmp/iceoryx2), and say what was removed. A domain
     /// with a live node is never touched.
     Clean,
+    /// Show the pushq domains on this host, each with its processes (iceoryx2 nodes, alive
+    /// or dead) and services, on stdout. Only reads.
+    List,
 }
 
 /// How the pipeline ended, hence the exit code.
@@ -65,6 +70,16 @@ fn main() -> ExitCode {
     };
     init_tracing();
     let args = Args::parse();
+    if let Some(Command::List) = args.command {
+        let domains = list_domains();
+        if domains.is_empty() {
+            println!("no pushq domain on this host");
+        }
+        for d in &domains {
+            println!("{d}");
+        }
+        return ExitCode::SUCCESS;
+    }
     if let Some(Command::Clean) = args.command {
         let removed = clean_stale_domains(Stale::Idle, "");
         for r in &removed {
@@ -186,7 +201,12 @@ fn supervise(
         let wake_at = pipeline
             .next_restart()
             .map_or(next_status, |r| r.min(next_status));
-        let timeout = wake_at.saturating_duration_since(now).min(SAFETY_TICK);
+        let tick = if pipeline.awaiting_readiness() {
+            READINESS_TICK
+        } else {
+            SAFETY_TICK
+        };
+        let timeout = wake_at.saturating_duration_since(now).min(tick);
         let fds = monitor
             .as_ref()
             .map(StatusMonitor::wake_fds)

@@ -13,6 +13,9 @@ use pushq_messages::{
     monotonic_ns,
 };
 
+/// Tells the helper to be ready on its first start only (the value: a marker file).
+const READY_ONCE_ENV: &str = "PUSHQ_TEST_READY_ONCE";
+
 /// Latency between `captured` and `learner_published` in the helper's commands.
 const HELPER_LATENCY: Duration = Duration::from_millis(2);
 
@@ -26,6 +29,16 @@ fn helper_publisher() {
     let Ok(name) = std::env::var("PUSHQ_DOMAIN") else {
         return;
     };
+    // With a marker path set: ready only on the first start (the marker's absence),
+    // after that a process that never creates its services.
+    if let Ok(marker) = std::env::var(READY_ONCE_ENV) {
+        if std::path::Path::new(&marker).exists() {
+            println!("\nhelper never ready");
+            std::thread::sleep(Duration::from_secs(300));
+            return;
+        }
+        std::fs::write(&marker, b"").unwrap();
+    }
     std::thread::sleep(Duration::from_millis(300));
     let domain = Domain::from_name(&name).unwrap();
     let node = domain.node("pushq-test-helper").unwrap();
@@ -213,4 +226,92 @@ fn a_fixed_domain_keeps_its_marker_and_ends_clean() {
     // A fixed domain may be shared by later runs: the supervisor leaves its marker alone.
     assert!(domain.marker().is_some());
     assert!(domain.remove_marker().unwrap());
+}
+
+/// Milliseconds in `[supervisor] NAME ready again after restart N (MS ms)`.
+fn ready_again_ms(err: &str, name: &str, restart: u32) -> Option<u64> {
+    let needle = format!("[supervisor] {name} ready again after restart {restart} (");
+    let at = err.find(&needle)? + needle.len();
+    err[at..].split(' ').next()?.parse().ok()
+}
+
+#[test]
+fn readiness_is_checked_after_every_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    // The status monitor keeps pushq/state open while the helper is dead, so the service
+    // exists all along: only the restarted helper's own node having it open is readiness.
+    let launch = format!(
+        "status_interval_s = 0.3\n{}",
+        helper_process(
+            "pub",
+            "ready = [\"pushq/state\"]\nrestart = \"on-failure\"\nmax_restarts = 5\nbackoff_ms = 10\nhealthy_after_s = 0.1\n",
+        )
+    );
+    let path = write_launch(dir.path(), "again.toml", &launch);
+    let sup = Supervisor::start(&path);
+    let domain = format!("again-{}", sup.pid());
+    sup.wait_for_err("[supervisor] pipeline started");
+    for restart in 1..=2 {
+        let pid = sup.child_pid("pub");
+        until("the helper to publish", || {
+            sup.stdout().matches("helper ready").count() == restart as usize
+        });
+        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        until(&format!("readiness after restart {restart}"), || {
+            ready_again_ms(&sup.stderr(), "pub", restart).is_some()
+        });
+        let err = sup.stderr();
+        let ms = ready_again_ms(&err, "pub", restart).unwrap();
+        // The helper waits 300 ms before it opens its services: a check that took the
+        // surviving service for readiness would say so at once.
+        assert!(
+            ms >= 300,
+            "ready after {ms} ms, before the helper opened pushq/state: {err}"
+        );
+        println!("restart {restart}: ready again after {ms} ms");
+    }
+    // Stopped only once it has opened all its services: a process stopped while it
+    // creates one leaves files iceoryx2 cannot remove.
+    until("the last helper to publish", || {
+        sup.stdout().matches("helper ready").count() == 3
+    });
+    let status = sup.terminate(libc::SIGINT);
+    assert_eq!(status.code(), Some(0), "{}", sup.stderr());
+    assert_domain_clean(&domain);
+}
+
+#[test]
+fn a_restart_that_never_becomes_ready_is_killed_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("ready-once");
+    let launch = format!(
+        "status_interval_s = 0.3\n{}",
+        helper_process(
+            "pub",
+            "ready = [\"pushq/state\"]\nready_timeout_s = 0.8\nrestart = \"on-failure\"\nmax_restarts = 1\nbackoff_ms = 10\n",
+        )
+    );
+    let path = write_launch(dir.path(), "never.toml", &launch);
+    let sup = Supervisor::start_with(&path, &[(READY_ONCE_ENV, marker.to_str().unwrap())]);
+    let domain = format!("never-{}", sup.pid());
+    sup.wait_for_err("[supervisor] pipeline started");
+    until("the helper to publish", || {
+        sup.stdout().contains("helper ready")
+    });
+    let first = sup.child_pid("pub");
+    unsafe { libc::kill(first as i32, libc::SIGKILL) };
+    let second = sup.child_pid_after("pub", "after 1 restart(s)");
+    // The restarted helper never opens pushq/state: killed at its timeout, and with the
+    // one restart used the pipeline ends as failed.
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(1), "{}", sup.stderr());
+    let err = sup.stderr();
+    assert!(
+        err.contains("pub did not create pushq/state within 0.8 s of its restart: SIGKILL"),
+        "{err}"
+    );
+    assert!(err.contains("1 of 1 restarts used"), "{err}");
+    assert!(!alive(second));
+    assert!(sup.stdout().contains("helper never ready"));
+    assert_domain_clean(&domain);
 }

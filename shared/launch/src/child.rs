@@ -98,13 +98,13 @@ pub enum Decision {
 }
 
 /// A child failed to start.
+/// The cause is part of the message, not a `source()`: printed once in `{:#}` chains.
 #[derive(Debug, thiserror::Error)]
-#[error("{name}: cannot start {program}: {source}")]
+#[error("{name}: cannot start {program}: {error}")]
 pub struct SpawnError {
     pub name: String,
     pub program: String,
-    #[source]
-    pub source: io::Error,
+    pub error: io::Error,
 }
 
 struct Running {
@@ -126,6 +126,8 @@ pub struct SupervisedChild {
     recent_restarts: VecDeque<Instant>,
     /// Restarts in a row without a healthy run between them: the backoff's exponent.
     in_a_row: u32,
+    /// After a restart, until the `ready` services are open again: the deadline.
+    pub(crate) ready_by: Option<Instant>,
 }
 
 impl SupervisedChild {
@@ -145,6 +147,7 @@ impl SupervisedChild {
             started_at: None,
             recent_restarts: VecDeque::new(),
             in_a_row: 0,
+            ready_by: None,
         }
     }
 
@@ -172,6 +175,13 @@ impl SupervisedChild {
 
     pub fn is_running(&self) -> bool {
         self.running.is_some()
+    }
+
+    /// How long the current run has lasted at `now`.
+    pub fn running_for(&self, now: Instant) -> Option<Duration> {
+        self.started_at
+            .filter(|_| self.is_running())
+            .map(|t| now.saturating_duration_since(t))
     }
 
     /// When a scheduled restart is due.
@@ -227,10 +237,10 @@ impl SupervisedChild {
                 Ok(())
             });
         }
-        let mut child = cmd.spawn().map_err(|source| SpawnError {
+        let mut child = cmd.spawn().map_err(|error| SpawnError {
             name: spec.name.clone(),
             program: spec.program.display().to_string(),
-            source,
+            error,
         })?;
         let mut readers = Vec::with_capacity(2);
         if let Some(out) = child.stdout.take() {

@@ -1,16 +1,43 @@
 //! The pipeline's iceoryx2 domain (pushq-messages' `Domain`) as the supervisor uses it:
-//! readiness checks, dead-node cleanup before (re)starts, and the final leftovers check.
+//! readiness checks, dead-node cleanup before (re)starts, the final leftovers check, and
+//! what `pushq-supervisor clean` and `list` do across the domains of the host.
 
 use std::path::PathBuf;
 
 use pushq_messages::Domain;
+use pushq_messages::iceoryx2::node::NodeView;
+use pushq_messages::iceoryx2::prelude::*;
+use pushq_messages::iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Pattern;
 use tracing::{info, warn};
 
 use crate::pipeline::DomainHooks;
 
 impl DomainHooks for Domain {
-    fn service_exists(&self, service: &str) -> Result<bool, String> {
-        Domain::service_exists(self, service).map_err(|e| e.to_string())
+    fn service_opened_by(&self, service: &str, group: u32) -> Result<bool, String> {
+        let name = ServiceName::new(service)
+            .map_err(|_| format!("service name {service:?} is invalid"))?;
+        let mut opened = false;
+        ipc::Service::list(self.config(), |details| {
+            let pubsub = matches!(
+                details.static_details.messaging_pattern(),
+                Pattern::PublishSubscribe(_)
+            );
+            if pubsub && details.static_details.name() == &name {
+                opened = details.dynamic_details.is_some_and(|d| {
+                    d.nodes.iter().any(|node| match node {
+                        NodeState::Alive(view) => view
+                            .details()
+                            .as_ref()
+                            .is_some_and(|n| in_group(n.process_id().value(), group)),
+                        _ => false,
+                    })
+                });
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| format!("domain {}: cannot list services: {e:?}", self.name()))?;
+        Ok(opened)
     }
 
     fn cleanup_dead_nodes(&self) {
@@ -116,4 +143,127 @@ fn touched_within(domain: &Domain, age: std::time::Duration) -> bool {
         .chain(domain.marker())
         .filter_map(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
         .any(|t| t.elapsed().map_or(true, |e| e < age))
+}
+
+/// Whether process `pid` is in process group `group` (each child leads its own group, so
+/// this also covers a program that is a script starting the real process).
+fn in_group(pid: i32, group: u32) -> bool {
+    if pid as u32 == group {
+        return true;
+    }
+    // SAFETY: plain syscall on a pid; -1 (gone, or not ours to ask) is simply no match.
+    let pgid = unsafe { libc::getpgid(pid) };
+    pgid >= 0 && pgid as u32 == group
+}
+
+/// A process (iceoryx2 node) of a domain, as [`list_domains`] found it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NodeEntry {
+    /// The node name (`pushq-sim`, `pushq-tracker`, …; empty if it has none).
+    pub name: String,
+    pub pid: i32,
+    /// Dead: its process is gone and left its files (`pushq-supervisor clean` removes them).
+    pub alive: bool,
+}
+
+/// A service of a domain: its name, pattern and how many nodes have it open.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceEntry {
+    pub name: String,
+    /// `publish-subscribe` or `event`, as iceoryx2 prints it.
+    pub pattern: String,
+    pub nodes: usize,
+}
+
+/// One domain on the host with its nodes and services.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DomainEntry {
+    pub name: String,
+    pub nodes: Vec<NodeEntry>,
+    pub services: Vec<ServiceEntry>,
+}
+
+impl DomainEntry {
+    pub fn alive(&self) -> usize {
+        self.nodes.iter().filter(|n| n.alive).count()
+    }
+}
+
+impl std::fmt::Display for DomainEntry {
+    /// `domain NAME: N live process(es), M dead`, then one indented line per node and service.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let dead = self.nodes.len() - self.alive();
+        write!(f, "domain {}: {} live process(es)", self.name, self.alive())?;
+        if dead > 0 {
+            write!(f, ", {dead} dead")?;
+        }
+        if self.alive() == 0 {
+            write!(f, " (stale: `pushq-supervisor clean` removes it)")?;
+        }
+        for n in &self.nodes {
+            let name = if n.name.is_empty() {
+                "(unnamed)"
+            } else {
+                &n.name
+            };
+            let state = if n.alive { "" } else { ", dead" };
+            write!(f, "\n  process {name} (pid {}{state})", n.pid)?;
+        }
+        for s in &self.services {
+            write!(
+                f,
+                "\n  service {} ({}, {} node(s))",
+                s.name, s.pattern, s.nodes
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Every pushq domain on this host ([`pushq_messages::domains_on_host`]) with its nodes
+/// (alive or dead) and services, sorted by name. Only reads: nothing is created or removed.
+pub fn list_domains() -> Vec<DomainEntry> {
+    let mut entries = Vec::new();
+    for name in pushq_messages::domains_on_host() {
+        let Ok(domain) = Domain::from_name(&name) else {
+            continue;
+        };
+        let mut nodes = Vec::new();
+        let _ = Node::<ipc::Service>::list(domain.config(), |state| {
+            let (view_details, alive) = match &state {
+                NodeState::Alive(view) => (view.details().clone(), true),
+                NodeState::Dead(view) => (view.details().clone(), false),
+                _ => (None, false),
+            };
+            if let Some(d) = view_details {
+                nodes.push(NodeEntry {
+                    name: d.name().to_string(),
+                    pid: d.process_id().value(),
+                    alive,
+                });
+            }
+            CallbackProgression::Continue
+        });
+        nodes.sort_by(|a, b| (&a.name, a.pid).cmp(&(&b.name, b.pid)));
+        let mut services = Vec::new();
+        let _ = ipc::Service::list(domain.config(), |details| {
+            services.push(ServiceEntry {
+                name: details.static_details.name().to_string(),
+                pattern: match details.static_details.messaging_pattern() {
+                    Pattern::PublishSubscribe(_) => "publish-subscribe".into(),
+                    Pattern::Event(_) => "event".into(),
+                    other => other.to_string(),
+                },
+                nodes: details.dynamic_details.map_or(0, |d| d.nodes.len()),
+            });
+            CallbackProgression::Continue
+        });
+        services.sort_by(|a, b| (&a.name, &a.pattern).cmp(&(&b.name, &b.pattern)));
+        entries.push(DomainEntry {
+            name,
+            nodes,
+            services,
+        });
+    }
+    entries
 }

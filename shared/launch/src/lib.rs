@@ -10,7 +10,10 @@ pub mod signals;
 pub mod status;
 
 pub use child::{Decision, ExitReport, LogSink, SpawnError, Stream, SupervisedChild, print_sink};
-pub use domain::{Removed, Stale, clean_stale_domains, finish_domain};
+pub use domain::{
+    DomainEntry, NodeEntry, Removed, ServiceEntry, Stale, clean_stale_domains, finish_domain,
+    list_domains,
+};
 pub use file::{
     DomainChoice, LaunchFile, LaunchFileError, Location, ProcessSpec, ProgramLookup, RestartPolicy,
 };

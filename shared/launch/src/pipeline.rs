@@ -21,8 +21,10 @@ const POLL: Duration = Duration::from_millis(20);
 
 /// What the pipeline needs from the iceoryx2 domain.
 pub trait DomainHooks {
-    /// Whether a service of that name exists in the domain.
-    fn service_exists(&self, service: &str) -> Result<bool, String>;
+    /// Whether a live process of process group `group` (a child and whatever it started)
+    /// has the publish-subscribe service `service` open. Not mere existence: after a
+    /// restart the service still exists, kept open by its subscribers.
+    fn service_opened_by(&self, service: &str, group: u32) -> Result<bool, String>;
     /// Removes what dead nodes of the domain left behind (before a (re)start, after a stop).
     fn cleanup_dead_nodes(&self);
 }
@@ -31,7 +33,7 @@ pub trait DomainHooks {
 pub struct NoDomain;
 
 impl DomainHooks for NoDomain {
-    fn service_exists(&self, service: &str) -> Result<bool, String> {
+    fn service_opened_by(&self, service: &str, _group: u32) -> Result<bool, String> {
         Err(format!(
             "no iceoryx2 domain to look for service {service:?} in"
         ))
@@ -98,6 +100,64 @@ pub struct StopReport {
     pub hurried: bool,
 }
 
+/// The `ready` services of `child` that no process of its group has open yet.
+fn missing_services(
+    hooks: &dyn DomainHooks,
+    child: &SupervisedChild,
+) -> Result<Vec<String>, String> {
+    let Some(group) = child.pid() else {
+        return Ok(child.spec().ready.clone());
+    };
+    let mut missing = Vec::new();
+    for service in &child.spec().ready {
+        if !hooks.service_opened_by(service, group)? {
+            missing.push(service.clone());
+        }
+    }
+    Ok(missing)
+}
+
+/// Readiness after a restart, checked without blocking the loop: once the services are
+/// open the child is ready again; past its `ready_timeout` it is SIGKILLed, and that exit
+/// goes through its restart policy like any other failure.
+fn check_ready_again(hooks: &dyn DomainHooks, child: &mut SupervisedChild, now: Instant) {
+    let Some(deadline) = child.ready_by else {
+        return;
+    };
+    if !child.is_running() {
+        child.ready_by = None;
+        return;
+    }
+    let missing = match missing_services(hooks, child) {
+        Ok(missing) => missing,
+        Err(message) => {
+            warn!("{}: cannot check readiness: {message}", child.name());
+            return;
+        }
+    };
+    let spec = child.spec();
+    if missing.is_empty() {
+        let took = child.running_for(now).unwrap_or_default();
+        info!(
+            "{} ready again after restart {} ({} ms): {}",
+            spec.name,
+            child.restarts(),
+            took.as_millis(),
+            spec.ready.join(", ")
+        );
+        child.ready_by = None;
+    } else if now >= deadline {
+        warn!(
+            "{} did not create {} within {:.1} s of its restart: SIGKILL",
+            spec.name,
+            missing.join(", "),
+            spec.ready_timeout.as_secs_f64()
+        );
+        child.ready_by = None;
+        child.signal(libc::SIGKILL);
+    }
+}
+
 /// All children of one launch file, in start order.
 pub struct Pipeline {
     children: Vec<SupervisedChild>,
@@ -146,18 +206,12 @@ impl Pipeline {
             }
             let deadline = Instant::now() + spec.ready_timeout;
             loop {
-                let mut missing = Vec::new();
-                for service in &spec.ready {
-                    let exists = hooks.service_exists(service).map_err(|message| {
-                        StartError::ReadinessCheck {
-                            name: spec.name.clone(),
-                            message,
-                        }
-                    })?;
-                    if !exists {
-                        missing.push(service.clone());
+                let missing = missing_services(hooks, child).map_err(|message| {
+                    StartError::ReadinessCheck {
+                        name: spec.name.clone(),
+                        message,
                     }
-                }
+                })?;
                 if missing.is_empty() {
                     info!("{} ready: {}", spec.name, spec.ready.join(", "));
                     break;
@@ -218,12 +272,22 @@ impl Pipeline {
                     return Err(Ended {
                         name: child.name().to_string(),
                         exit: None,
-                        reason: format!("restart failed ({}): stopping the pipeline", e.source),
+                        reason: format!("restart failed ({}): stopping the pipeline", e.error),
                     });
                 }
+                if !child.spec().ready.is_empty() {
+                    child.ready_by = Some(now + child.spec().ready_timeout);
+                }
             }
+            check_ready_again(hooks, child, now);
         }
         Ok(())
+    }
+
+    /// Whether a restarted child is still to create its `ready` services: the main loop
+    /// then polls at [`POLL`] to notice it soon.
+    pub fn awaiting_readiness(&self) -> bool {
+        self.children.iter().any(|c| c.ready_by.is_some())
     }
 
     /// The earliest scheduled restart, so the main loop can sleep until then.
