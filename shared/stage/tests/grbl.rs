@@ -340,11 +340,15 @@ fn a_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified() {
 #[test]
 #[ignore]
 fn measure_stop_figures() {
-    // Each stop is requested half a step time after the last jog's ok: mid-motion.
+    // pushq-motor's defaults: the world's step, a diagonal step per 40 ms frame.
+    let step = Millimetres(2.1969);
+    let feed = step.0 * std::f64::consts::SQRT_2 / 0.04 * 60.0;
+    // Each stop is requested half a step time after the last jog's ok: mid-motion (stock:
+    // a 937 ms triangle at 10 mm/s²; tuned: 36 ms at the feed).
     for (name, settings, half_step, run_race_every) in [
-        ("stock", Settings::stock(), 380, None),
-        ("fast", Settings::fast(), 15, None),
-        ("fast, every jog in Run", Settings::fast(), 15, Some(1)),
+        ("stock", Settings::stock(), 470, None),
+        ("fast", Settings::fast(), 18, None),
+        ("fast, every jog in Run", Settings::fast(), 18, Some(1)),
     ] {
         let sim = GrblSim::start(SimOptions {
             settings,
@@ -352,19 +356,23 @@ fn measure_stop_figures() {
             ..SimOptions::default()
         })
         .expect("pty pair");
-        let mut stage = open(&sim, 3107.0, false);
+        let mut stage = pushq_stage::open(&StageSpec {
+            step,
+            ..spec(&sim, feed, 2000, false)
+        })
+        .expect("stage connects to the simulator");
         let axes = AxisMap::default();
         let (mut dist, mut time, mut escalations, mut n) = (Vec::new(), Vec::new(), Vec::new(), 0);
         for round in 0..10 {
             let until = std::time::Instant::now() + Duration::from_millis(400);
             while std::time::Instant::now() < until {
                 let a = Action::ALL[(round * 2) % 8];
-                stage.jog(axes.action_move(a, STEP)).unwrap();
+                stage.jog(axes.action_move(a, step)).unwrap();
                 n += 1;
                 std::thread::sleep(Duration::from_millis(40));
             }
             while stage
-                .jog(axes.action_move(Action::ALL[(round * 2) % 8], STEP))
+                .jog(axes.action_move(Action::ALL[(round * 2) % 8], step))
                 .unwrap()
                 .outcome
                 != Outcome::Moved
