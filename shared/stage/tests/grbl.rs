@@ -32,6 +32,18 @@ fn open(sim: &GrblSim, feed: f64, unlock: bool) -> Box<dyn Stage> {
     pushq_stage::open(&spec(sim, feed, 2000, unlock)).expect("stage connects to the simulator")
 }
 
+/// The property of every stop pushq reports: the machine does not move afterwards
+/// (no command is sent here for 300 ms).
+fn assert_stays_put(sim: &GrblSim) {
+    let at = sim.snapshot();
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        sim.snapshot().mpos,
+        at.mpos,
+        "moved after a reported stop: {at:?}"
+    );
+}
+
 fn idle(sim: &GrblSim) -> [f64; 3] {
     sim.wait_for(WAIT, |s| s.state == MachineState::Idle)
         .expect("simulator back to Idle")
@@ -97,6 +109,7 @@ fn stop_cancels_a_running_jog_and_waits_for_idle() {
     assert!(s.mpos[0] < 10.0);
     // A stop while still is harmless: GRBL ignores 0x85 in Idle.
     assert_eq!(stage.stop().unwrap().outcome, Outcome::Stopped);
+    assert_stays_put(&sim);
     assert_eq!(sim.counters().jog_cancels_ignored, 1);
 }
 
@@ -281,7 +294,8 @@ fn many_commands_never_overflow_the_receive_buffer_nor_wait_for_the_planner() {
             other => panic!("{other:?}"),
         }
     }
-    stage.stop().unwrap();
+    assert_eq!(stage.stop().unwrap().outcome, Outcome::Stopped);
+    assert_stays_put(&sim);
     let c = sim.counters();
     assert_eq!(c.jogs_accepted, 200);
     assert_eq!(c.overflowed_bytes, 0);
@@ -381,6 +395,7 @@ fn measure_stop_figures() {
             }
             std::thread::sleep(Duration::from_millis(half_step));
             let s = stage.stop().unwrap().stop.unwrap();
+            assert_stays_put(&sim);
             escalations.push(s.escalation);
             dist.push(s.distance_mm);
             time.push(s.duration.as_secs_f64() * 1000.0);
