@@ -319,3 +319,90 @@ fn a_finished_run_exits_zero() {
     assert_eq!(status.code(), Some(0), "{}", sup.stderr());
     assert!(sup.stdout().contains("[job] done"));
 }
+
+/// The CPU list and scheduling policy of a process, as the kernel reports them.
+fn placement(pid: u32) -> (String, i32) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let cpus = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim()
+        .to_string();
+    (cpus, unsafe { libc::sched_getscheduler(pid as i32) })
+}
+
+fn rt_launch(dir: &std::path::Path) -> std::path::PathBuf {
+    let last = pushq_launch::file::online_cpus().last().copied().unwrap();
+    // The script starts a child of its own: what the program starts inherits the placement.
+    let rt = sh_process(
+        "rt",
+        "sleep 300 & echo started; wait",
+        &format!("cpus = [{last}]\npriority = 10\n"),
+    );
+    let plain = sh_process("plain", "exec sleep 300", "");
+    write_launch(dir, "rt.toml", &format!("{rt}\n{plain}"))
+}
+
+fn grandchild(pid: u32) -> u32 {
+    let mut found = 0;
+    until("the script's sleep", || {
+        let children =
+            std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
+        found = children
+            .split_whitespace()
+            .next()
+            .and_then(|p| p.parse().ok())
+            .unwrap_or(0);
+        found != 0
+    });
+    found
+}
+
+#[test]
+fn cpus_and_priority_are_applied_to_the_child_and_what_it_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let sup = Supervisor::start(&rt_launch(dir.path()));
+    sup.wait_for_out("[rt] started");
+    let last = pushq_launch::file::online_cpus().last().copied().unwrap();
+    let rt = sup.child_pid("rt");
+    assert_eq!(placement(rt), (last.to_string(), libc::SCHED_FIFO));
+    assert_eq!(
+        placement(grandchild(rt)),
+        (last.to_string(), libc::SCHED_FIFO)
+    );
+    let (_, plain_policy) = placement(sup.child_pid("plain"));
+    assert_eq!(plain_policy, libc::SCHED_OTHER);
+    assert!(!sup.stderr().contains("not permitted"), "{}", sup.stderr());
+    assert_eq!(sup.terminate(libc::SIGINT).code(), Some(0));
+}
+
+#[test]
+fn a_refused_priority_warns_once_and_the_child_runs_normally() {
+    let dir = tempfile::tempdir().unwrap();
+    // Without CAP_SYS_NICE and with an rtprio limit of 0, SCHED_FIFO is refused (EPERM),
+    // as for a user without real-time rights.
+    let mut cmd = std::process::Command::new("setpriv");
+    cmd.args([
+        "--inh-caps=-sys_nice",
+        "--bounding-set=-sys_nice",
+        "prlimit",
+        "--rtprio=0",
+        "--",
+    ])
+    .arg(common::SUPERVISOR)
+    .arg(rt_launch(dir.path()));
+    let sup = Supervisor::start_command(cmd);
+    sup.wait_for_out("[rt] started");
+    let rt = sup.child_pid("rt");
+    let last = pushq_launch::file::online_cpus().last().copied().unwrap();
+    // Affinity needs no privilege: still applied.
+    assert_eq!(placement(rt), (last.to_string(), libc::SCHED_OTHER));
+    let err = sup.stderr();
+    assert_eq!(err.matches("SCHED_FIFO not permitted").count(), 1, "{err}");
+    assert!(
+        err.contains("warn [supervisor] rt: priority = 10: SCHED_FIFO not permitted"),
+        "{err}"
+    );
+    assert_eq!(sup.terminate(libc::SIGINT).code(), Some(0));
+}

@@ -209,9 +209,22 @@ impl SupervisedChild {
             .stderr(Stdio::piped())
             .process_group(0);
         let parent = std::process::id() as libc::pid_t;
+        // Built before the fork: the child only makes the syscalls.
+        let cpus = (!spec.cpus.is_empty()).then(|| cpu_set(&spec.cpus));
+        let fifo = spec.priority.map(|level| libc::sched_param {
+            sched_priority: level,
+        });
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
             cmd.pre_exec(move || {
+                // Set here, before exec, so that every thread the program starts inherits
+                // them. A refusal leaves the defaults; the parent checks and warns.
+                if let Some(set) = &cpus {
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
+                }
+                if let Some(param) = &fifo {
+                    libc::sched_setscheduler(0, libc::SCHED_FIFO, param);
+                }
                 if libc::prctl(
                     libc::PR_SET_PDEATHSIG,
                     libc::SIGKILL as libc::c_ulong,
@@ -250,6 +263,7 @@ impl SupervisedChild {
             readers.push(self.forward(err, Stream::Stderr));
         }
         let pid = child.id();
+        self.check_placement(pid);
         info!(
             "started {} (pid {pid}){}",
             spec.name,
@@ -263,6 +277,44 @@ impl SupervisedChild {
         self.restart_at = None;
         self.started_at = Some(Instant::now());
         Ok(pid)
+    }
+
+    /// Warns when the child did not get its `cpus` or `priority` (SCHED_FIFO needs
+    /// CAP_SYS_NICE or an RLIMIT_RTPRIO): once per supervisor for the priority, since
+    /// every restart would say the same.
+    fn check_placement(&self, pid: u32) {
+        let pid = pid as libc::pid_t;
+        if let Some(level) = self.spec.priority {
+            // SAFETY: plain syscall on our own child, not yet reaped.
+            let policy = unsafe { libc::sched_getscheduler(pid) };
+            if policy != libc::SCHED_FIFO
+                && policy >= 0
+                && !FIFO_REFUSED.swap(true, std::sync::atomic::Ordering::Relaxed)
+            {
+                warn!(
+                    "{}: priority = {level}: SCHED_FIFO not permitted (needs CAP_SYS_NICE or an rtprio limit, e.g. `ulimit -r 99`); running with normal scheduling",
+                    self.spec.name
+                );
+            }
+        }
+        if !self.spec.cpus.is_empty() {
+            // SAFETY: cpu_set_t is plain data; the syscall fills it for our own child.
+            let got = unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                let rc =
+                    libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+                (rc == 0).then_some(set)
+            };
+            let want = cpu_set(&self.spec.cpus);
+            if let Some(got) = got
+                && !cpu_sets_equal(&got, &want)
+            {
+                warn!(
+                    "{}: cpus = {:?} not applied (outside the supervisor's own CPU set?); running on any CPU",
+                    self.spec.name, self.spec.cpus
+                );
+            }
+        }
     }
 
     fn forward(&self, pipe: impl Read + Send + 'static, stream: Stream) -> JoinHandle<()> {
@@ -413,6 +465,26 @@ impl Drop for SupervisedChild {
     }
 }
 
+/// Whether a refused SCHED_FIFO was already reported.
+static FIFO_REFUSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn cpu_set(cpus: &[usize]) -> libc::cpu_set_t {
+    // SAFETY: cpu_set_t is plain data; CPU_SET stays within it (numbers < CPU_SETSIZE,
+    // checked when the launch file was read).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        set
+    }
+}
+
+fn cpu_sets_equal(a: &libc::cpu_set_t, b: &libc::cpu_set_t) -> bool {
+    (0..libc::CPU_SETSIZE as usize)
+        .all(|c| unsafe { libc::CPU_ISSET(c, a) == libc::CPU_ISSET(c, b) })
+}
+
 /// Lets forwarding threads print the last lines; one kept alive by a grandchild holding
 /// the pipe is left behind rather than blocking the supervisor.
 fn join_readers(readers: Vec<JoinHandle<()>>) {
@@ -445,6 +517,8 @@ mod tests {
                 restart_window: Duration::from_secs(window_s),
                 backoff: Duration::from_millis(500),
                 healthy_after: Duration::from_secs(10),
+                cpus: vec![],
+                priority: None,
             },
             vec![],
             print_sink(),

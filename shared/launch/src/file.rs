@@ -79,6 +79,10 @@ pub struct ProcessSpec {
     pub backoff: Duration,
     /// A process that ran this long before it exited was healthy: the backoff starts over.
     pub healthy_after: Duration,
+    /// CPUs the process (and every thread it starts) may run on; empty = any.
+    pub cpus: Vec<usize>,
+    /// SCHED_FIFO real-time priority (1–99), or `None` for normal scheduling.
+    pub priority: Option<i32>,
 }
 
 /// A parsed and checked launch file.
@@ -190,6 +194,46 @@ impl ProgramLookup {
     }
 }
 
+/// SCHED_FIFO levels on Linux (`sched_get_priority_min/max`).
+const MIN_PRIORITY: i64 = 1;
+const MAX_PRIORITY: i64 = 99;
+
+/// The CPUs the kernel has online (`/sys/devices/system/cpu/online`, e.g. `0-3,6`);
+/// 0 to the available parallelism minus one if that cannot be read.
+pub fn online_cpus() -> Vec<usize> {
+    let parsed = std::fs::read_to_string("/sys/devices/system/cpu/online")
+        .ok()
+        .and_then(|text| parse_cpu_list(text.trim()));
+    parsed.unwrap_or_else(|| {
+        (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect()
+    })
+}
+
+/// A kernel CPU list (`0-3,6`) as numbers; `None` if malformed.
+fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
+    let mut cpus = Vec::new();
+    for part in text.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (usize, usize) = (a.parse().ok()?, b.parse().ok()?);
+                if b < a || b - a > 4096 {
+                    return None;
+                }
+                cpus.extend(a..=b);
+            }
+            None => cpus.push(part.parse().ok()?),
+        }
+    }
+    Some(cpus)
+}
+
+fn describe_cpus(cpus: &[usize]) -> String {
+    match (cpus.first(), cpus.last()) {
+        (Some(a), Some(b)) if b - a + 1 == cpus.len() => format!("{a} to {b}"),
+        _ => format!("{cpus:?}"),
+    }
+}
+
 fn is_executable(path: &Path) -> bool {
     std::fs::metadata(path)
         .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
@@ -250,6 +294,8 @@ struct RawProcess {
     restart_window_s: Option<Spanned<f64>>,
     backoff_ms: Option<u64>,
     healthy_after_s: Option<Spanned<f64>>,
+    cpus: Option<Spanned<Vec<i64>>>,
+    priority: Option<Spanned<i64>>,
 }
 
 struct Source<'a> {
@@ -442,6 +488,23 @@ impl Source<'_> {
                 false,
                 DEFAULT_HEALTHY_AFTER,
             )?;
+            let cpus = self.cpus(p.cpus, &field("cpus"))?;
+            let priority = match p.priority {
+                None => None,
+                Some(level) => {
+                    let v = *level.get_ref();
+                    if !(MIN_PRIORITY..=MAX_PRIORITY).contains(&v) {
+                        return Err(self.error(
+                            Some(level.span()),
+                            field("priority"),
+                            format!(
+                                "expected a SCHED_FIFO level from {MIN_PRIORITY} to {MAX_PRIORITY}, found {v}"
+                            ),
+                        ));
+                    }
+                    Some(v as i32)
+                }
+            };
             processes.push(ProcessSpec {
                 name: name.clone(),
                 program,
@@ -453,6 +516,8 @@ impl Source<'_> {
                 restart_window,
                 backoff: p.backoff_ms.map_or(DEFAULT_BACKOFF, Duration::from_millis),
                 healthy_after,
+                cpus,
+                priority,
             });
         }
         Ok(LaunchFile {
@@ -462,6 +527,39 @@ impl Source<'_> {
             grace_period,
             processes,
         })
+    }
+
+    /// A non-empty list of distinct CPU numbers this machine has online.
+    fn cpus(
+        &self,
+        value: Option<Spanned<Vec<i64>>>,
+        field: &str,
+    ) -> Result<Vec<usize>, LaunchFileError> {
+        let Some(value) = value else {
+            return Ok(Vec::new());
+        };
+        let online = online_cpus();
+        let fail = |message: String| Err(self.error(Some(value.span()), field.into(), message));
+        if value.get_ref().is_empty() {
+            return fail("expected at least one CPU number (leave `cpus` out for any CPU)".into());
+        }
+        let mut cpus = Vec::new();
+        for &c in value.get_ref() {
+            let known = usize::try_from(c)
+                .ok()
+                .filter(|c| *c < libc::CPU_SETSIZE as usize && online.contains(c));
+            let Some(c) = known else {
+                return fail(format!(
+                    "expected CPU numbers this machine has online ({}), found {c}",
+                    describe_cpus(&online)
+                ));
+            };
+            if cpus.contains(&c) {
+                return fail(format!("CPU {c} is listed twice"));
+            }
+            cpus.push(c);
+        }
+        Ok(cpus)
     }
 
     fn seconds(

@@ -290,3 +290,49 @@ fn the_shipped_launch_files_parse() {
         assert_eq!(launch.processes[2].args[0], "run", "{file}");
     }
 }
+
+#[test]
+fn cpus_and_priority_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(
+        dir.path(),
+        "rt.toml",
+        "[[process]]\nname = \"tracker\"\nprogram = \"sh\"\ncpus = [0]\npriority = 10\n\n[[process]]\nname = \"learner\"\nprogram = \"sh\"\n",
+    );
+    let launch = LaunchFile::load(&path, &lookup()).unwrap();
+    assert_eq!(launch.processes[0].cpus, [0]);
+    assert_eq!(launch.processes[0].priority, Some(10));
+    assert!(launch.processes[1].cpus.is_empty());
+    assert_eq!(launch.processes[1].priority, None);
+}
+
+#[test]
+fn bad_cpus_and_priorities_are_rejected_with_their_field() {
+    let head = "[[process]]\nname = \"tracker\"\nprogram = \"sh\"\n";
+    let offline = pushq_launch::file::online_cpus().last().unwrap() + 1;
+    for (line, field, expected) in [
+        (
+            "cpus = []".to_string(),
+            "process[0].cpus",
+            "at least one CPU",
+        ),
+        (format!("cpus = [{offline}]"), "process[0].cpus", "online"),
+        ("cpus = [-1]".into(), "process[0].cpus", "online"),
+        ("cpus = [0, 0]".into(), "process[0].cpus", "listed twice"),
+        ("priority = 0".into(), "process[0].priority", "from 1 to 99"),
+        (
+            "priority = 100".into(),
+            "process[0].priority",
+            "from 1 to 99",
+        ),
+        (
+            "priority = \"high\"".into(),
+            "process[0].priority",
+            "invalid type",
+        ),
+    ] {
+        let (err, path) = reject(&format!("{head}{line}\n"));
+        assert_at(&err, &path, 4, field);
+        assert!(err.contains(expected), "{line}: {err}");
+    }
+}

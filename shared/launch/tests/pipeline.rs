@@ -37,6 +37,8 @@ fn sh(name: &str, script: &str, restart: RestartPolicy, max_restarts: u32) -> Pr
         restart_window: Duration::from_secs(60),
         backoff: Duration::from_millis(1),
         healthy_after: Duration::from_secs(10),
+        cpus: vec![],
+        priority: None,
     }
 }
 

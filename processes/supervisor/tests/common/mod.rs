@@ -80,10 +80,15 @@ impl Supervisor {
     }
 
     pub fn start_with(launch: &Path, env: &[(&str, &str)]) -> Supervisor {
-        let mut child = Command::new(SUPERVISOR)
-            .arg(launch)
+        let mut cmd = Command::new(SUPERVISOR);
+        cmd.arg(launch).envs(env.iter().copied());
+        Self::start_command(cmd)
+    }
+
+    /// Runs `cmd` (the supervisor, or a wrapper that execs it) with its output collected.
+    pub fn start_command(mut cmd: Command) -> Supervisor {
+        let mut child = cmd
             .env("RUST_LOG", "info")
-            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
