@@ -1,8 +1,10 @@
 //! pushq's per-stage latency profiler. Every message carries its frame's stamp trail
 //! ([`pushq_messages::Timestamps`]); this crate cuts it into transit, compute and
 //! end-to-end [`Stage`]s, joins states and motor reports (each carrying its command's
-//! trail) into one chain per frame ([`Collector`]), keeps an HDR histogram per stage, counts losses from sequence
-//! gaps, and writes `summary.json`, `samples.csv` and `latency.png` ([`profile`]).
+//! trail) into one chain per frame ([`Collector`]; a restarted frame source starts a new
+//! epoch of frame seqs), keeps an HDR histogram per stage, counts losses from sequence
+//! gaps and the motor's verified [`Stops`], and writes `summary.json`, `samples.csv` and
+//! `latency.png` ([`profile`]).
 
 mod collect;
 mod histogram;
