@@ -33,6 +33,18 @@ enum Mode {
         #[arg(long, default_value = "runs/calibration.toml")]
         out: PathBuf,
     },
+    /// Captures an empty-slide reference frame for `pushq-tracker --reference`: the mean of
+    /// `--frames` frames of the lit slide with no tool or ball in view, as a 16-bit grey PNG.
+    Reference {
+        /// Camera index, /dev/videoN, video file or image-sequence pattern (as pushq-capture).
+        #[arg(long, value_name = "SPEC", default_value = "0")]
+        input: String,
+        /// Frames to average (the noise falls as 1/√N).
+        #[arg(long, value_name = "N", default_value_t = 32)]
+        frames: u64,
+        #[arg(long, default_value = "runs/reference.png")]
+        out: PathBuf,
+    },
     /// Writes the sim's exact mapping: the world's plane fitted into its frames.
     Sim {
         /// Experiment TOML whose `[world]` table the sim runs (as `pushq-sim --config`).
@@ -83,6 +95,27 @@ fn real_main() -> anyhow::Result<()> {
                 fit.worst_px
             );
             write_calibration(&out, &fit.model, &comment)?;
+            println!("{}", out.display());
+        }
+        Mode::Reference { input, frames, out } => {
+            anyhow::ensure!(frames > 0, "--frames: expected at least 1");
+            let s = pushq_tracking::capture_reference(&input, frames, &out)?;
+            if s.frames < frames {
+                warn!(
+                    "{input}: ended after {} of {frames} frames; the reference averages those",
+                    s.frames
+                );
+            }
+            info!(
+                frames = s.frames,
+                width = s.width,
+                height = s.height,
+                "reference frame: grey {:.1}–{:.1}, mean {:.1} ({:.0} % of the brightest at the darkest)",
+                s.min,
+                s.max,
+                s.mean,
+                100.0 * s.min / s.max.max(1.0)
+            );
             println!("{}", out.display());
         }
         Mode::Sim {

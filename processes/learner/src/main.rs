@@ -1,6 +1,7 @@
 //! `pushq-learner`: trains a table headless, reproduces the paper's figures, and (in the
 //! pipeline) learns and acts on tracked state.
 
+mod audit;
 mod reproduce;
 mod restore;
 mod run;

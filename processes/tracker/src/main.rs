@@ -61,6 +61,10 @@ struct CalibrationArgs {
     /// [default: the sim's default world, 141.34x106.005].
     #[arg(long, value_name = "WxH", value_parser = parse_plane)]
     plane_mm: Option<(f64, f64)>,
+    /// An empty-slide reference frame (`pushq-calibrate reference`): contrasts are measured
+    /// against it instead of each frame's own background estimate.
+    #[arg(long, value_name = "PNG")]
+    reference: Option<PathBuf>,
     /// OpenCV worker threads (0: OpenCV's default). One is fastest at these frame sizes.
     #[arg(long, value_name = "N", default_value_t = 1)]
     opencv_threads: i32,
@@ -90,6 +94,10 @@ struct OfflineArgs {
     /// The positions CSV to write.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// Stop with an error at a frame that cannot be used (unreadable, another size) or a gap
+    /// in a numbered sequence, instead of skipping it with a warning.
+    #[arg(long)]
+    strict: bool,
     #[command(flatten)]
     calibration: CalibrationArgs,
 }
@@ -119,6 +127,8 @@ fn real_main() -> anyhow::Result<()> {
                 out: args.out,
                 calibration,
                 tracker: tracker.unwrap_or_default(),
+                strict: args.strict,
+                reference: c.reference,
             })?;
             Ok(())
         }
@@ -131,6 +141,7 @@ fn real_main() -> anyhow::Result<()> {
                 frames: args.frames,
                 calibration,
                 tracker: tracker.unwrap_or_default(),
+                reference: c.reference,
             })?;
             print!("{report}");
             Ok(())
@@ -148,6 +159,7 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         tracker: tracker.unwrap_or_default(),
         deadline: Duration::from_millis(args.deadline_ms.max(1)),
         frames: (args.frames > 0).then_some(args.frames),
+        reference: c.reference,
         ..RunOptions::default()
     };
     run(&domain, &options)?;

@@ -2,8 +2,14 @@
 //! loading, conversion of a `pushq_vision::TrackResult` into a `TrackedState`, the live
 //! frame loop over iceoryx2, and the offline mode (a video or image sequence to a CSV).
 
+mod frames;
+mod reference;
+
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+use frames::{Frames, Next};
+pub use reference::{ReferenceSummary, capture_reference, load_reference};
 
 use pushq_camera::CameraModel;
 use pushq_messages::{
@@ -37,6 +43,11 @@ pub enum TrackingError {
     },
     #[error("--input {0}: expected a video file or an image-sequence pattern")]
     LiveInput(String),
+    #[error("reference frame {path}: {message}")]
+    Reference { path: PathBuf, message: String },
+    /// A frame or gap that `--strict` makes fatal; the text names the file.
+    #[error("{0}")]
+    BadFrame(String),
     #[error(transparent)]
     Domain(#[from] pushq_messages::DomainError),
     #[error(transparent)]
@@ -125,6 +136,35 @@ pub fn load_calibration(
     Ok((file.camera, file.tracker))
 }
 
+/// Loads the reference frame at `path`, if any, and refuses one whose size is not the frames'.
+fn reference_for(
+    path: Option<&Path>,
+    width: u32,
+    height: u32,
+) -> Result<Option<pushq_vision::Reference>, TrackingError> {
+    path.map(|p| sized(p, &load_reference(p)?, width, height))
+        .transpose()
+}
+
+/// `reference` (read from `path`) if it has the frames' size, else the error naming it.
+fn sized(
+    path: &Path,
+    reference: &pushq_vision::Reference,
+    width: u32,
+    height: u32,
+) -> Result<pushq_vision::Reference, TrackingError> {
+    let (rw, rh) = reference.size();
+    if (rw, rh) != (width as usize, height as usize) {
+        return Err(TrackingError::Reference {
+            path: path.to_owned(),
+            message: format!(
+                "{rw}×{rh}, the frames are {width}×{height}: capture it with the camera that takes them"
+            ),
+        });
+    }
+    Ok(reference.clone())
+}
+
 /// `result` as the message published for the frame with `header`; `received` is when the
 /// tracker got the frame. `tracker_published` is left for the caller to stamp at sending.
 /// Balls beyond `MAX_BALLS` are dropped (returns how many).
@@ -169,6 +209,8 @@ pub struct RunOptions {
     pub deadline: Duration,
     /// Stop after this many frames (tests); `None`: until SIGINT / SIGTERM.
     pub frames: Option<u64>,
+    /// An empty-slide reference frame to measure against (see [`load_reference`]).
+    pub reference: Option<PathBuf>,
     /// Node name (`iox2 node list`).
     pub node_name: String,
 }
@@ -180,6 +222,7 @@ impl Default for RunOptions {
             tracker: TrackerConfig::default(),
             deadline: Duration::from_secs(1),
             frames: None,
+            reference: None,
             node_name: "pushq-tracker".into(),
         }
     }
@@ -205,6 +248,11 @@ pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, Tracking
         "tracker: waiting for frames on pushq/frames"
     );
 
+    // Read at start, so that a missing or bad file fails before any frame.
+    let reference = match options.reference.as_deref() {
+        Some(p) => Some((p, load_reference(p)?)),
+        None => None,
+    };
     let mut tracker: Option<(Tracker, u32, u32)> = None;
     let mut summary = RunSummary::default();
     let mut stalled = false;
@@ -232,7 +280,14 @@ pub fn run(domain: &Domain, options: &RunOptions) -> Result<RunSummary, Tracking
                 "tracker: frame size {w}×{hgt}, camera model {:?}",
                 model.projection()
             );
-            tracker = Some((Tracker::new(options.tracker, model), w, hgt));
+            let mut t = Tracker::new(options.tracker, model);
+            t.set_reference(
+                reference
+                    .as_ref()
+                    .map(|(p, r)| sized(p, r, w, hgt))
+                    .transpose()?,
+            );
+            tracker = Some((t, w, hgt));
         }
         let (t, _, _) = tracker.as_mut().expect("set above");
         // One bad frame must not end the tracker: skip it, say so, keep tracking.
@@ -311,6 +366,10 @@ pub struct OfflineOptions {
     pub out: PathBuf,
     pub calibration: Calibration,
     pub tracker: TrackerConfig,
+    /// A frame that cannot be used (unreadable, another size) or a gap in a numbered
+    /// sequence ends the run with an error instead of a warning.
+    pub strict: bool,
+    pub reference: Option<PathBuf>,
 }
 
 /// The header of the offline CSV: one row per object per frame. `frame` is the frame's
@@ -333,21 +392,16 @@ pub struct OfflineSummary {
 fn open_recorded(
     input: &str,
     calibration: &Calibration,
-) -> Result<
-    (
-        pushq_video::SourceSpec,
-        pushq_video::VideoSource,
-        CameraModel,
-    ),
-    TrackingError,
-> {
+    strict: bool,
+) -> Result<(pushq_video::SourceSpec, Frames, CameraModel), TrackingError> {
     let spec = pushq_video::SourceSpec::parse(input);
     if spec.is_live() {
         return Err(TrackingError::LiveInput(spec.to_string()));
     }
-    let source = pushq_video::VideoSource::open(&spec)?;
-    let model = calibration.model(source.width() as usize, source.height() as usize);
-    Ok((spec, source, model))
+    let frames = Frames::open(&spec, strict)?;
+    let (w, h) = frames.size();
+    let model = calibration.model(w as usize, h as usize);
+    Ok((spec, frames, model))
 }
 
 /// Runs the live tracker's code over every frame of `options.input` and writes
@@ -355,8 +409,9 @@ fn open_recorded(
 /// failed run leaves no file).
 pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError> {
     use std::io::Write as _;
-    let (spec, mut source, model) = open_recorded(&options.input, &options.calibration)?;
-    let (w, h) = (source.width(), source.height());
+    let (spec, mut source, model) =
+        open_recorded(&options.input, &options.calibration, options.strict)?;
+    let (w, h) = source.size();
     info!(
         source = %spec,
         width = w,
@@ -365,6 +420,7 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
         "offline tracking"
     );
     let mut tracker = Tracker::new(options.tracker, model);
+    tracker.set_reference(reference_for(options.reference.as_deref(), w, h)?);
     let mut pixels = vec![0u8; w as usize * h as usize];
     let mut name = options.out.file_name().unwrap_or_default().to_os_string();
     name.push(".partial");
@@ -382,12 +438,19 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
     };
     let result = (|| -> Result<(), TrackingError> {
         writeln!(csv, "{OFFLINE_HEADER}").map_err(io)?;
-        while let Some(g) = source.next_into(PixelFormat::GREY8, &mut pixels)? {
+        while let Some(next) = source.next_into(&mut pixels, options.strict)? {
+            let seq = match next {
+                Next::Frame { seq } => seq,
+                Next::Skipped => {
+                    summary.skipped += 1;
+                    continue;
+                }
+            };
             let t0 = monotonic_ns();
             let result = match tracker.track(&pixels, w as usize, h as usize, w as usize) {
                 Ok(r) => r,
                 Err(e) => {
-                    warn!(frame = g.seq, "frame not tracked: {e}");
+                    warn!(frame = seq, "frame not tracked: {e}");
                     summary.skipped += 1;
                     continue;
                 }
@@ -397,7 +460,7 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
                 writeln!(
                     csv,
                     "{},,tool,{},{},{},{}",
-                    g.seq, t.px.x, t.px.y, t.mm.x, t.mm.y
+                    seq, t.px.x, t.px.y, t.mm.x, t.mm.y
                 )
                 .map_err(io)?;
                 summary.rows += 1;
@@ -406,13 +469,13 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
                 writeln!(
                     csv,
                     "{},{},ball,{},{},{},{}",
-                    g.seq, b.id.0, b.px.x, b.px.y, b.mm.x, b.mm.y
+                    seq, b.id.0, b.px.x, b.px.y, b.mm.x, b.mm.y
                 )
                 .map_err(io)?;
                 summary.rows += 1;
             }
             summary.frames += 1;
-            debug!(frame = g.seq, balls = result.balls.len(), "frame tracked");
+            debug!(frame = seq, balls = result.balls.len(), "frame tracked");
         }
         csv.flush().map_err(io)?;
         Ok(())
@@ -450,6 +513,7 @@ pub struct CheckOptions {
     pub frames: u64,
     pub calibration: Calibration,
     pub tracker: TrackerConfig,
+    pub reference: Option<PathBuf>,
 }
 
 /// What the tracker saw in the frames `check` read, with advice where detection is marginal.
@@ -489,10 +553,11 @@ impl std::fmt::Display for CheckReport {
 /// diagnostics, the background level and spread, the contrast of tool and balls, the
 /// candidates by size, and which setting to change when detection is marginal.
 pub fn check(options: &CheckOptions) -> Result<CheckReport, TrackingError> {
-    let (_, mut source, model) = open_recorded(&options.input, &options.calibration)?;
-    let (w, h) = (source.width(), source.height());
+    let (_, mut source, model) = open_recorded(&options.input, &options.calibration, false)?;
+    let (w, h) = source.size();
     let cfg = options.tracker;
     let mut tracker = Tracker::new(cfg, model);
+    tracker.set_reference(reference_for(options.reference.as_deref(), w, h)?);
     let mut pixels = vec![0u8; w as usize * h as usize];
     let mut report = CheckReport {
         width: w,
@@ -501,9 +566,12 @@ pub fn check(options: &CheckOptions) -> Result<CheckReport, TrackingError> {
     };
     let (mut tools, mut balls, mut merged) = (0u64, 0usize, 0usize);
     let mut diags = Vec::new();
-    while report.frames < options.frames.max(1)
-        && source.next_into(PixelFormat::GREY8, &mut pixels)?.is_some()
-    {
+    while report.frames < options.frames.max(1) {
+        match source.next_into(&mut pixels, false)? {
+            None => break,
+            Some(Next::Skipped) => continue,
+            Some(Next::Frame { .. }) => {}
+        }
         let result = match tracker.track(&pixels, w as usize, h as usize, w as usize) {
             Ok(r) => r,
             Err(e) => {

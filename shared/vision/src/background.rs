@@ -28,11 +28,17 @@ pub(crate) struct Background {
     samples: Vec<u8>,
     spreads: Vec<f32>,
     scratch: Vec<f32>,
+    /// With a reference frame: its block means (for `block`), and this frame's exposure
+    /// relative to it.
+    reference_levels: Vec<f32>,
+    reference_block: usize,
+    pub exposure: f32,
 }
 
 impl Background {
-    /// Estimates the background of `view` with blocks of `block` pixels.
-    pub fn estimate(&mut self, view: &GreyView<'_>, block: usize) {
+    /// Estimates the background of `view` with blocks of `block` pixels, from the frame alone
+    /// or, given one, from an empty-slide `reference` of the same size scaled to this frame.
+    pub fn estimate(&mut self, view: &GreyView<'_>, block: usize, reference: Option<&Reference>) {
         let block = block.max(SAMPLES);
         self.block = block;
         self.nx = view.width.div_ceil(block);
@@ -81,7 +87,53 @@ impl Background {
         } else {
             0.0
         };
-        self.repair();
+        match reference {
+            Some(r) => self.scale_reference(r, view),
+            None => self.repair(),
+        }
+    }
+
+    /// With a reference: the illumination's shape is the reference's, and this frame only
+    /// scales it (exposure drift, flicker). The scale is the median ratio of the frame's block
+    /// levels to the reference's, which the few blocks objects cover do not move.
+    fn scale_reference(&mut self, r: &Reference, view: &GreyView<'_>) {
+        let block = self.block;
+        if self.reference_block != block || self.reference_levels.len() != self.level.len() {
+            self.reference_levels.clear();
+            for by in 0..self.ny {
+                let (j0, j1) = (by * block, ((by + 1) * block).min(view.height));
+                for bx in 0..self.nx {
+                    let (i0, i1) = (bx * block, ((bx + 1) * block).min(view.width));
+                    let mut sum = 0f64;
+                    for j in j0..j1 {
+                        sum += r.level[j * r.width + i0..j * r.width + i1]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .sum::<f64>();
+                    }
+                    let n = ((j1 - j0) * (i1 - i0)).max(1) as f64;
+                    self.reference_levels.push((sum / n) as f32);
+                }
+            }
+            self.reference_block = block;
+        }
+        self.scratch.clear();
+        self.scratch.extend(
+            self.level
+                .iter()
+                .zip(&self.reference_levels)
+                .map(|(&l, &r)| l / r.max(1.0)),
+        );
+        let n = self.scratch.len();
+        self.exposure = if n > 0 {
+            *self.scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1
+        } else {
+            1.0
+        };
+        for (l, &r) in self.level.iter_mut().zip(&self.reference_levels) {
+            *l = r * self.exposure;
+        }
+        self.repaired = 0;
     }
 
     /// Replaces blocks that differ from the median of their neighbours by more than `OUTLIER`.
@@ -184,6 +236,44 @@ impl Background {
     }
 }
 
+/// An empty-slide reference frame (e.g. the mean of many frames `pushq-calibrate reference`
+/// captured): the illumination, the slide's texture and each pixel's gain, without objects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    /// Grey level per pixel (fractional: an average).
+    pub(crate) level: Vec<f32>,
+    /// Its inverse, the per-pixel flat field the fit divides by.
+    pub(crate) inv: Vec<f32>,
+}
+
+impl Reference {
+    /// A reference from `width × height` grey levels, row-major; `None` if the sizes disagree
+    /// or a level is not a positive finite number.
+    pub fn new(width: usize, height: usize, level: Vec<f32>) -> Option<Reference> {
+        if level.len() != width * height || !level.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return None;
+        }
+        let inv = level.iter().map(|&v| 1.0 / v.max(1.0)).collect();
+        Some(Reference {
+            width,
+            height,
+            level,
+            inv,
+        })
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The level of pixel `(i, j)`.
+    pub fn level(&self, i: usize, j: usize) -> f32 {
+        self.level[j * self.width + i]
+    }
+}
+
 /// The background near one object, linearised: `1 / level` at `(x, y)` and its gradient.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Local {
@@ -232,7 +322,7 @@ mod tests {
             stride: w,
         };
         let mut bg = Background::default();
-        bg.estimate(&view, 40);
+        bg.estimate(&view, 40, None);
         assert!(bg.repaired >= 1);
         for (x, y) in [(0.0, 0.0), (120.0, 120.0), (319.0, 239.0), (200.0, 30.0)] {
             let expect = 100.0 + 0.1 * x + 0.05 * y;

@@ -6,10 +6,12 @@
 mod background;
 mod blob;
 mod config;
+mod fit;
 mod link;
 mod result;
 mod tracker;
 
+pub use background::Reference;
 pub use config::TrackerConfig;
 pub use result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, TrackedBlob};
 pub use tracker::{TrackError, Tracker};

@@ -10,9 +10,10 @@
 //! averaging also divides the noise by `scale`, so thresholds can sit low without noise blobs.
 //! All measurement is done on the full-resolution frame.
 
-use crate::background::Background;
+use crate::background::{Background, Reference};
 use crate::blob::{GreyView, Polarity, Window};
 use crate::config::TrackerConfig;
+use crate::fit::{EdgeModel, Flat};
 use crate::link::Linker;
 use crate::result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, TrackedBlob};
 use nalgebra::Point2;
@@ -32,6 +33,15 @@ pub enum TrackError {
     TooLarge { width: usize, height: usize },
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
+    #[error(
+        "reference frame is {rw}×{rh}, the frame {width}×{height}: capture it at the camera's size"
+    )]
+    ReferenceSize {
+        rw: usize,
+        rh: usize,
+        width: usize,
+        height: usize,
+    },
 }
 
 /// Extra window radius around a blob's expected rim, in pixels: covers the anti-aliased edge
@@ -73,6 +83,8 @@ pub struct Tracker {
     cfg: TrackerConfig,
     model: CameraModel,
     background: Background,
+    reference: Option<Reference>,
+    edge: EdgeModel,
     small: Mat,
     grid: Mat,
     map: Mat,
@@ -100,6 +112,8 @@ impl Tracker {
             cfg,
             model,
             background: Background::default(),
+            reference: None,
+            edge: EdgeModel::new(cfg.blur_px),
             small: Mat::default(),
             grid: Mat::default(),
             map: Mat::default(),
@@ -116,6 +130,12 @@ impl Tracker {
             noise_rel: 0.0,
             ball_half: 0.0,
         }
+    }
+
+    /// Measures against an empty-slide reference frame from now on (`None`: against each
+    /// frame's own background estimate). Frames must then have the reference's size.
+    pub fn set_reference(&mut self, reference: Option<Reference>) {
+        self.reference = reference;
     }
 
     pub fn config(&self) -> &TrackerConfig {
@@ -157,6 +177,17 @@ impl Tracker {
             stride,
         }
         .check(frame.len())?;
+        if let Some(r) = &self.reference
+            && r.size() != (width, height)
+        {
+            let (rw, rh) = r.size();
+            return Err(TrackError::ReferenceSize {
+                rw,
+                rh,
+                width,
+                height,
+            });
+        }
         let too_large = || TrackError::TooLarge { width, height };
         let rows = i32::try_from(height).map_err(|_| too_large())?;
         let cols = i32::try_from(width).map_err(|_| too_large())?;
@@ -219,7 +250,8 @@ impl Tracker {
         // A whole number of detection pixels per block, so threshold maps line up.
         let block =
             ((BLOCK_DIAMETERS * 2.0 * radius / scale as f64).round() as usize).max(4) * scale;
-        self.background.estimate(view, block);
+        self.background
+            .estimate(view, block, self.reference.as_ref());
         let typical = self.background.typical();
         let sigma = self.background.sigma;
         self.noise_rel = (sigma / typical.max(1.0)) as f32;
@@ -318,7 +350,8 @@ impl Tracker {
         Ok(())
     }
 
-    /// `self.map` = the background grid × (1 ± `fraction`), interpolated to detection size.
+    /// `self.map` = the background grid × (1 ± `fraction`, or more in dim blocks), interpolated
+    /// to detection size.
     fn threshold_map(
         &mut self,
         polarity: Polarity,
@@ -328,13 +361,21 @@ impl Tracker {
         dh: i32,
     ) -> Result<(), TrackError> {
         let (nx, ny, block, levels) = self.background.grid();
-        let factor = match polarity {
-            Polarity::Dark => 1.0 - fraction,
-            Polarity::Light => 1.0 + fraction,
-        } as f32;
+        // The noise in grey levels is about the same everywhere, the level is not: where the
+        // light is dim (vignetted corners) the same noise is a larger contrast, so each block's
+        // threshold is at least `noise_sigmas` of its own relative noise.
+        let floor = (self.cfg.noise_sigmas * self.background.sigma / scale as f64) as f32;
+        let fraction = fraction as f32;
         let bytes: Vec<u8> = levels
             .iter()
-            .map(|&l| (l * factor).round().clamp(0.0, 255.0) as u8)
+            .map(|&l| {
+                let f = fraction.max(floor / l.max(1.0));
+                let t = match polarity {
+                    Polarity::Dark => l * (1.0 - f),
+                    Polarity::Light => l * (1.0 + f),
+                };
+                t.round().clamp(0.0, 255.0) as u8
+            })
             .collect();
         self.grid = Mat::new_rows_cols_with_data(ny as i32, nx as i32, &bytes)?.try_clone()?;
         let per = (block / scale) as i32;
@@ -468,6 +509,18 @@ impl Tracker {
                 if !c.at_edge && (0.6..=1.3).contains(&(c.area / expect)) {
                     self.contrasts.push(mass / expect);
                 }
+                // The centroid is the start; the edge fit the measurement.
+                let bg = self.background.local(px.x, px.y);
+                let flat = self.reference.as_ref().map(|r| Flat {
+                    inv: &r.inv,
+                    width: r.width,
+                    scale: self.background.exposure.max(f32::EPSILON).recip(),
+                });
+                let px = self
+                    .edge
+                    .fit(view, px, radius_px, &bg, flat, mass / expect)
+                    .filter(|p| (p - px).norm() < 1.0)
+                    .unwrap_or(px);
                 lone.push((n, px, mass / expect));
             }
         }

@@ -1,0 +1,136 @@
+//! The empty-slide reference frame: captured by averaging frames of a slide without tool or
+//! balls (`pushq-calibrate reference`), stored as a 16-bit grey PNG of level × 256, and read
+//! back for the tracker, which then measures every contrast against it.
+
+use std::path::Path;
+
+use opencv::core::{CV_8U, CV_16U, CV_16UC1, Mat, Vector};
+use opencv::imgcodecs;
+use opencv::prelude::*;
+use pushq_messages::PixelFormat;
+use pushq_video::{SourceSpec, VideoSource};
+use pushq_vision::Reference;
+
+use crate::TrackingError;
+
+/// 16-bit levels per grey level in the stored PNG.
+const LEVEL_ONE: f64 = 256.0;
+
+/// What a capture measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferenceSummary {
+    pub frames: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Darkest and brightest pixel of the average, and its mean.
+    pub min: f64,
+    pub max: f64,
+    pub mean: f64,
+}
+
+/// Averages `frames` frames of `input` (a camera, file or sequence, as `pushq-capture
+/// --source`) into a reference frame and writes it to `out` (written aside, then renamed).
+pub fn capture_reference(
+    input: &str,
+    frames: u64,
+    out: &Path,
+) -> Result<ReferenceSummary, TrackingError> {
+    let spec = SourceSpec::parse(input);
+    let mut source = VideoSource::open(&spec)?;
+    let (w, h) = (source.width() as usize, source.height() as usize);
+    let mut pixels = vec![0u8; w * h];
+    let mut sum = vec![0u32; w * h];
+    let mut n = 0u64;
+    while n < frames.max(1) && source.next_into(PixelFormat::GREY8, &mut pixels)?.is_some() {
+        for (s, &p) in sum.iter_mut().zip(&pixels) {
+            *s += u32::from(p);
+        }
+        n += 1;
+    }
+    let levels: Vec<u16> = sum
+        .iter()
+        .map(|&s| (f64::from(s) / n as f64 * LEVEL_ONE).round().min(65535.0) as u16)
+        .collect();
+    let mat = Mat::new_rows_cols_with_data(h as i32, w as i32, &levels)
+        .and_then(|m| m.try_clone())
+        .map_err(|e| cv(out, e))?;
+    debug_assert_eq!(mat.typ(), CV_16UC1);
+    let partial = out.with_extension("partial.png");
+    let written = imgcodecs::imwrite(&partial, &mat, &Vector::new()).map_err(|e| cv(out, e))?;
+    if !written {
+        return Err(TrackingError::Write {
+            path: partial,
+            source: std::io::Error::other("OpenCV could not write the PNG"),
+        });
+    }
+    std::fs::rename(&partial, out).map_err(|source| {
+        let _ = std::fs::remove_file(&partial);
+        TrackingError::Write {
+            path: out.to_owned(),
+            source,
+        }
+    })?;
+    let grey = levels.iter().map(|&v| f64::from(v) / LEVEL_ONE);
+    let (min, max, total) = grey.fold((f64::MAX, f64::MIN, 0.0), |(lo, hi, t), v| {
+        (lo.min(v), hi.max(v), t + v)
+    });
+    Ok(ReferenceSummary {
+        frames: n,
+        width: w as u32,
+        height: h as u32,
+        min,
+        max,
+        mean: total / (w * h).max(1) as f64,
+    })
+}
+
+/// Reads a reference frame: a grey PNG (or any image OpenCV reads) of 16 bits (level × 256,
+/// as `capture_reference` writes) or 8 bits.
+pub fn load_reference(path: &Path) -> Result<Reference, TrackingError> {
+    let bad = |message: String| TrackingError::Reference {
+        path: path.to_owned(),
+        message,
+    };
+    if !path.is_file() {
+        return Err(bad("no such file".into()));
+    }
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_UNCHANGED).map_err(|e| bad(e.to_string()))?;
+    if m.empty() {
+        return Err(bad("not an image OpenCV can decode".into()));
+    }
+    if m.channels() != 1 {
+        return Err(bad(format!(
+            "{} channels, expected one grey channel (as pushq-calibrate reference writes)",
+            m.channels()
+        )));
+    }
+    let (w, h) = (m.cols() as usize, m.rows() as usize);
+    let mut level = Vec::with_capacity(w * h);
+    for j in 0..h as i32 {
+        match m.depth() {
+            CV_16U => level.extend(
+                m.at_row::<u16>(j)
+                    .map_err(|e| bad(e.to_string()))?
+                    .iter()
+                    .map(|&v| (f64::from(v) / LEVEL_ONE) as f32),
+            ),
+            CV_8U => level.extend(
+                m.at_row::<u8>(j)
+                    .map_err(|e| bad(e.to_string()))?
+                    .iter()
+                    .map(|&v| f32::from(v)),
+            ),
+            _ => return Err(bad("expected 8- or 16-bit pixels".into())),
+        }
+    }
+    Reference::new(w, h, level).ok_or_else(|| {
+        bad("a pixel is black (0): the reference must show the lit, empty slide".into())
+    })
+}
+
+fn cv(path: &Path, e: opencv::Error) -> TrackingError {
+    TrackingError::Reference {
+        path: path.to_owned(),
+        message: e.to_string(),
+    }
+}

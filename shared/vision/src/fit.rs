@@ -1,0 +1,173 @@
+//! The final sub-pixel step for a lone ball: a least-squares fit of a blurred-disc edge model to
+//! the background-relative contrast around the rim (Gauss–Newton on the centre). Only rim pixels
+//! carry position information; a centroid also sums the noise of every interior pixel, which
+//! left it at up to 2.2× the Cramér–Rao floor on large, low-contrast balls, the fit near it.
+
+use crate::background::Local;
+use crate::blob::GreyView;
+use nalgebra::{Matrix2, Point2, Vector2};
+
+/// Gauss–Newton steps from the centroid at most (it converges in 2–3).
+const ITERATIONS: usize = 4;
+/// Table entries per pixel of signed distance to the rim.
+const PER_PX: f32 = 32.0;
+/// The model reaches this many blur σ either side of the rim; beyond it the edge is flat and
+/// a pixel says nothing about the centre (and a neighbour there cannot pull it).
+const REACH_SIGMAS: f64 = 3.0;
+
+/// A reference frame's per-pixel inverse levels, and this frame's inverse exposure relative
+/// to it.
+#[derive(Clone, Copy)]
+pub(crate) struct Flat<'a> {
+    pub inv: &'a [f32],
+    pub width: usize,
+    pub scale: f32,
+}
+
+/// A blurred straight edge: coverage `T(d) = Φ(−d / s)` at signed distance `d` (px, positive
+/// outside) and its slope magnitude `φ(d / s) / s`, tabulated, with `s²` the lens blur² plus a
+/// pixel's own box (1/12).
+#[derive(Clone, Debug)]
+pub(crate) struct EdgeModel {
+    reach: f32,
+    cover: Vec<f32>,
+    slope: Vec<f32>,
+}
+
+impl EdgeModel {
+    pub fn new(blur_px: f64) -> EdgeModel {
+        let s = (blur_px.max(0.0).powi(2) + 1.0 / 12.0).sqrt();
+        let reach = (REACH_SIGMAS * s).max(1.0);
+        let n = (2.0 * reach * f64::from(PER_PX)).ceil() as usize + 1;
+        let (mut cover, mut slope) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for k in 0..n {
+            let d = k as f64 / f64::from(PER_PX) - reach;
+            let z = d / s;
+            cover.push(phi(-z) as f32);
+            slope.push(((-z * z / 2.0).exp() / (s * (std::f64::consts::TAU).sqrt())) as f32);
+        }
+        EdgeModel {
+            reach: reach as f32,
+            cover,
+            slope,
+        }
+    }
+
+    /// Fits the centre of a light disc of radius `radius` px starting from `start`, over the
+    /// pixels within the model's reach of the rim: Gauss–Newton steps on the
+    /// centre from a first `contrast` (relative), re-estimated linearly in each. Returns `None`
+    /// when the rim holds too little signal or a step diverges.
+    pub fn fit(
+        &self,
+        view: &GreyView<'_>,
+        start: Point2<f64>,
+        radius: f64,
+        bg: &Local,
+        flat: Option<Flat<'_>>,
+        contrast: f64,
+    ) -> Option<Point2<f64>> {
+        let mut m = start;
+        let mut contrast = contrast as f32;
+        let reach = f64::from(self.reach);
+        let last = self.cover.len() - 1;
+        for _ in 0..ITERATIONS {
+            let outer = radius + reach;
+            let inner = (radius - reach).max(0.0);
+            let (outer2, inner2) = (outer * outer, inner * inner);
+            let j0 = (m.y - outer).ceil().max(0.0) as usize;
+            let j1 = (m.y + outer).floor().min(view.height as f64 - 1.0);
+            let i0 = (m.x - outer).ceil().max(0.0) as usize;
+            let i1 = (m.x + outer).floor().min(view.width as f64 - 1.0);
+            if j1 < j0 as f64 || i1 < i0 as f64 {
+                return None;
+            }
+            let (j1, i1) = (j1 as usize, i1 as usize);
+            // Sums for the contrast (Σ cT, Σ T²) and for the centre step (Σ g²uuᵀ, Σ g u r).
+            let (mut ct, mut tt) = (0f32, 0f32);
+            let (mut hxx, mut hxy, mut hyy) = (0f32, 0f32, 0f32);
+            let (mut bx, mut by) = (0f32, 0f32);
+            let mut pixels = 0u32;
+            let (mx, my) = (m.x as f32, m.y as f32);
+            let (rad, per, off) = (radius as f32, PER_PX, self.reach * PER_PX);
+            for j in j0..=j1 {
+                let dy = j as f32 - my;
+                let dy2 = dy * dy;
+                let row = &view.data[j * view.stride..j * view.stride + view.width];
+                let (inv0, dinv) = bg.row(i0, j);
+                for (n, i) in (i0..=i1).enumerate() {
+                    let dx = i as f32 - mx;
+                    let q2 = dx * dx + dy2;
+                    if q2 >= outer2 as f32 || q2 <= inner2 as f32 {
+                        continue;
+                    }
+                    let q = q2.sqrt();
+                    let k = ((q - rad) * per + off) as usize;
+                    if k >= last {
+                        continue;
+                    }
+                    // Against the reference's own pixel where there is one: its texture and
+                    // gain divide out; else the planar model of the background.
+                    let inv = match flat {
+                        Some(f) => f.inv[j * f.width + i] * f.scale,
+                        None => inv0 + dinv * n as f32,
+                    };
+                    let c = f32::from(row[i]) * inv - 1.0;
+                    let t = self.cover[k];
+                    let g = self.slope[k] * contrast;
+                    let (ux, uy) = if q > 0.0 {
+                        (dx / q, dy / q)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    let (jx, jy) = (g * ux, g * uy);
+                    let r = c - contrast * t;
+                    ct += c * t;
+                    tt += t * t;
+                    hxx += jx * jx;
+                    hxy += jx * jy;
+                    hyy += jy * jy;
+                    bx += jx * r;
+                    by += jy * r;
+                    pixels += 1;
+                }
+            }
+            if pixels < 8 || tt <= 0.0 {
+                return None;
+            }
+            // The step used the previous contrast; the next one uses this pass's (it only
+            // scales the step, to second order).
+            contrast = (ct / tt).max(f32::EPSILON);
+            let h = Matrix2::new(
+                f64::from(hxx),
+                f64::from(hxy),
+                f64::from(hxy),
+                f64::from(hyy),
+            );
+            let step = h.try_inverse()? * Vector2::new(f64::from(bx), f64::from(by));
+            if !step.iter().all(|v| v.is_finite()) || step.norm() > radius.max(2.0) {
+                return None;
+            }
+            m += step;
+            if step.norm() < 1e-3 {
+                break;
+            }
+        }
+        Some(m)
+    }
+}
+
+/// The standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5·10⁻⁷).
+fn phi(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
