@@ -4,6 +4,7 @@
 //! is dropped and counted, so the view never slows the loop down.
 
 mod collect;
+pub mod layout;
 mod log;
 mod pipeline;
 pub mod policy;
@@ -52,7 +53,7 @@ impl Default for ViewOptions {
             table: None,
             policy_every: Duration::from_secs(5),
             policy_radius: 12,
-            arrow_px: 30.0,
+            arrow_px: 60.0,
             duration: None,
         }
     }

@@ -181,7 +181,7 @@ impl Logger {
                 .with_origins([origin])
                 .with_labels([label])
                 .with_colors([ACTION])
-                .with_radii([1.5]),
+                .with_radii([2.0]),
         )
     }
 

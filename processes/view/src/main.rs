@@ -93,7 +93,7 @@ fn real_main() -> anyhow::Result<()> {
         table: (args.table.as_os_str() != "none").then_some(args.table.clone()),
         policy_every: Duration::from_secs_f64(args.policy_every_s.max(0.1)),
         policy_radius: args.policy_radius.max(0),
-        arrow_px: 30.0,
+        arrow_px: 60.0,
         duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
     };
     let s = run(&domain, rec, &opts).with_context(|| format!("domain {}", domain.name()))?;
@@ -113,7 +113,8 @@ fn real_main() -> anyhow::Result<()> {
 /// The recording with every sink asked for.
 fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStream> {
     let builder = rerun::RecordingStreamBuilder::new("pushq")
-        .recording_name(format!("pushq {}", domain.name()));
+        .recording_name(format!("pushq {}", domain.name()))
+        .with_blueprint(pushq_view::layout::blueprint());
     let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
     if let Some(path) = &args.save {
         let sink = rerun::sink::FileSink::new(path)
@@ -151,8 +152,10 @@ fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStr
         );
         sinks.push(Box::new(sink));
     }
-    let rec = builder.buffered().context("rerun: recording stream")?;
-    rec.set_sinks(sinks);
+    // Sinks given to the builder (not set later) receive the blueprint too.
+    let rec = builder
+        .set_sinks(sinks)
+        .context("rerun: recording stream")?;
     Ok(rec)
 }
 
