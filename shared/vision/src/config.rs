@@ -18,8 +18,9 @@ pub struct TrackerConfig {
     /// Detection thresholds are also at least this many standard deviations of the frame's
     /// background noise (measured in every frame), so that noise never makes blobs.
     pub noise_sigmas: f64,
-    /// Largest defocus blur expected (Gaussian σ, pixels): widens the measurement windows so a
-    /// blurred rim is measured whole.
+    /// Defocus blur expected (Gaussian σ, pixels): widens the measurement windows so a blurred
+    /// rim is measured whole, and is the blur of the edge model lone balls are fitted with (a
+    /// wrong value costs a little precision, not bias: the model stays symmetric).
     pub blur_px: f64,
     /// Blobs smaller than this fraction of one object's area are noise. Below ½ so that a ball
     /// half outside the image is still seen.

@@ -1,7 +1,7 @@
 //! The pushq tracker: finds the dark tool and the light balls in a Grey8 frame with OpenCV,
-//! relative to the frame's own background illumination (so uneven light, vignetting and exposure
-//! changes do not matter), refines sub-pixel centroids, converts them to plane millimetres and
-//! keeps stable ball identities.
+//! relative to the background illumination (the frame's own, or an empty-slide reference's, so
+//! uneven light, vignetting and exposure changes do not matter), measures sub-pixel centres,
+//! converts them to plane millimetres and keeps stable ball identities.
 
 mod background;
 mod blob;

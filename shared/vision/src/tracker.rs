@@ -2,8 +2,9 @@
 //! background illumination from the frame (`background`), average the frame down for detection,
 //! compare it with threshold maps that follow the background (a contrast, not a grey level),
 //! find outer contours, merge fragments, gate candidates by the area the calibration predicts,
-//! measure each on the full-resolution frame against the local background, split merged balls,
-//! convert to millimetres and link identities.
+//! measure each on the full-resolution frame against the local background (a centroid, then
+//! for lone balls an edge fit, `fit`), split merged balls, convert to millimetres and link
+//! identities.
 //!
 //! Detection runs on the frame averaged over `scale × scale` pixels (2 at 768 × 576): blob
 //! finding costs in proportion to the pixels scanned and dominates the frame time, and the
