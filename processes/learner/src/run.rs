@@ -2,6 +2,7 @@
 //! back up what the last command did, choose the next, publish it; stats and atomic
 //! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
 
+use crate::audit::Audit;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use pushq_learning::table_file::{self, Checkpoints, TableMeta};
@@ -11,7 +12,7 @@ use pushq_learning::{
 };
 use pushq_messages::{
     CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
-    TrackedState, monotonic_ns, waitset,
+    TrackedState, TruthReceiver, monotonic_ns, waitset,
 };
 use pushq_process::Throttle;
 use pushq_world::Point;
@@ -67,6 +68,15 @@ pub struct RunArgs {
     /// command, so that a profiler must see the learner's compute stage slow down.
     #[arg(long, hide = true, value_name = "US", default_value_t = 0)]
     test_delay_us: u64,
+    /// Sim only: also read the sim's ground truth and log, per 10,000 steps, how the
+    /// online backups differ from the ones the truth gives (rewards paid but not earned,
+    /// next states, episode ends): tells tracking faults from learning faults.
+    #[arg(long)]
+    audit_truth: bool,
+    /// Sim only, diagnostic: learn and act on the sim's ground truth instead of the
+    /// tracked state (implies --audit-truth).
+    #[arg(long, hide = true)]
+    learn_from_truth: bool,
 }
 
 /// Frames between two stats messages (the status line reads them).
@@ -141,6 +151,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     let states = StateReceiver::new(&node)?;
     let commands = CommandSender::new(&node)?;
     let stats = StatsSender::new(&node)?;
+    let audit_on = args.audit_truth || args.learn_from_truth;
+    let truths = if audit_on {
+        Some(TruthReceiver::new(&node)?)
+    } else {
+        None
+    };
+    let mut audit = audit_on.then(|| Audit::new(grid, config.reward, &config.world, 10_000));
     let ws = waitset()?;
     let state_guard = states.attach_deadline(&ws, Duration::from_millis(args.state_timeout_ms))?;
     let tick = ws
@@ -198,8 +215,32 @@ pub fn run(args: RunArgs) -> Result<()> {
             let Some(s) = states.latest()? else {
                 return Ok(true);
             };
+            let mut s: TrackedState = *s;
+            if let (Some(a), Some(t)) = (audit.as_mut(), truths.as_ref()) {
+                // The sim sends a frame's truth just after the frame: under load the
+                // tracked state can come first, so wait for it (briefly).
+                let deadline = std::time::Instant::now() + Duration::from_millis(200);
+                loop {
+                    t.drain(|t| a.push_truth(t))?;
+                    if a.has_truth(s.frame_seq) || std::time::Instant::now() > deadline {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_micros(50));
+                }
+                if args.learn_from_truth {
+                    s = a.as_tracked(&s);
+                }
+            }
             let mut l = learner.borrow_mut();
             let (command, window) = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
+            if let Some(a) = audit.as_mut() {
+                a.observe(
+                    &s,
+                    l.transitions(),
+                    l.agent().table(),
+                    command.action().ok().flatten(),
+                );
+            }
             if let Some(w) = window {
                 score = Some(w.avg_reward);
                 on_window(&mut guard, w.avg_reward, &args.out);

@@ -1,6 +1,6 @@
 //! Learning from what the camera sees: each tracked frame is one step. Balls are matched
-//! across frames by the tracker's ids; their observed displacement is the reward, so
-//! the same table learns on the sim pipeline and on the rig.
+//! across frames by the tracker's ids and earn the headless trainer's reward on their
+//! observed positions, through a hysteresis that tracking jitter cannot cross.
 
 use crate::{Agent, CurvePoint, Grid, RewardRule, RewardWindow, StateIndex};
 use pushq_world::{Action, Millimetres, Point, WorldConfig};
@@ -13,14 +13,21 @@ use serde::{Deserialize, Serialize};
 #[serde(default, deny_unknown_fields)]
 pub struct OnlineConfig {
     /// Observed motion shorter than this is tracking noise, not a push. The tracker's
-    /// centroids are good to ≈0.04 mm (0.2 px); a push moves a ball about a step (1.5 mm).
+    /// centroids are good to ≈0.01 mm on free balls; a push moves a ball up to a step
+    /// (2.2 mm).
     pub min_motion: Millimetres,
+    /// With the `cell` reward, a ball's column changes only once it is this far past the
+    /// column's edge. Without it, a resting ball whose tracked centre jitters across a
+    /// column edge (seen: ±0.07 mm for a ball 0.36 mm from its neighbour) earns a reward
+    /// every other frame whatever the tool does, and the learner drifts to chasing it.
+    pub column_hysteresis: Millimetres,
 }
 
 impl Default for OnlineConfig {
     fn default() -> Self {
         OnlineConfig {
             min_motion: Millimetres(0.15),
+            column_hysteresis: Millimetres(0.2),
         }
     }
 }
@@ -32,9 +39,29 @@ pub struct SeenBall {
     pub at: Point,
 }
 
+/// One ball's backup of the last step, as the learner made it (or would have, frozen).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition {
+    pub id: u32,
+    /// Where the ball was seen before the step.
+    pub before: Point,
+    pub reward: f64,
+    /// `None`: the ball's episode ended (it left over an edge).
+    pub next: Option<StateIndex>,
+}
+
+/// A ball as the last step left it.
+#[derive(Clone, Copy)]
+struct Held {
+    ball: SeenBall,
+    state: StateIndex,
+    /// Its column with hysteresis: what the `cell` reward compares.
+    column: i32,
+}
+
 struct Previous {
     action: Action,
-    balls: Vec<(SeenBall, StateIndex)>,
+    balls: Vec<Held>,
 }
 
 /// The agent acting on observations, one step per frame.
@@ -50,6 +77,8 @@ pub struct OnlineLearner {
     window: RewardWindow,
     steps: u64,
     states: Vec<StateIndex>,
+    columns: Vec<i32>,
+    transitions: Vec<Transition>,
 }
 
 impl OnlineLearner {
@@ -74,6 +103,8 @@ impl OnlineLearner {
             window: RewardWindow::new(window),
             steps: 0,
             states: Vec::new(),
+            columns: Vec::new(),
+            transitions: Vec::new(),
         }
     }
 
@@ -100,35 +131,57 @@ impl OnlineLearner {
         let mut point = None;
         // The previous step's list is refilled below: no allocation per frame.
         let mut kept = Vec::new();
+        self.columns.clear();
+        self.transitions.clear();
         if let Some(prev) = self.previous.take() {
             let mut step_reward: f64 = 0.0;
-            for &(before, s) in &prev.balls {
-                let now = balls.iter().position(|b| b.id == before.id);
+            for b in balls {
+                let column = match prev.balls.iter().find(|h| h.ball.id == b.id) {
+                    Some(h) => self.column(h.column, b.at),
+                    None => self.grid.cell(b.at).0,
+                };
+                self.columns.push(column);
+            }
+            for held in &prev.balls {
+                let now = balls.iter().position(|b| b.id == held.ball.id);
                 let (r, next) = match now {
                     Some(k) => (
-                        self.reward_for(before.at, balls[k].at),
+                        self.reward_for(held, balls[k].at, self.columns[k]),
                         Some(self.states[k]),
                     ),
                     // Gone: pushed over an edge (its episode ends there), or lost by the
                     // tracker mid-plane (then nothing is known: no backup).
-                    None => match self.left_over_edge(before.at) {
+                    None => match self.left_over_edge(held.ball.at) {
                         Some(right) => (if right { 1.0 } else { 0.0 }, None),
                         None => continue,
                     },
                 };
                 step_reward = step_reward.max(r);
+                self.transitions.push(Transition {
+                    id: held.ball.id,
+                    before: held.ball.at,
+                    reward: r,
+                    next,
+                });
                 if self.learning {
-                    self.agent.backup(s, prev.action, r, next);
+                    self.agent.backup(held.state, prev.action, r, next);
                 }
             }
             self.steps += 1;
             point = self.window.push(step_reward);
             kept = prev.balls;
+        } else {
+            self.columns
+                .extend(balls.iter().map(|b| self.grid.cell(b.at).0));
         }
 
         let action = self.agent.act(&self.states, &mut self.rng);
         kept.clear();
-        kept.extend(balls.iter().copied().zip(self.states.iter().copied()));
+        kept.extend((0..balls.len()).map(|k| Held {
+            ball: balls[k],
+            state: self.states[k],
+            column: self.columns[k],
+        }));
         self.previous = Some(Previous {
             action,
             balls: kept,
@@ -140,13 +193,34 @@ impl OnlineLearner {
     /// no transition spans the gap.
     pub fn interrupt(&mut self) {
         self.previous = None;
+        self.transitions.clear();
     }
 
-    fn reward_for(&self, before: Point, after: Point) -> f64 {
-        if (after - before).norm() < self.config.min_motion.0 {
+    fn reward_for(&self, before: &Held, after: Point, column: i32) -> f64 {
+        if (after - before.ball.at).norm() < self.config.min_motion.0 {
             0.0
+        } else if matches!(self.reward, RewardRule::Cell) {
+            // The trainer's rule on exact positions, here on columns with hysteresis.
+            if column > before.column { 1.0 } else { 0.0 }
         } else {
-            self.reward.reward(&self.grid, before, after)
+            self.reward.reward(&self.grid, before.ball.at, after)
+        }
+    }
+
+    /// A ball's column with hysteresis: `held` until the ball is more than
+    /// `column_hysteresis` past that column's edges, then the column it is in.
+    fn column(&self, held: i32, at: Point) -> i32 {
+        let now = self.grid.cell(at).0;
+        if now == held {
+            return held;
+        }
+        let h = self.config.column_hysteresis.0;
+        let w = 1.0 / self.grid.cells_per_mm().0;
+        let (left, right) = (held as f64 * w - h, (held + 1) as f64 * w + h);
+        if (left..right).contains(&at.x) {
+            held
+        } else {
+            now
         }
     }
 
@@ -165,6 +239,11 @@ impl OnlineLearner {
 
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// The backups of the last [`OnlineLearner::observe`] (none after an interrupt).
+    pub fn transitions(&self) -> &[Transition] {
+        &self.transitions
     }
 
     pub fn last_point(&self) -> Option<CurvePoint> {
@@ -241,5 +320,82 @@ impl CollapseGuard {
 
     pub fn is_collapsed(&self) -> bool {
         self.low >= self.windows
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{AgentParams, GridConfig, QTable};
+
+    fn learner() -> OnlineLearner {
+        let world = WorldConfig::default();
+        let grid = Grid::new(GridConfig::default(), &world);
+        let agent = Agent::new(
+            QTable::zeros(grid.states()),
+            AgentParams {
+                epsilon: 0.0,
+                ..AgentParams::default()
+            },
+        );
+        OnlineLearner::new(
+            agent,
+            grid,
+            RewardRule::Cell,
+            OnlineConfig::default(),
+            world,
+            1,
+            1,
+        )
+    }
+
+    /// The reward of the step from `from` to `to` for ball 0 (the tool far away).
+    fn reward(l: &mut OnlineLearner, to: Point) -> f64 {
+        let tool = Point::new(100.0, 80.0);
+        l.observe(tool, &[SeenBall { id: 0, at: to }])
+            .1
+            .unwrap()
+            .avg_reward
+    }
+
+    #[test]
+    fn a_resting_ball_jittering_across_a_column_edge_earns_nothing() {
+        let mut l = learner();
+        let w = 1.0 / l.grid.cells_per_mm().0;
+        let edge = 12.0 * w;
+        // Seen in the pipeline: a ball next to another, tracked 0.07 mm either side of an
+        // edge (and 0.15 mm apart, so past the motion gate) frame after frame.
+        let (a, b) = (
+            Point::new(edge - 0.05, 14.71),
+            Point::new(edge + 0.02, 14.57),
+        );
+        let tool = Point::new(100.0, 80.0);
+        l.observe(tool, &[SeenBall { id: 0, at: a }]);
+        for _ in 0..50 {
+            assert_eq!(reward(&mut l, b), 0.0);
+            assert_eq!(reward(&mut l, a), 0.0);
+        }
+    }
+
+    #[test]
+    fn a_push_across_a_column_edge_earns_once() {
+        let mut l = learner();
+        let w = 1.0 / l.grid.cells_per_mm().0;
+        let tool = Point::new(100.0, 80.0);
+        l.observe(
+            tool,
+            &[SeenBall {
+                id: 0,
+                at: Point::new(12.5 * w, 20.0),
+            }],
+        );
+        // One step to the right: three columns on, far past the hysteresis.
+        assert_eq!(reward(&mut l, Point::new(15.5 * w, 20.0)), 1.0);
+        assert_eq!(reward(&mut l, Point::new(15.5 * w + 0.01, 20.0)), 0.0);
+        // Back left, then right again: only a real return across the edge pays.
+        assert_eq!(reward(&mut l, Point::new(14.5 * w, 20.0)), 0.0);
+        assert_eq!(reward(&mut l, Point::new(15.5 * w, 20.0)), 1.0);
+        // Vertical shove: no column change.
+        assert_eq!(reward(&mut l, Point::new(15.5 * w, 23.0)), 0.0);
     }
 }

@@ -1,0 +1,252 @@
+//! `run --audit-truth` (sim only): every backup the online learner makes, set beside the
+//! one the sim's ground truth gives as the headless trainer would make it, counted by kind
+//! of disagreement and logged every 10,000 steps: what tracking changes, apart from learning.
+
+use pushq_learning::{Grid, QTable, RewardRule, StateIndex, Transition};
+use pushq_messages::{GroundTruth, MAX_BALLS, TrackedBall, TrackedPoint, TrackedState};
+use pushq_world::{Point, WorldConfig};
+use std::collections::VecDeque;
+use tracing::info;
+
+/// Tracked balls farther than this from every true ball are counted, not compared.
+const MATCH_MM: f64 = 1.0;
+/// Examples of paid-but-not-earned backups logged per report.
+const EXAMPLES: u64 = 3;
+
+#[derive(Default, Debug)]
+struct Counts {
+    steps: u64,
+    /// Steps spanning more than one frame, or in which the magnet did not move.
+    gaps: u64,
+    not_applied: u64,
+    /// Steps in which the magnet moved, but not along the action chosen.
+    wrong_direction: u64,
+    /// Steps whose tracked tool is in another cell than the true one.
+    tool_cell: u64,
+    backups: u64,
+    unmatched: u64,
+    /// Paid 1 where the truth earns 0, and the reverse.
+    paid_not_earned: u64,
+    earned_not_paid: u64,
+    next_differs: u64,
+    /// Of those: within 8 cells of the tool (where pushes happen), and the tracked
+    /// ball more than 0.2 mm from the true one.
+    next_differs_near_tool: u64,
+    next_differs_err: u64,
+    /// Sum over backups of max q(tracked next) − max q(true next): the bootstrap's bias.
+    bootstrap_bias: f64,
+    /// The truth re-placed the ball; the learner ended its episode, or did not.
+    replaced_ended: u64,
+    replaced_went_on: u64,
+    /// The learner ended an episode the truth did not end.
+    ended_not_replaced: u64,
+    /// Steps paid by the learner and by the truth.
+    step_paid: u64,
+    step_earned: u64,
+}
+
+pub struct Audit {
+    grid: Grid,
+    reward: RewardRule,
+    width: f64,
+    margin: f64,
+    truths: VecDeque<GroundTruth>,
+    last_seq: Option<u64>,
+    counts: Counts,
+    every: u64,
+    /// `--learn-from-truth`: the id given to each true ball, new after a re-placement.
+    ids: Vec<u32>,
+    next_id: u32,
+    action: Option<pushq_world::Action>,
+}
+
+impl Audit {
+    pub fn new(grid: Grid, reward: RewardRule, world: &WorldConfig, every: u64) -> Audit {
+        Audit {
+            grid,
+            reward,
+            width: world.width.0,
+            margin: world.ball_diameter.0 + world.step.0 * std::f64::consts::SQRT_2,
+            truths: VecDeque::new(),
+            last_seq: None,
+            counts: Counts::default(),
+            every,
+            ids: Vec::new(),
+            next_id: 0,
+            action: None,
+        }
+    }
+
+    pub fn push_truth(&mut self, t: &GroundTruth) {
+        self.truths.push_back(*t);
+        while self.truths.len() > 64 {
+            self.truths.pop_front();
+        }
+    }
+
+    /// The truth of `s`'s frame dressed as a tracked state (unchanged if none came).
+    pub fn as_tracked(&mut self, s: &TrackedState) -> TrackedState {
+        let Some(t) = self.truth(s.frame_seq) else {
+            return *s;
+        };
+        let mut out = TrackedState::empty(s.frame_seq, s.stamps);
+        out.set_tool(TrackedPoint {
+            px: t.tool_px,
+            mm: t.tool_mm,
+        });
+        for (i, b) in t.balls_mm().iter().enumerate().take(MAX_BALLS) {
+            if i >= self.ids.len() {
+                self.ids.push(self.next_id);
+                self.next_id += 1;
+            } else if t.was_replaced(i) {
+                self.ids[i] = self.next_id;
+                self.next_id += 1;
+            }
+            let _ = out.push_ball(TrackedBall {
+                id: self.ids[i],
+                flags: 0,
+                px: t.balls_px[i],
+                mm: *b,
+            });
+        }
+        out
+    }
+
+    pub fn has_truth(&self, seq: u64) -> bool {
+        self.truth(seq).is_some()
+    }
+
+    fn truth(&self, seq: u64) -> Option<GroundTruth> {
+        self.truths
+            .iter()
+            .rev()
+            .find(|t| t.frame_seq == seq)
+            .copied()
+    }
+
+    /// The learner has just observed `s` and made `backups` for the step that led to it.
+    pub fn observe(
+        &mut self,
+        s: &TrackedState,
+        backups: &[Transition],
+        table: &QTable,
+        chosen: Option<pushq_world::Action>,
+    ) {
+        let last = self.last_seq.replace(s.frame_seq);
+        let action = std::mem::replace(&mut self.action, chosen);
+        if let (Some(a), Some(last)) = (action, last)
+            && let (Some(tp), Some(tc)) = (self.truth(last), self.truth(s.frame_seq))
+        {
+            let d = pushq_world::Vector::new(
+                tc.magnet_mm[0] - tp.magnet_mm[0],
+                tc.magnet_mm[1] - tp.magnet_mm[1],
+            );
+            let dir = a.direction();
+            // Moved, but against or across the direction asked for (clamping only shortens).
+            let off = |d: f64, dir: f64| d * dir < -1e-9 || (dir == 0.0 && d.abs() > 1e-9);
+            if d.norm() > 1e-9 && (off(d.x, dir.x) || off(d.y, dir.y)) {
+                self.counts.wrong_direction += 1;
+            }
+        }
+        if let (Some(last), Some(tool), false) = (last, s.tool(), backups.is_empty())
+            && let (Some(tp), Some(tc)) = (self.truth(last), self.truth(s.frame_seq))
+        {
+            self.compare(last, s, tool, backups, (&tp, &tc), table);
+        }
+        if self.counts.steps >= self.every {
+            info!(counts = ?self.counts, "audit: online backups vs the truth's");
+            self.counts = Counts::default();
+        }
+    }
+
+    fn compare(
+        &mut self,
+        last: u64,
+        s: &TrackedState,
+        tool: &TrackedPoint,
+        backups: &[Transition],
+        (tp, tc): (&GroundTruth, &GroundTruth),
+        table: &QTable,
+    ) {
+        let tool = Point::new(tool.mm[0], tool.mm[1]);
+        let pt = |xy: [f64; 2]| Point::new(xy[0], xy[1]);
+        let c = &mut self.counts;
+        c.steps += 1;
+        c.gaps += u64::from(s.frame_seq != last + 1);
+        c.not_applied += u64::from((pt(tc.magnet_mm) - pt(tp.magnet_mm)).norm() < 1e-9);
+        let true_tool = self.grid.cell(pt(tc.tool_mm));
+        c.tool_cell += u64::from(self.grid.cell(tool) != true_tool);
+        let (mut paid, mut earned) = (0.0f64, 0.0f64);
+        for t in backups {
+            let c = &mut self.counts;
+            c.backups += 1;
+            let Some((i, d)) = nearest(tp.balls_mm(), t.before) else {
+                continue;
+            };
+            if d > MATCH_MM {
+                c.unmatched += 1;
+                continue;
+            }
+            paid = paid.max(t.reward);
+            let before = pt(tp.balls_mm()[i]);
+            if tc.was_replaced(i) {
+                let e = if before.x > self.width - self.margin {
+                    1.0
+                } else {
+                    0.0
+                };
+                earned = earned.max(e);
+                match t.next {
+                    None => c.replaced_ended += 1,
+                    Some(_) => c.replaced_went_on += 1,
+                }
+                continue;
+            }
+            let after = pt(tc.balls_mm()[i]);
+            let e = self.reward.reward(&self.grid, before, after);
+            earned = earned.max(e);
+            let Some(next) = t.next else {
+                c.ended_not_replaced += 1;
+                continue;
+            };
+            if t.reward > e {
+                c.paid_not_earned += 1;
+                if c.paid_not_earned <= EXAMPLES {
+                    let seen = s.balls().iter().find(|b| b.id == t.id).map(|b| b.mm);
+                    info!(
+                        "audit: paid, not earned: ball {} seen {:?} -> {seen:?}, true {:?} -> {:?}",
+                        t.id, t.before, before, after
+                    );
+                }
+            } else if t.reward < e {
+                c.earned_not_paid += 1;
+            }
+            let true_next = self.grid.state_from_tool_cell(after, true_tool);
+            let v = |s: StateIndex| table.row(s).iter().copied().fold(f64::MIN, f64::max);
+            c.bootstrap_bias += v(next) - v(true_next);
+            if next != true_next {
+                c.next_differs += 1;
+                let (tx, ty) = self.grid.cell(after);
+                if (tx - true_tool.0).abs() <= 8 && (ty - true_tool.1).abs() <= 8 {
+                    c.next_differs_near_tool += 1;
+                }
+                if let Some(seen) = s.balls().iter().find(|b| b.id == t.id)
+                    && (pt(seen.mm) - after).norm() > 0.2
+                {
+                    c.next_differs_err += 1;
+                }
+            }
+        }
+        let c = &mut self.counts;
+        c.step_paid += paid as u64;
+        c.step_earned += earned as u64;
+    }
+}
+
+fn nearest(balls: &[[f64; 2]], at: Point) -> Option<(usize, f64)> {
+    balls
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (i, (Point::new(b[0], b[1]) - at).norm()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
