@@ -7,7 +7,7 @@ mod restore;
 mod run;
 mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -30,11 +30,28 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = parse();
     pushq_process::run("pushq-learner", || match cli.command {
         Command::Train(args) => train::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Run(args) => run::run(args),
         Command::Restore(args) => restore::run(args),
     })
+}
+
+/// The command line, with the value checks the subcommands' own argument types cannot
+/// express: `train --steps 0` would train nothing and exit 0.
+fn parse() -> Cli {
+    let command = Cli::command().mut_subcommand("train", |train| {
+        train.mut_arg("steps", |steps| steps.value_parser(at_least_one_step))
+    });
+    Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit())
+}
+
+fn at_least_one_step(value: &str) -> Result<u64, String> {
+    match value.parse::<u64>() {
+        Ok(0) => Err("expected at least 1 step".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("expected a whole number of steps ({e})")),
+    }
 }

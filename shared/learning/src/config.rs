@@ -2,7 +2,7 @@
 //! `[training]`. Every table and field is optional; missing ones take the defaults.
 
 use crate::{AgentParams, GridConfig, RewardRule};
-use pushq_world::WorldConfig;
+use pushq_world::{Action, WorldConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -35,10 +35,11 @@ pub struct Config {
 /// A config file that could not be used; each variant prints as one line.
 #[derive(Debug, Error)]
 pub enum ConfigFileError {
-    #[error("{}: cannot read: {source}", path.display())]
+    /// The cause is part of the message, not a `source()`: printed once in `{:#}` chains.
+    #[error("{}: cannot read: {error}", path.display())]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{}:{line}:{column}: {message}", path.display())]
     Parse {
@@ -58,9 +59,9 @@ pub enum ConfigFileError {
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Config, ConfigFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigFileError::Read {
             path: path.into(),
-            source,
+            error,
         })?;
         let config: Config = toml::from_str(&text).map_err(|e| {
             let offset = e.span().map_or(0, |s| s.start);
@@ -99,6 +100,7 @@ impl Config {
         if self.grid.cells_x < 1 || self.grid.cells_y < 1 {
             return Err(("grid".into(), "expected at least one cell per axis".into()));
         }
+        check_table_fits(self.grid, memory_bytes())?;
         if self.training.window == 0 {
             return Err(("training.window".into(), "expected at least 1 step".into()));
         }
@@ -111,5 +113,67 @@ impl Config {
             ));
         }
         Ok(())
+    }
+}
+
+/// Refuses a grid whose Q table (states × actions × 8 bytes) is more than half of
+/// `memory` bytes (or overflows), before anything allocates it: an allocation that
+/// large aborts the process with a backtrace instead of an error.
+fn check_table_fits(grid: GridConfig, memory: Option<u64>) -> Result<(), (String, String)> {
+    let states = (2 * u64::from(grid.cells_x) - 1).checked_mul(2 * u64::from(grid.cells_y) - 1);
+    let bytes = states.and_then(|s| s.checked_mul(Action::COUNT as u64 * 8));
+    let limit = memory.map_or(DEFAULT_MEMORY, |m| m / 2);
+    match bytes {
+        Some(b) if b <= limit => Ok(()),
+        _ => Err((
+            "grid".into(),
+            format!(
+                "expected a table that fits in memory: {} × {} cells make {} states × {} actions = {}, more than half of this machine's {:.1} GB",
+                grid.cells_x,
+                grid.cells_y,
+                states.map_or("more than 2^64".into(), |s| s.to_string()),
+                Action::COUNT,
+                bytes.map_or("more than 2^64 bytes".into(), |b| format!(
+                    "{:.1} GB",
+                    b as f64 / 1e9
+                )),
+                memory.unwrap_or(DEFAULT_MEMORY * 2) as f64 / 1e9
+            ),
+        )),
+    }
+}
+
+/// Assumed memory where `/proc/meminfo` cannot be read.
+const DEFAULT_MEMORY: u64 = 8 << 30;
+
+/// Physical memory in bytes (`MemTotal` of `/proc/meminfo`).
+fn memory_bytes() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_table_larger_than_memory_is_refused_with_its_size() {
+        let gib = 1u64 << 30;
+        assert!(check_table_fits(GridConfig::default(), Some(gib)).is_ok());
+        let huge = GridConfig {
+            cells_x: 100_000,
+            cells_y: 100_000,
+        };
+        let (field, message) = check_table_fits(huge, Some(24 * gib)).unwrap_err();
+        assert_eq!(field, "grid");
+        assert!(message.contains("2560.0 GB"), "{message}");
+        // Sizes past 2^64 bytes are refused too, not wrapped around.
+        let max = GridConfig {
+            cells_x: u32::MAX,
+            cells_y: u32::MAX,
+        };
+        assert!(check_table_fits(max, Some(24 * gib)).is_err());
     }
 }

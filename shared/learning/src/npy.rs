@@ -60,8 +60,25 @@ pub fn encode(rows: usize, cols: usize, values: &[f64]) -> Vec<u8> {
     out
 }
 
-/// The shape and values of a `.npy` float64 2-D array.
-pub fn decode(bytes: &[u8]) -> Result<(usize, usize, Vec<f64>), NpyError> {
+/// What a `.npy` header says: the array's shape and where its data starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    pub rows: usize,
+    pub cols: usize,
+    /// Byte offset of the first value.
+    pub data_start: usize,
+}
+
+impl Header {
+    /// Bytes of data the shape needs; `None` when that overflows (no file can hold it).
+    pub fn data_len(&self) -> Option<usize> {
+        self.rows.checked_mul(self.cols)?.checked_mul(8)
+    }
+}
+
+/// Reads and checks the header only, so that a caller can compare the shape with the one
+/// it expects before looking at (or allocating for) the data.
+pub fn header(bytes: &[u8]) -> Result<Header, NpyError> {
     if bytes.len() < MAGIC.len() + 4 || &bytes[..MAGIC.len()] != MAGIC {
         return Err(
             if bytes.len() >= MAGIC.len() && &bytes[..MAGIC.len()] == MAGIC {
@@ -83,27 +100,48 @@ pub fn decode(bytes: &[u8]) -> Result<(usize, usize, Vec<f64>), NpyError> {
     let descr = dict_value(header, "descr")?;
     let descr = descr.trim_matches(|c| c == '\'' || c == '"');
     if descr != DTYPE {
-        return Err(NpyError::Dtype(descr.into()));
+        return Err(NpyError::Dtype(descr.escape_debug().to_string()));
     }
     match dict_value(header, "fortran_order")? {
         "False" => {}
         "True" => return Err(NpyError::FortranOrder),
-        other => return Err(NpyError::Header(format!("fortran_order {other}"))),
+        // Debug-quoted: the file's bytes must not break the one-line message.
+        other => return Err(NpyError::Header(format!("fortran_order {other:?}"))),
     }
     let shape = parse_shape(header)?;
     let [rows, cols] = shape[..] else {
         return Err(NpyError::Rank(shape));
     };
+    Ok(Header {
+        rows,
+        cols,
+        data_start,
+    })
+}
+
+/// The shape and values of a `.npy` float64 2-D array.
+pub fn decode(bytes: &[u8]) -> Result<(usize, usize, Vec<f64>), NpyError> {
+    let Header {
+        rows,
+        cols,
+        data_start,
+    } = header(bytes)?;
     let data = &bytes[data_start..];
-    let expected = rows * cols * 8;
-    if data.len() < expected {
+    let expected = Header {
+        rows,
+        cols,
+        data_start,
+    }
+    .data_len()
+    .filter(|&n| n <= data.len());
+    let Some(expected) = expected else {
         return Err(NpyError::Truncated {
             got: data.len(),
-            expected,
+            expected: rows.saturating_mul(cols).saturating_mul(8),
             rows,
             cols,
         });
-    }
+    };
     if data.len() > expected {
         return Err(NpyError::Trailing {
             extra: data.len() - expected,
@@ -147,7 +185,7 @@ fn parse_shape(header: &str) -> Result<Vec<usize>, NpyError> {
         .filter(|s| !s.is_empty())
         .map(|s| {
             s.parse()
-                .map_err(|_| NpyError::Header(format!("shape entry '{s}'")))
+                .map_err(|_| NpyError::Header(format!("shape entry {s:?}")))
         })
         .collect()
 }

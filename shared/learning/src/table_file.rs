@@ -67,17 +67,18 @@ impl TableMeta {
 /// A table that cannot be saved or loaded; each variant prints as one line naming the file.
 #[derive(Debug, Error)]
 pub enum TableError {
-    #[error("{}: {source}", path.display())]
+    /// The cause is part of the message, not a `source()`: printed once in `{:#}` chains.
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{}: missing; a table is loaded with the meta.toml written beside it", path.display())]
     MissingMeta { path: PathBuf },
     #[error("{}: {message}", path.display())]
     Meta { path: PathBuf, message: String },
-    #[error("{}: {source}", path.display())]
-    Npy { path: PathBuf, source: NpyError },
+    #[error("{}: {error}", path.display())]
+    Npy { path: PathBuf, error: NpyError },
     #[error("{}: shape ({}, {}), expected ({}, {}) for a {}×{} grid", path.display(), got.0, got.1, expected.0, expected.1, grid.cells_x, grid.cells_y)]
     Shape {
         path: PathBuf,
@@ -101,9 +102,9 @@ pub enum TableError {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
-    let io = |source| TableError::Io {
+    let io = |error| TableError::Io {
         path: path.into(),
-        source,
+        error,
     };
     let dir = path
         .parent()
@@ -170,9 +171,9 @@ impl Encoded {
     }
 
     fn write(&self, dir: &Path) -> Result<(), TableError> {
-        std::fs::create_dir_all(dir).map_err(|source| TableError::Io {
+        std::fs::create_dir_all(dir).map_err(|error| TableError::Io {
             path: dir.into(),
-            source,
+            error,
         })?;
         write_atomic(&dir.join(TABLE_FILE), &self.bytes)?;
         write_atomic(&dir.join(META_FILE), self.meta_text.as_bytes())
@@ -242,7 +243,7 @@ impl Checkpoints {
         encoded.write(&self.dir)?;
         for old in self.list().into_iter().rev().skip(self.keep) {
             let path = rotated.join(old.to_string());
-            std::fs::remove_dir_all(&path).map_err(|source| TableError::Io { path, source })?;
+            std::fs::remove_dir_all(&path).map_err(|error| TableError::Io { path, error })?;
         }
         Ok(Saved {
             new_best,
@@ -287,9 +288,9 @@ pub fn read_meta(meta_path: &Path) -> Result<TableMeta, TableError> {
             path: meta_path.into(),
         });
     }
-    let meta_text = std::fs::read_to_string(meta_path).map_err(|source| TableError::Io {
+    let meta_text = std::fs::read_to_string(meta_path).map_err(|error| TableError::Io {
         path: meta_path.into(),
-        source,
+        error,
     })?;
     toml::from_str(&meta_text).map_err(|e| TableError::Meta {
         path: meta_path.into(),
@@ -309,25 +310,28 @@ pub fn load(path: &Path, grid: GridConfig) -> Result<(QTable, TableMeta), TableE
         .parent()
         .unwrap_or(Path::new("."))
         .join(META_FILE);
-    let bytes = std::fs::read(&table_path).map_err(|source| TableError::Io {
+    let bytes = std::fs::read(&table_path).map_err(|error| TableError::Io {
         path: table_path.clone(),
-        source,
+        error,
     })?;
     let meta = read_meta(&meta_path)?;
 
-    let (rows, cols, values) = npy::decode(&bytes).map_err(|source| TableError::Npy {
+    let npy_error = |error| TableError::Npy {
         path: table_path.clone(),
-        source,
-    })?;
+        error,
+    };
+    // The shape first: a header of another grid is that, not a truncated file.
+    let header = npy::header(&bytes).map_err(npy_error)?;
     let expected = (grid.states(), Action::COUNT);
-    if (rows, cols) != expected {
+    if (header.rows, header.cols) != expected {
         return Err(TableError::Shape {
             path: table_path,
-            got: (rows, cols),
+            got: (header.rows, header.cols),
             expected,
             grid,
         });
     }
+    let (_, _, values) = npy::decode(&bytes).map_err(npy_error)?;
     if meta.grid != grid {
         return Err(TableError::Grid {
             path: meta_path,

@@ -85,6 +85,10 @@ impl fmt::Display for SourceSpec {
 pub enum SourceError {
     #[error("{0}: no such file")]
     Missing(SourceSpec),
+    #[error(
+        "{0}: is a directory, expected a video file or an image-sequence pattern such as DIR/%06d.png"
+    )]
+    Directory(SourceSpec),
     #[error("{spec}: cannot open: {expected}")]
     CannotOpen {
         spec: SourceSpec,
@@ -200,6 +204,9 @@ impl VideoSource {
             SourceSpec::Camera(i) => VideoCapture::new(*i, videoio::CAP_V4L2),
             SourceSpec::Device(p) => VideoCapture::from_file(p, videoio::CAP_V4L2),
             SourceSpec::File(p) => {
+                if p.is_dir() {
+                    return Err(SourceError::Directory(spec.clone()));
+                }
                 if !p.is_file() {
                     return Err(SourceError::Missing(spec.clone()));
                 }

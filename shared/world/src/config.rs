@@ -118,11 +118,31 @@ impl WorldConfig {
                 got: self.dead_zone.0.to_string(),
             });
         }
-        if self.tool_diameter.0 >= self.width.0.min(self.height.0) {
+        let side = self.width.0.min(self.height.0);
+        if self.tool_diameter.0 >= side {
             return Err(ConfigError {
                 field: "tool_diameter",
-                expected: "a tool smaller than the plane".into(),
+                expected: format!(
+                    "expected a tool smaller than the plane's shorter side ({side} mm)"
+                ),
                 got: self.tool_diameter.0.to_string(),
+            });
+        }
+        // Checked before the coverage below, which would blame `objects` for one big ball.
+        if self.ball_diameter.0 >= side {
+            return Err(ConfigError {
+                field: "ball_diameter",
+                expected: format!(
+                    "expected a ball smaller than the plane's shorter side ({side} mm)"
+                ),
+                got: self.ball_diameter.0.to_string(),
+            });
+        }
+        if self.objects == 0 {
+            return Err(ConfigError {
+                field: "objects",
+                expected: "expected at least 1 ball (nothing to push otherwise)".into(),
+                got: "0".into(),
             });
         }
         // Keep the plane mostly free: re-placement needs room to find a free spot.
