@@ -1,6 +1,6 @@
 //! The online learner's folder as a user relies on it: a table this run did not load is
 //! never overwritten, checkpoints rotate beside the current table, the best one is kept
-//! and `pushq-learner restore` brings it back.
+//! and `pushq-learner restore` brings it back; the learning curve continues the table's.
 
 use pushq_e2e::{
     DomainProcesses, command, eventually, run, spawn_in_domain, stderr, unique_domain,
@@ -92,6 +92,20 @@ fn an_online_run_keeps_checkpoints_and_its_best_which_restore_brings_back() {
     let left = p.stop();
     assert!(left.is_empty(), "{left:?}");
     assert_eq!(kept(&out.join("checkpoints")), 3, "the last 3 only");
+    // curve.csv: train's windows, then the online run's, steps counted on from the table's.
+    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    let steps: Vec<u64> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(curve.starts_with("step,avg_reward\n"), "{curve}");
+    assert_eq!(curve.matches("step,").count(), 1, "one header: {curve}");
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{curve}");
+    assert!(
+        steps.iter().filter(|&&s| s > 200_000).count() >= 3,
+        "online windows appended after the trained 200,000 steps: {curve}"
+    );
     let best_meta = std::fs::read_to_string(out.join("best/meta.toml")).unwrap();
     assert!(best_meta.contains("score = "), "{best_meta}");
 

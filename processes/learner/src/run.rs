@@ -50,7 +50,7 @@ pub struct RunArgs {
     /// Exploration rate ε (overrides [agent] epsilon).
     #[arg(long)]
     epsilon: Option<f64>,
-    /// Folder the table is checkpointed to.
+    /// Folder the table is checkpointed to; its curve.csv gets one line per window.
     #[arg(long, value_name = "DIR", default_value = "runs/learner")]
     out: PathBuf,
     /// Seconds between checkpoints.
@@ -169,6 +169,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         "learner running"
     );
 
+    let mut curve = CurveFile {
+        path: args.out.join("curve.csv"),
+        file: None,
+    };
+    let mut curve_failed = Throttle::default();
     let learner = RefCell::new(learner);
     let mut command_seq = 0u64;
     let (mut frames, mut last_frame) = (0u64, 0u64);
@@ -244,6 +249,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             if let Some(w) = window {
                 score = Some(w.avg_reward);
                 on_window(&mut guard, w.avg_reward, &args.out);
+                if l.is_learning()
+                    && let Err(e) = curve.push(prior_steps + w.step, w.avg_reward)
+                    && let Some(held) = curve_failed.ready()
+                {
+                    warn!(held, "{}: {e}", curve.path.display());
+                }
             }
             last_frame = s.frame_seq;
             if let Err(e) = commands.send(command)
@@ -282,6 +293,35 @@ pub fn run(args: RunArgs) -> Result<()> {
         info!(steps = l.steps(), out = %args.out.display(), "table saved");
     }
     ended.map(|_| ())
+}
+
+/// `curve.csv` in `--out` (`step,avg_reward`, as `train` writes it), one line per closed
+/// window, appended: a run continues the curve of the table it continues.
+struct CurveFile {
+    path: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl CurveFile {
+    fn push(&mut self, step: u64, avg_reward: f64) -> std::io::Result<()> {
+        use std::io::Write;
+        if self.file.is_none() {
+            if let Some(dir) = self.path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.path)?;
+            if f.metadata()?.len() == 0 {
+                f.write_all(b"step,avg_reward\n")?;
+            }
+            self.file = Some(f);
+        }
+        let f = self.file.as_mut().expect("opened above");
+        // One write per line: a crash loses at most the line being written.
+        f.write_all(format!("{step},{avg_reward:.6}\n").as_bytes())
+    }
 }
 
 struct CheckpointState {
