@@ -220,3 +220,33 @@ fn reproduce_quick_writes_report_plots_and_csvs() {
         .unwrap();
     assert!(last > 0.3, "Fig. 8 plateau {last}");
 }
+
+#[test]
+fn policy_draws_a_tables_value_map_and_greedy_field_to_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("table");
+    let o = train(&table, &["--steps", "200000"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let png = dir.path().join("policy.png");
+    let o = run(command("pushq-learner")
+        .args(["policy", "--radius", "5", "--table"])
+        .arg(&table)
+        .arg("--out")
+        .arg(&png));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("value map 385x287 cells"), "{}", stdout(&o));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    // Width and height from the IHDR chunk: the map (2 px a cell) beside the field.
+    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+    assert_eq!((be(16), be(20)), (385 * 2 + 11 * 24 + 3 * 40, 287 * 2 + 2 * 40));
+
+    let o = run(command("pushq-learner")
+        .args(["policy", "--table"])
+        .arg(dir.path().join("nothing"))
+        .arg("--out")
+        .arg(dir.path().join("x.png")));
+    assert!(!o.status.success());
+    assert_eq!(stderr(&o).trim().lines().count(), 1, "{}", stderr(&o));
+    assert!(!dir.path().join("x.png").exists());
+}

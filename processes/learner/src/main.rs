@@ -2,6 +2,7 @@
 //! pipeline) learns and acts on tracked state.
 
 mod audit;
+mod policy;
 mod reproduce;
 mod restore;
 mod run;
@@ -27,6 +28,8 @@ enum Command {
     Run(run::RunArgs),
     /// Make a kept checkpoint of a learner's folder (best/ by default) its current table.
     Restore(restore::RestoreArgs),
+    /// Draw a table's value map and greedy field to a PNG.
+    Policy(policy::PolicyArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
         Command::Reproduce(args) => reproduce::run(args),
         Command::Run(args) => run::run(args),
         Command::Restore(args) => restore::run(args),
+        Command::Policy(args) => policy::run(args),
     })
 }
 

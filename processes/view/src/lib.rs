@@ -7,7 +7,6 @@ mod collect;
 pub mod layout;
 mod log;
 mod pipeline;
-pub mod policy;
 
 use std::path::PathBuf;
 use std::time::Duration;

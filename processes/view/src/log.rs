@@ -17,7 +17,7 @@ use rerun::{
 };
 
 use crate::ViewOptions;
-use crate::policy::{self, Policy};
+use pushq_learning::policy::{self, Policy};
 
 /// The timeline every entity is logged on.
 pub const TIMELINE: &str = "frame";

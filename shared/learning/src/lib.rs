@@ -8,6 +8,7 @@ pub mod curve;
 pub mod grid;
 pub mod npy;
 pub mod online;
+pub mod policy;
 pub mod reward;
 pub mod table_file;
 pub mod train;
