@@ -234,12 +234,19 @@ fn policy_draws_a_tables_value_map_and_greedy_field_to_a_png() {
         .arg("--out")
         .arg(&png));
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("value map 385x287 cells"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("value map 385x287 cells"),
+        "{}",
+        stdout(&o)
+    );
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
     // Width and height from the IHDR chunk: the map (2 px a cell) beside the field.
     let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
-    assert_eq!((be(16), be(20)), (385 * 2 + 11 * 24 + 3 * 40, 287 * 2 + 2 * 40));
+    assert_eq!(
+        (be(16), be(20)),
+        (385 * 2 + 11 * 24 + 3 * 40, 287 * 2 + 2 * 40)
+    );
 
     let o = run(command("pushq-learner")
         .args(["policy", "--table"])

@@ -92,11 +92,11 @@ fn wait_service(domain: &str, service: &str) {
     );
 }
 
+/// Per frame seq, the (id, px) of every tracked ball the test received.
+type SeenBalls = BTreeMap<u64, Vec<(u32, [f64; 2])>>;
+
 /// Every state of `domain` by frame: (id, px) of each ball, until `stop`.
-fn watch_states(
-    domain: &str,
-    stop: Arc<AtomicBool>,
-) -> std::thread::JoinHandle<BTreeMap<u64, Vec<(u32, [f64; 2])>>> {
+fn watch_states(domain: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<SeenBalls> {
     let domain = Domain::from_name(domain).unwrap();
     std::thread::spawn(move || {
         let node = domain.node("view-test").unwrap();
