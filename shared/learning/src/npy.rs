@@ -176,8 +176,10 @@ fn parse_shape(header: &str) -> Result<Vec<usize>, NpyError> {
     let open = rest
         .find('(')
         .ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
-    let close = rest
+    // The `)` after the `(`: one before it (fuzzing found `'shape': 8), (`) is no tuple.
+    let close = rest[open..]
         .find(')')
+        .map(|i| open + i)
         .ok_or_else(|| NpyError::Header("shape is not a tuple".into()))?;
     rest[open + 1..close]
         .split(',')
