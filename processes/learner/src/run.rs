@@ -217,10 +217,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         if id.has_event_from(&state_guard) {
             // Only the newest state: after a stall, answering older frames would make
             // the sim (or the motors) replay moves that no longer fit what it sees.
-            let Some(s) = states.latest()? else {
+            let Some(sample) = states.latest()? else {
                 return Ok(true);
             };
-            let mut s: TrackedState = *s;
+            // The shared-memory sample itself, unless --learn-from-truth replaces it.
+            let from_truth: TrackedState;
+            let mut s: &TrackedState = &sample;
             if let (Some(a), Some(t)) = (audit.as_mut(), truths.as_ref()) {
                 // The sim sends a frame's truth just after the frame: under load the
                 // tracked state can come first, so wait for it (briefly).
@@ -233,14 +235,15 @@ pub fn run(args: RunArgs) -> Result<()> {
                     std::thread::sleep(Duration::from_micros(50));
                 }
                 if args.learn_from_truth {
-                    s = a.as_tracked(&s);
+                    from_truth = a.as_tracked(s);
+                    s = &from_truth;
                 }
             }
             let mut l = learner.borrow_mut();
-            let (command, window) = step(&mut l, &s, &mut seen, &mut command_seq, test_delay);
+            let (command, window) = step(&mut l, s, &mut seen, &mut command_seq, test_delay);
             if let Some(a) = audit.as_mut() {
                 a.observe(
-                    &s,
+                    s,
                     l.transitions(),
                     l.agent().table(),
                     command.action().ok().flatten(),
