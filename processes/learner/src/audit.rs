@@ -2,7 +2,7 @@
 //! one the sim's ground truth gives as the headless trainer would make it, counted by kind
 //! of disagreement and logged every 10,000 steps: what tracking changes, apart from learning.
 
-use pushq_learning::{Grid, QTable, RewardRule, StateIndex, Transition};
+use pushq_learning::{Grid, QTable, RewardRule, StateIndex, Transition, left_over_edge};
 use pushq_messages::{GroundTruth, MAX_BALLS, TrackedBall, TrackedPoint, TrackedState};
 use pushq_world::{Point, WorldConfig};
 use std::collections::VecDeque;
@@ -48,8 +48,7 @@ struct Counts {
 pub struct Audit {
     grid: Grid,
     reward: RewardRule,
-    width: f64,
-    margin: f64,
+    world: WorldConfig,
     truths: VecDeque<GroundTruth>,
     last_seq: Option<u64>,
     counts: Counts,
@@ -65,8 +64,7 @@ impl Audit {
         Audit {
             grid,
             reward,
-            width: world.width.0,
-            margin: world.ball_diameter.0 + world.step.0 * std::f64::consts::SQRT_2,
+            world: world.clone(),
             truths: VecDeque::new(),
             last_seq: None,
             counts: Counts::default(),
@@ -190,7 +188,7 @@ impl Audit {
             paid = paid.max(t.reward);
             let before = pt(tp.balls_mm()[i]);
             if tc.was_replaced(i) {
-                let e = if before.x > self.width - self.margin {
+                let e = if left_over_edge(&self.world, before) == Some(true) {
                     1.0
                 } else {
                     0.0

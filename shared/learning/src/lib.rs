@@ -17,7 +17,9 @@ pub use agent::{Agent, AgentParams, QTable, QValue};
 pub use config::{Config, ConfigFileError};
 pub use curve::{CurvePoint, PLATEAU_TAIL, RewardWindow, plateau};
 pub use grid::{Grid, GridConfig, RelativeCell, StateIndex};
-pub use online::{Collapse, CollapseGuard, OnlineConfig, OnlineLearner, SeenBall, Transition};
+pub use online::{
+    Collapse, CollapseGuard, OnlineConfig, OnlineLearner, SeenBall, Transition, left_over_edge,
+};
 pub use reward::RewardRule;
 pub use table_file::{TableError, TableMeta};
 pub use train::Trainer;

@@ -151,7 +151,7 @@ impl OnlineLearner {
                     ),
                     // Gone: pushed over an edge (its episode ends there), or lost by the
                     // tracker mid-plane (then nothing is known: no backup).
-                    None => match self.left_over_edge(held.ball.at) {
+                    None => match left_over_edge(&self.world, held.ball.at) {
                         Some(right) => (if right { 1.0 } else { 0.0 }, None),
                         None => continue,
                     },
@@ -224,19 +224,6 @@ impl OnlineLearner {
         }
     }
 
-    /// `Some(true)` for a ball last seen close to the right edge, `Some(false)` near
-    /// another edge, `None` mid-plane.
-    fn left_over_edge(&self, p: Point) -> Option<bool> {
-        let margin = self.world.ball_diameter.0 + self.world.step.0 * std::f64::consts::SQRT_2;
-        if p.x > self.world.width.0 - margin {
-            Some(true)
-        } else if p.x < margin || p.y < margin || p.y > self.world.height.0 - margin {
-            Some(false)
-        } else {
-            None
-        }
-    }
-
     pub fn steps(&self) -> u64 {
         self.steps
     }
@@ -252,6 +239,20 @@ impl OnlineLearner {
 
     pub fn agent(&self) -> &Agent {
         &self.agent
+    }
+}
+
+/// Where a ball that vanished went: `Some(true)` when it was last seen close to the right
+/// edge (within a ball and a diagonal step), `Some(false)` near another edge, `None`
+/// mid-plane (lost by the tracker, not pushed off).
+pub fn left_over_edge(world: &WorldConfig, p: Point) -> Option<bool> {
+    let margin = world.ball_diameter.0 + world.step.0 * std::f64::consts::SQRT_2;
+    if p.x > world.width.0 - margin {
+        Some(true)
+    } else if p.x < margin || p.y < margin || p.y > world.height.0 - margin {
+        Some(false)
+    } else {
+        None
     }
 }
 
