@@ -12,6 +12,10 @@ use tracing::info;
 const MATCH_MM: f64 = 1.0;
 /// Examples of paid-but-not-earned backups logged per report.
 const EXAMPLES: u64 = 3;
+/// Chebyshev distance in cells from the tool beyond which a ball counts as far.
+const FAR_CELLS: i32 = 40;
+/// No honest backup of a far ball has a target above this (values fall as γ^distance).
+const FAR_TARGET: f64 = 1e-3;
 
 #[derive(Default, Debug)]
 struct Counts {
@@ -40,6 +44,9 @@ struct Counts {
     replaced_went_on: u64,
     /// The learner ended an episode the truth did not end.
     ended_not_replaced: u64,
+    /// Backups of a ball far from the tool (≥ FAR_CELLS) whose target exceeds any value
+    /// the far field can hold (FAR_TARGET): what would seed the far field with noise.
+    far_injections: u64,
     /// Steps paid by the learner and by the truth.
     step_paid: u64,
     step_earned: u64,
@@ -47,6 +54,7 @@ struct Counts {
 
 pub struct Audit {
     grid: Grid,
+    gamma: f64,
     reward: RewardRule,
     world: WorldConfig,
     truths: VecDeque<GroundTruth>,
@@ -57,11 +65,20 @@ pub struct Audit {
     ids: Vec<u32>,
     next_id: u32,
     action: Option<pushq_world::Action>,
+    /// The tracked tool of the last observed state.
+    last_tool: Option<Point>,
 }
 
 impl Audit {
-    pub fn new(grid: Grid, reward: RewardRule, world: &WorldConfig, every: u64) -> Audit {
+    pub fn new(
+        grid: Grid,
+        reward: RewardRule,
+        gamma: f64,
+        world: &WorldConfig,
+        every: u64,
+    ) -> Audit {
         Audit {
+            gamma,
             grid,
             reward,
             world: world.clone(),
@@ -72,6 +89,7 @@ impl Audit {
             ids: Vec::new(),
             next_id: 0,
             action: None,
+            last_tool: None,
         }
     }
 
@@ -131,6 +149,10 @@ impl Audit {
         chosen: Option<pushq_world::Action>,
     ) {
         let last = self.last_seq.replace(s.frame_seq);
+        let last_tool = std::mem::replace(
+            &mut self.last_tool,
+            s.tool().map(|t| Point::new(t.mm[0], t.mm[1])),
+        );
         let action = std::mem::replace(&mut self.action, chosen);
         if let (Some(a), Some(last)) = (action, last)
             && let (Some(tp), Some(tc)) = (self.truth(last), self.truth(s.frame_seq))
@@ -149,7 +171,7 @@ impl Audit {
         if let (Some(last), Some(tool), false) = (last, s.tool(), backups.is_empty())
             && let (Some(tp), Some(tc)) = (self.truth(last), self.truth(s.frame_seq))
         {
-            self.compare(last, s, tool, backups, (&tp, &tc), table);
+            self.compare(last, s, (last_tool, tool), backups, (&tp, &tc), table);
         }
         if self.counts.steps >= self.every {
             info!(counts = ?self.counts, "audit: online backups vs the truth's");
@@ -161,7 +183,7 @@ impl Audit {
         &mut self,
         last: u64,
         s: &TrackedState,
-        tool: &TrackedPoint,
+        (last_tool, tool): (Option<Point>, &TrackedPoint),
         backups: &[Transition],
         (tp, tc): (&GroundTruth, &GroundTruth),
         table: &QTable,
@@ -221,6 +243,28 @@ impl Audit {
             }
             let true_next = self.grid.state_from_tool_cell(after, true_tool);
             let v = |s: StateIndex| table.row(s).iter().copied().fold(f64::MIN, f64::max);
+            if let Some(lt) = last_tool {
+                let (bx, by) = self.grid.cell(t.before);
+                let (lx, ly) = self.grid.cell(lt);
+                let target = t.reward + self.gamma * v(next);
+                if (bx - lx).abs().max((by - ly).abs()) >= FAR_CELLS && target > FAR_TARGET {
+                    c.far_injections += 1;
+                    if c.far_injections <= EXAMPLES {
+                        let seen = s.balls().iter().find(|b| b.id == t.id).map(|b| b.mm);
+                        info!(
+                            "audit: far-field injection: ball {} paid {} seen {:?} -> {seen:?}, true {:?} -> {:?}; tool seen {:?} -> {:?}; target {target:.3e}, true next's value {:.3e}",
+                            t.id,
+                            t.reward,
+                            t.before,
+                            before,
+                            after,
+                            lt,
+                            tool,
+                            v(true_next)
+                        );
+                    }
+                }
+            }
             c.bootstrap_bias += v(next) - v(true_next);
             if next != true_next {
                 c.next_differs += 1;

@@ -157,7 +157,15 @@ pub fn run(args: RunArgs) -> Result<()> {
     } else {
         None
     };
-    let mut audit = audit_on.then(|| Audit::new(grid, config.reward, &config.world, 10_000));
+    let mut audit = audit_on.then(|| {
+        Audit::new(
+            grid,
+            config.reward,
+            config.agent.gamma,
+            &config.world,
+            10_000,
+        )
+    });
     let ws = waitset()?;
     let state_guard = states.attach_deadline(&ws, Duration::from_millis(args.state_timeout_ms))?;
     let tick = ws

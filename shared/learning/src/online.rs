@@ -61,6 +61,7 @@ struct Held {
 
 struct Previous {
     action: Action,
+    tool: Point,
     balls: Vec<Held>,
 }
 
@@ -78,6 +79,9 @@ pub struct OnlineLearner {
     steps: u64,
     states: Vec<StateIndex>,
     columns: Vec<i32>,
+    /// Per ball of the previous step: could anything have pushed it in this step.
+    reach: Vec<bool>,
+    before: Vec<Point>,
     transitions: Vec<Transition>,
 }
 
@@ -104,6 +108,8 @@ impl OnlineLearner {
             steps: 0,
             states: Vec::new(),
             columns: Vec::new(),
+            reach: Vec::new(),
+            before: Vec::new(),
             transitions: Vec::new(),
         }
     }
@@ -135,6 +141,9 @@ impl OnlineLearner {
         self.transitions.clear();
         if let Some(prev) = self.previous.take() {
             let mut step_reward: f64 = 0.0;
+            self.before.clear();
+            self.before.extend(prev.balls.iter().map(|h| h.ball.at));
+            within_reach(&self.world, prev.tool, &self.before, &mut self.reach);
             for b in balls {
                 let column = match prev.balls.iter().find(|h| h.ball.id == b.id) {
                     Some(h) => self.column(h.column, b.at),
@@ -142,13 +151,18 @@ impl OnlineLearner {
                 };
                 self.columns.push(column);
             }
-            for held in &prev.balls {
+            for (j, held) in prev.balls.iter().enumerate() {
                 let now = balls.iter().position(|b| b.id == held.ball.id);
                 let (r, next) = match now {
+                    // Nothing can have pushed a ball out of reach: its motion is tracking
+                    // error, and paying it would seed the far field (see `within_reach`).
+                    Some(k) if !self.reach[j] => (0.0, Some(self.states[k])),
                     Some(k) => (
                         self.reward_for(held, balls[k].at, self.columns[k]),
                         Some(self.states[k]),
                     ),
+                    // Gone out of reach: lost by the tracker, for nothing pushed it off.
+                    None if !self.reach[j] => continue,
                     // Gone: pushed over an edge (its episode ends there), or lost by the
                     // tracker mid-plane (then nothing is known: no backup).
                     None => match left_over_edge(&self.world, held.ball.at) {
@@ -184,6 +198,7 @@ impl OnlineLearner {
         }));
         self.previous = Some(Previous {
             action,
+            tool,
             balls: kept,
         });
         (action, point)
@@ -239,6 +254,31 @@ impl OnlineLearner {
 
     pub fn agent(&self) -> &Agent {
         &self.agent
+    }
+}
+
+/// Marks the balls that something could push in the next step: those the tool can touch
+/// within one step, and, in turn, those a pushed ball can touch (a chain). A ball out of
+/// reach cannot move in the world, so a reward for it can only come from tracking error.
+/// The far field is where that matters: its honest values are γ^distance (1e-14 at 130
+/// cells), so one false reward there (α = 0.1) outranks every honest value for ever after
+/// the max over balls picks it, and bootstrapping spreads it. That was issue 16's collapse.
+pub fn within_reach(world: &WorldConfig, tool: Point, balls: &[Point], reach: &mut Vec<bool>) {
+    // The tool and what it pushes move at most a diagonal step; 1 mm covers tracking error
+    // and the contact solver's slop.
+    let travel = world.step.0 * std::f64::consts::SQRT_2 + 1.0;
+    let tool_reach = world.tool_radius() + world.ball_radius() + travel;
+    let ball_reach = world.ball_diameter.0 + travel;
+    reach.clear();
+    reach.extend(balls.iter().map(|&b| (b - tool).norm() <= tool_reach));
+    let mut frontier: Vec<usize> = (0..balls.len()).filter(|&i| reach[i]).collect();
+    while let Some(i) = frontier.pop() {
+        for j in 0..balls.len() {
+            if !reach[j] && (balls[j] - balls[i]).norm() <= ball_reach {
+                reach[j] = true;
+                frontier.push(j);
+            }
+        }
     }
 }
 
@@ -350,10 +390,14 @@ mod tests {
         )
     }
 
-    /// The reward of the step from `from` to `to` for ball 0 (the tool far away).
+    /// Left of a ball at `at`, 6 mm from its centre: within reach, not touching.
+    fn beside(at: Point) -> Point {
+        Point::new(at.x - 6.0, at.y)
+    }
+
+    /// The reward of the step to `to` for ball 0, the tool beside it before and after.
     fn reward(l: &mut OnlineLearner, to: Point) -> f64 {
-        let tool = Point::new(100.0, 80.0);
-        l.observe(tool, &[SeenBall { id: 0, at: to }])
+        l.observe(beside(to), &[SeenBall { id: 0, at: to }])
             .1
             .unwrap()
             .avg_reward
@@ -370,11 +414,52 @@ mod tests {
             Point::new(edge - 0.05, 14.71),
             Point::new(edge + 0.02, 14.57),
         );
-        let tool = Point::new(100.0, 80.0);
-        l.observe(tool, &[SeenBall { id: 0, at: a }]);
+        l.observe(beside(a), &[SeenBall { id: 0, at: a }]);
         for _ in 0..50 {
             assert_eq!(reward(&mut l, b), 0.0);
             assert_eq!(reward(&mut l, a), 0.0);
+        }
+    }
+
+    /// The reach gate changes no reward the world pays: over long random walks in crowded
+    /// worlds, every ball the headless trainer rewards was within reach of the tool.
+    #[test]
+    fn every_ball_the_world_rewards_was_within_reach() {
+        use pushq_world::World;
+        use rand::Rng;
+        let grid = Grid::new(GridConfig::default(), &WorldConfig::default());
+        for (objects, seed) in [(10, 1), (30, 2), (60, 3)] {
+            let world_config = WorldConfig {
+                objects,
+                ..WorldConfig::default()
+            };
+            let mut rng = Pcg64Mcg::seed_from_u64(seed);
+            let mut world = World::new(world_config.clone(), &mut rng).unwrap();
+            let (mut reach, mut before) = (Vec::new(), Vec::new());
+            let (mut rewarded, mut through_a_chain) = (0u64, 0u64);
+            for _ in 0..100_000 {
+                before.clear();
+                before.extend_from_slice(world.balls());
+                let tool = world.tool();
+                within_reach(&world_config, tool, &before, &mut reach);
+                let action = Action::ALL[rng.random_range(0..Action::ALL.len())];
+                let report = world.step(action, &mut rng).clone();
+                for (i, &within) in reach.iter().enumerate() {
+                    if RewardRule::Cell.reward(&grid, report.start(i), report.end(i)) > 0.0 {
+                        rewarded += 1;
+                        assert!(within, "N = {objects}: ball {i} rewarded out of reach");
+                        let touch = world_config.tool_radius() + world_config.ball_radius();
+                        through_a_chain += u64::from((before[i] - tool).norm() > touch + 3.2);
+                    }
+                }
+            }
+            // Enough pushes, some of them through other balls, for the test to mean
+            // something.
+            assert!(rewarded > 300, "N = {objects}: only {rewarded} rewards");
+            assert!(
+                through_a_chain > 0,
+                "N = {objects}: no push through a chain"
+            );
         }
     }
 
@@ -382,14 +467,8 @@ mod tests {
     fn a_push_across_a_column_edge_earns_once() {
         let mut l = learner();
         let w = 1.0 / l.grid.cells_per_mm().0;
-        let tool = Point::new(100.0, 80.0);
-        l.observe(
-            tool,
-            &[SeenBall {
-                id: 0,
-                at: Point::new(12.5 * w, 20.0),
-            }],
-        );
+        let at = Point::new(12.5 * w, 20.0);
+        l.observe(beside(at), &[SeenBall { id: 0, at }]);
         // One step to the right: three columns on, far past the hysteresis.
         assert_eq!(reward(&mut l, Point::new(15.5 * w, 20.0)), 1.0);
         assert_eq!(reward(&mut l, Point::new(15.5 * w + 0.01, 20.0)), 0.0);
@@ -398,5 +477,57 @@ mod tests {
         assert_eq!(reward(&mut l, Point::new(15.5 * w, 20.0)), 1.0);
         // Vertical shove: no column change.
         assert_eq!(reward(&mut l, Point::new(15.5 * w, 23.0)), 0.0);
+    }
+
+    /// Issue 16's collapse: a resting ball 130 cells from the tool, tracked 0.6 mm off and
+    /// jittering 0.25 mm across a column edge, was paid, and the far field filled with
+    /// values 1e13 above its honest ones. Out of reach, nothing pays; a chain does.
+    #[test]
+    fn only_balls_within_reach_earn() {
+        let mut l = learner();
+        let tool = Point::new(100.0, 60.0);
+        let far = |x: f64| SeenBall {
+            id: 0,
+            at: Point::new(x, 15.0),
+        };
+        // Tool, then ball 1 touching it, then ball 2 touching ball 1: a chain.
+        let chain = |dx: f64| {
+            [
+                SeenBall {
+                    id: 1,
+                    at: Point::new(104.6 + dx, 60.0),
+                },
+                SeenBall {
+                    id: 2,
+                    at: Point::new(108.3 + dx, 60.0),
+                },
+            ]
+        };
+        let seen = |x: f64, dx: f64| {
+            let mut v = vec![far(x)];
+            v.extend(chain(dx));
+            v
+        };
+        let paid = |l: &OnlineLearner, id: u32| {
+            l.transitions()
+                .iter()
+                .find(|t| t.id == id)
+                .map(|t| t.reward)
+        };
+        l.observe(tool, &seen(8.8, 0.0));
+        // The far ball "moves" three columns; the chain is pushed one step right.
+        l.observe(Point::new(102.2, 60.0), &seen(11.0, 2.2));
+        assert_eq!(paid(&l, 0), Some(0.0));
+        assert_eq!(paid(&l, 1), Some(1.0));
+        assert_eq!(paid(&l, 2), Some(1.0));
+        // A far ball that vanishes by the right edge was lost, not pushed off: no backup.
+        let mut l = learner();
+        let edge = SeenBall {
+            id: 3,
+            at: Point::new(139.0, 15.0),
+        };
+        l.observe(tool, &[edge]);
+        l.observe(tool, &[]);
+        assert!(l.transitions().is_empty());
     }
 }
