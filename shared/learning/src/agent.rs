@@ -205,6 +205,18 @@ impl Agent {
         let _ = s;
     }
 
+    /// `max_b q(s,b)`: what a backup's target takes from its next state.
+    #[inline]
+    pub fn max_value(&self, s: StateIndex) -> QValue {
+        row_max(self.table.row(s))
+    }
+
+    /// Overwrites one value (a planning backup's result).
+    #[inline]
+    pub fn set(&mut self, s: StateIndex, a: Action, v: QValue) {
+        self.table.set(s, a, v);
+    }
+
     /// One Q-learning backup of one ball's transition:
     /// `q(s,a) += α [r + γ max_b q(s',b) − q(s,a)]`. `next = None` ends the ball's
     /// episode (it left the plane and was re-placed): then the target is `r` alone.

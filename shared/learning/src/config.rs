@@ -1,7 +1,7 @@
-//! The whole experiment in one TOML file: `[world]`, `[grid]`, `[agent]`, `[reward]`,
-//! `[training]`. Every table and field is optional; missing ones take the defaults.
+//! The whole experiment in one TOML file: `[world]`, `[grid]`, `[agent]`, `[method]`,
+//! `[reward]`, `[training]`. Every table and field is optional; missing ones take the defaults.
 
-use crate::{AgentParams, GridConfig, RewardRule};
+use crate::{AgentParams, GridConfig, MethodConfig, RewardRule};
 use pushq_world::{Action, WorldConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -28,6 +28,8 @@ pub struct Config {
     pub world: WorldConfig,
     pub grid: GridConfig,
     pub agent: AgentParams,
+    /// How transitions become backups; parallel Q-learning unless a table says otherwise.
+    pub method: MethodConfig,
     pub reward: RewardRule,
     pub training: TrainingConfig,
 }
@@ -96,6 +98,9 @@ impl Config {
                 format!("agent.{name}"),
                 format!("expected a value {expected}, got {v}"),
             ));
+        }
+        if let Some((name, message)) = self.method.invalid() {
+            return Err((format!("method.{name}"), message));
         }
         if self.grid.cells_x < 1 || self.grid.cells_y < 1 {
             return Err(("grid".into(), "expected at least one cell per axis".into()));

@@ -5,7 +5,7 @@
 
 use crate::agent::QTable;
 use crate::npy::{self, NpyError};
-use crate::{AgentParams, GridConfig, RewardRule};
+use crate::{AgentParams, GridConfig, MethodConfig, RewardRule};
 use pushq_world::{Action, WorldConfig};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -35,6 +35,9 @@ pub struct TableMeta {
     pub table_sha256: String,
     pub grid: GridConfig,
     pub agent: AgentParams,
+    /// The method that trained the table; tables from before methods existed were `q`.
+    #[serde(default)]
+    pub method: MethodConfig,
     pub reward: RewardRule,
     pub world: WorldConfig,
     /// Online checkpoints: the windowed average reward the table earned just before it
@@ -57,6 +60,7 @@ impl TableMeta {
             table_sha256: String::new(),
             grid: config.grid,
             agent: config.agent,
+            method: config.method,
             reward: config.reward,
             world: config.world.clone(),
             score: None,

@@ -1,6 +1,7 @@
 //! Headless training: the world and the agent in one loop, as fast as one core allows.
 //! The same loop serves `pushq-learner train`, the reproduction and the benchmarks.
 
+use crate::method::{BallTransition, Learner};
 use crate::{Agent, Config, CurvePoint, Grid, QTable, RewardRule, RewardWindow, StateIndex};
 use pushq_world::{Action, World};
 use rand::SeedableRng;
@@ -13,11 +14,13 @@ pub type TrainRng = Pcg64Mcg;
 pub struct Trainer {
     world: World,
     agent: Agent,
+    learner: Learner,
     grid: Grid,
     reward: RewardRule,
     rng: TrainRng,
     states: Vec<StateIndex>,
     next_states: Vec<StateIndex>,
+    transitions: Vec<BallTransition>,
     window: RewardWindow,
     steps: u64,
     learning: bool,
@@ -37,11 +40,13 @@ impl Trainer {
         let mut trainer = Trainer {
             world,
             agent: Agent::new(table, config.agent),
+            learner: Learner::new(&config.method, grid.states()),
             grid,
             reward: config.reward,
             rng,
             states: Vec::new(),
             next_states: Vec::new(),
+            transitions: Vec::new(),
             window: RewardWindow::new(config.training.window),
             steps: 0,
             learning: true,
@@ -93,16 +98,21 @@ impl Trainer {
             self.next_states.push(next);
         }
         let mut step_reward: f64 = 0.0;
+        self.transitions.clear();
         for i in 0..self.states.len() {
             let r = self
                 .reward
                 .reward(&self.grid, report.start(i), report.end(i));
             step_reward = step_reward.max(r);
-            let next = self.next_states[i];
-            if self.learning {
-                let bootstrap = (!report.was_replaced(i)).then_some(next);
-                self.agent.backup(self.states[i], action, r, bootstrap);
-            }
+            self.transitions.push(BallTransition {
+                state: self.states[i],
+                reward: r,
+                next: (!report.was_replaced(i)).then_some(self.next_states[i]),
+            });
+        }
+        if self.learning {
+            self.learner
+                .step(&mut self.agent, action, &self.transitions, &mut self.rng);
         }
         std::mem::swap(&mut self.states, &mut self.next_states);
         self.steps += 1;
@@ -133,6 +143,11 @@ impl Trainer {
 
     pub fn last_point(&self) -> Option<CurvePoint> {
         self.window.last()
+    }
+
+    /// The method's learner: its backups so far and its model.
+    pub fn learner(&self) -> &Learner {
+        &self.learner
     }
 
     pub fn agent(&self) -> &Agent {

@@ -1,7 +1,7 @@
 //! Table files: a save/load round trip, and every way a table is refused.
 
 use pushq_learning::table_file::{self, META_FILE, TABLE_FILE, TableError, TableMeta};
-use pushq_learning::{AgentParams, GridConfig, QTable, RewardRule, StateIndex};
+use pushq_learning::{AgentParams, GridConfig, MethodConfig, QTable, RewardRule, StateIndex};
 use pushq_world::{Action, WorldConfig};
 use std::path::Path;
 
@@ -16,6 +16,7 @@ fn meta() -> TableMeta {
         table_sha256: String::new(),
         grid: GridConfig::default(),
         agent: AgentParams::default(),
+        method: MethodConfig::default(),
         reward: RewardRule::default(),
         world: WorldConfig::default(),
         score: None,
