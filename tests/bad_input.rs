@@ -115,3 +115,66 @@ fn a_table_of_another_shape_is_called_that_not_truncated() {
         &["out/q.npy: shape (1000, 8), expected (110495, 8) for a 193×144 grid"],
     );
 }
+
+/// Runs pushq binary `name` with `args` in `dir`; returns the exit code and stderr.
+fn run_in(dir: &Path, name: &str, args: &[&str]) -> (Option<i32>, String) {
+    let out = run(command(name).current_dir(dir).args(args));
+    (out.status.code(), stderr(&out))
+}
+
+#[test]
+fn tracker_calibrate_and_profiler_print_an_io_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str], &str); 3] = [
+        (
+            "pushq-tracker",
+            &[
+                "offline",
+                "--input",
+                "x.mp4",
+                "--out",
+                "o.csv",
+                "--calibration",
+                "nope.toml",
+            ],
+            "pushq-tracker: error: nope.toml: cannot read: ",
+        ),
+        (
+            "pushq-calibrate",
+            &["points", "nope.toml"],
+            "pushq-calibrate: error: nope.toml: cannot read: ",
+        ),
+        (
+            "pushq-profile",
+            &["plot", "--csv", "nope.csv", "--out", "p.png"],
+            "pushq-profile: error: nope.csv: cannot read: ",
+        ),
+    ];
+    for (name, args, expected) in cases {
+        let (code, err) = run_in(dir.path(), name, args);
+        assert_one_line(name, (code, err.clone()), &[expected]);
+        assert_eq!(
+            err.matches("No such file or directory").count(),
+            1,
+            "{name}: {err}"
+        );
+    }
+
+    // A calibration that cannot be written: four points that fit, and a file where the
+    // output's folder should be. `points` logs its fit first; the error is the last line.
+    let mut points = String::new();
+    for (u, v) in [(0, 0), (100, 0), (0, 100), (100, 100)] {
+        points += &format!("[[point]]\npx = [{u}.0, {v}.0]\nmm = [{u}.0, {v}.0]\n");
+    }
+    std::fs::write(dir.path().join("points.toml"), points).unwrap();
+    std::fs::write(dir.path().join("file"), "").unwrap();
+    let args = ["points", "points.toml", "--out", "file/sub/cal.toml"];
+    let (code, err) = run_in(dir.path(), "pushq-calibrate", &args);
+    assert_eq!(code, Some(1), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("pushq-calibrate: error: file/sub/cal.toml: cannot write: "),
+        "{err}"
+    );
+    assert_eq!(err.matches("Not a directory").count(), 1, "{err}");
+}

@@ -17,11 +17,18 @@ pub struct Correspondence {
     pub mm: Point2<f64>,
 }
 
-/// Why a calibration could not be computed, read or written. Each message is one line.
+/// Why a calibration could not be computed, read or written. Each message is one line
+/// saying what failed; the cause (an I/O error, the model's check) is the `source()`, not
+/// repeated in the message, so a `{:#}` chain prints it once.
 #[derive(Debug, Error)]
 pub enum FitError {
-    #[error("{path}: {source}")]
-    Io {
+    #[error("{path}: cannot read")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot write")]
+    Write {
         path: PathBuf,
         source: std::io::Error,
     },
@@ -40,7 +47,7 @@ pub enum FitError {
          no unique homography"
     )]
     Degenerate,
-    #[error("the fitted homography is unusable: {0}")]
+    #[error("the fitted homography is unusable")]
     Model(#[from] CalibrationError),
 }
 
@@ -182,7 +189,7 @@ struct ReferencePoint {
 
 /// Reads a reference-point file (see [`ReferenceFile`]'s format in the crate docs).
 pub fn read_reference_points(path: &Path) -> Result<Vec<Correspondence>, FitError> {
-    let text = std::fs::read_to_string(path).map_err(|source| FitError::Io {
+    let text = std::fs::read_to_string(path).map_err(|source| FitError::Read {
         path: path.to_owned(),
         source,
     })?;
@@ -236,7 +243,7 @@ struct CalibrationOut<'a> {
 /// Writes `[camera]` for `model` to `path` atomically (a temporary file renamed into place),
 /// with `comment` lines on top, so a crash never leaves a half-written calibration.
 pub fn write_calibration(path: &Path, model: &CameraModel, comment: &str) -> Result<(), FitError> {
-    let io = |source| FitError::Io {
+    let io = |source| FitError::Write {
         path: path.to_owned(),
         source,
     };
@@ -389,8 +396,14 @@ mod tests {
         assert!(!msg.contains('\n'), "{msg}");
 
         let missing = dir.path().join("missing.toml");
-        let msg = read_reference_points(&missing).unwrap_err().to_string();
-        assert!(msg.contains("missing.toml"), "{msg}");
+        let err = read_reference_points(&missing).unwrap_err();
+        // What failed in the message, why in the source: a `{:#}` chain prints it once.
+        assert_eq!(
+            err.to_string(),
+            format!("{}: cannot read", missing.display())
+        );
+        let source = std::error::Error::source(&err).expect("the I/O error as source");
+        assert!(source.to_string().contains("No such file"), "{source}");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use pushq_messages::{
 };
 
 use crate::collect::Collector;
-use crate::report::{CsvWriter, ReportError, Summary, io_err, read_csv};
+use crate::report::{CsvWriter, ReportError, Summary, read_csv, write_err};
 use crate::{plot, table};
 
 /// iceoryx2 node name of the profiler.
@@ -196,7 +196,7 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
         return Err(ProfileError::ZeroDuration);
     }
     wait_for_pipeline(domain, PIPELINE_WAIT)?;
-    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    std::fs::create_dir_all(&opts.out).map_err(write_err(&opts.out))?;
     let files = Outputs::in_dir(&opts.out);
     let mut csv = CsvWriter::create(&files.samples)?;
 

@@ -18,10 +18,14 @@ use crate::stage::{Stage, StageKind, Stamp};
 /// 3: `stops` (the verified stops' escalations, distances and times).
 pub const SUMMARY_VERSION: u32 = 3;
 
+/// Why a profiler file could not be read or written: one line naming the file; an I/O
+/// cause is the `source()`, not repeated in the message, so a `{:#}` chain prints it once.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: io::Error },
+    #[error("{path}: cannot read")]
+    Read { path: PathBuf, source: io::Error },
+    #[error("{path}: cannot write")]
+    Write { path: PathBuf, source: io::Error },
     #[error("{path}: line {line}: {message}")]
     Csv {
         path: PathBuf,
@@ -32,8 +36,15 @@ pub enum ReportError {
     Plot { path: PathBuf, message: String },
 }
 
-pub(crate) fn io_err(path: &Path) -> impl FnOnce(io::Error) -> ReportError + '_ {
-    move |source| ReportError::Io {
+pub(crate) fn read_err(path: &Path) -> impl FnOnce(io::Error) -> ReportError + '_ {
+    move |source| ReportError::Read {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+pub(crate) fn write_err(path: &Path) -> impl FnOnce(io::Error) -> ReportError + '_ {
+    move |source| ReportError::Write {
         path: path.to_path_buf(),
         source,
     }
@@ -100,12 +111,12 @@ impl Summary {
     }
 
     pub fn write(&self, path: &Path) -> Result<(), ReportError> {
-        let mut text = serde_json::to_string_pretty(self).map_err(|e| ReportError::Io {
+        let mut text = serde_json::to_string_pretty(self).map_err(|e| ReportError::Write {
             path: path.to_path_buf(),
             source: io::Error::other(e),
         })?;
         text.push('\n');
-        std::fs::write(path, text).map_err(io_err(path))
+        std::fs::write(path, text).map_err(write_err(path))
     }
 }
 
@@ -164,9 +175,9 @@ pub struct CsvWriter {
 
 impl CsvWriter {
     pub fn create(path: &Path) -> Result<CsvWriter, ReportError> {
-        let file = std::fs::File::create(path).map_err(io_err(path))?;
+        let file = std::fs::File::create(path).map_err(write_err(path))?;
         let mut out = io::BufWriter::new(file);
-        writeln!(out, "{}", csv_header()).map_err(io_err(path))?;
+        writeln!(out, "{}", csv_header()).map_err(write_err(path))?;
         Ok(CsvWriter {
             path: path.to_path_buf(),
             out,
@@ -175,13 +186,13 @@ impl CsvWriter {
 
     pub fn write(&mut self, rows: &[ChainRow]) -> Result<(), ReportError> {
         for row in rows {
-            writeln!(self.out, "{}", csv_line(row)).map_err(io_err(&self.path))?;
+            writeln!(self.out, "{}", csv_line(row)).map_err(write_err(&self.path))?;
         }
         Ok(())
     }
 
     pub fn finish(mut self) -> Result<(), ReportError> {
-        self.out.flush().map_err(io_err(&self.path))
+        self.out.flush().map_err(write_err(&self.path))
     }
 }
 
@@ -203,7 +214,7 @@ impl StageSamples {
 /// Reads the `<stage>_us` columns of a CSV written by [`CsvWriter`] (other columns
 /// are ignored, so a CSV with only some stage columns works too).
 pub fn read_csv(path: &Path) -> Result<StageSamples, ReportError> {
-    let file = std::fs::File::open(path).map_err(io_err(path))?;
+    let file = std::fs::File::open(path).map_err(read_err(path))?;
     let mut lines = io::BufReader::new(file).lines();
     let bad = |line: usize, message: String| ReportError::Csv {
         path: path.to_path_buf(),
@@ -211,7 +222,7 @@ pub fn read_csv(path: &Path) -> Result<StageSamples, ReportError> {
         message,
     };
     let header = match lines.next() {
-        Some(h) => h.map_err(io_err(path))?,
+        Some(h) => h.map_err(read_err(path))?,
         None => return Err(bad(1, "empty file, expected a header line".into())),
     };
     let columns: Vec<(usize, Stage)> = header
@@ -231,7 +242,7 @@ pub fn read_csv(path: &Path) -> Result<StageSamples, ReportError> {
     }
     let mut spans: Vec<(Stage, Vec<f64>)> = columns.iter().map(|&(_, s)| (s, Vec::new())).collect();
     for (n, line) in lines.enumerate() {
-        let line = line.map_err(io_err(path))?;
+        let line = line.map_err(read_err(path))?;
         if line.trim().is_empty() {
             continue;
         }
@@ -316,5 +327,15 @@ mod tests {
         std::fs::write(&path, "frame_seq,learner_compute_us\n1,2.5\n2,fast\n").unwrap();
         let e = read_csv(&path).unwrap_err().to_string();
         assert!(e.contains("line 3: column learner_compute_us"), "{e}");
+
+        // What failed in the message, why in the source: a `{:#}` chain prints it once.
+        let missing = dir.path().join("missing.csv");
+        let err = read_csv(&missing).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("{}: cannot read", missing.display())
+        );
+        let source = std::error::Error::source(&err).expect("the I/O error as source");
+        assert!(source.to_string().contains("No such file"), "{source}");
     }
 }

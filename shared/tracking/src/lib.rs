@@ -21,15 +21,16 @@ use serde::Deserialize;
 use tracing::{debug, info, warn};
 
 /// Why the tracker could not start or go on. Each message is one line naming the file,
-/// source or service at fault.
+/// source or service at fault; an I/O cause is the `source()`, not repeated in the
+/// message, so a `{:#}` chain prints it once.
 #[derive(Debug, thiserror::Error)]
 pub enum TrackingError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read")]
     Read {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: cannot write: {source}")]
+    #[error("{path}: cannot write")]
     Write {
         path: PathBuf,
         source: std::io::Error,
@@ -763,5 +764,15 @@ mod tests {
             err.contains("cal.toml") && err.contains("homography"),
             "{err}"
         );
+
+        // What failed in the message, why in the source: a `{:#}` chain prints it once.
+        let missing = p.with_file_name("missing.toml");
+        let err = load_calibration(&missing).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("{}: cannot read", missing.display())
+        );
+        let source = std::error::Error::source(&err).expect("the I/O error as source");
+        assert!(source.to_string().contains("No such file"), "{source}");
     }
 }
