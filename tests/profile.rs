@@ -513,7 +513,7 @@ fn a_domain_without_a_pipeline_is_refused_after_a_short_wait() {
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(
         err.starts_with(&format!(
-            "pushq-profile: error: domain {name}: no pushq process running in it (waited 5 s); "
+            "pushq-profile: error: domain {name}: no running pipeline (no other live process after 5 s); "
         )) && err.trim_end().ends_with("(check --domain)"),
         "{err}"
     );

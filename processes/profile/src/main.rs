@@ -9,14 +9,15 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use pushq_latency::{ProfileOptions, TableOutput, plot, profile, read_csv};
-use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_messages::{DOMAIN_ENV, Domain, wait_for_pipeline};
 
 /// Per-stage latency of a running pushq pipeline: a passive subscriber of pushq/state and
 /// pushq/motor (each motor report carries its command's stamps), polled every 2 ms. Without
 /// motor reports (sim --no-motor-report, no pushq-motor) only the tracker-side stages are
 /// measured. Prints a table every second; on exit (--duration over, SIGINT or SIGTERM)
 /// writes DIR/summary.json, DIR/samples.csv and DIR/latency.png. A domain in which no
-/// pushq process comes alive within 5 s (a typo'd --domain) is refused, nothing written.
+/// pushq process comes alive within --wait-s (a typo'd --domain) is refused, nothing
+/// written.
 #[derive(Debug, Parser)]
 #[command(version, args_conflicts_with_subcommands = true)]
 struct Cli {
@@ -46,6 +47,9 @@ struct RunArgs {
     /// No live table (the summary still goes to the files).
     #[arg(long)]
     quiet: bool,
+    /// Seconds to wait for a process of the domain before refusing it (nothing written).
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    wait_s: f64,
 }
 
 #[derive(Debug, Args)]
@@ -73,6 +77,8 @@ fn attach(args: &RunArgs) -> anyhow::Result<()> {
         None => None,
     };
     let domain = Domain::from_name(&args.domain)?;
+    // Before the profiler's node: none of its own nodes counts yet.
+    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)), 0)?;
     let table = if args.quiet {
         TableOutput::Off
     } else if std::io::stdout().is_terminal() {

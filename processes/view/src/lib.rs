@@ -6,13 +6,11 @@
 mod collect;
 pub mod layout;
 mod log;
-mod pipeline;
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 pub use collect::{ViewSummary, run};
-pub use pipeline::{NoPipeline, wait_for_pipeline};
 
 /// What [`run`] logs and how often.
 #[derive(Clone, Debug)]

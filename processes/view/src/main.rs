@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use pushq_messages::{DOMAIN_ENV, Domain};
-use pushq_view::{ViewOptions, run, wait_for_pipeline};
+use pushq_messages::{DOMAIN_ENV, Domain, wait_for_pipeline};
+use pushq_view::{ViewOptions, run};
 
 /// Logs a running pipeline to Rerun: the camera image with the tracked balls (labelled
 /// by id), the tool and its trail, the chosen action, the sim's truth; reward, ε, steps,
@@ -82,7 +82,8 @@ fn real_main() -> anyhow::Result<()> {
         bail!("nothing to log to: give --save FILE.rrd, --connect [URL] or --web [PORT]");
     }
     let domain = Domain::from_name(&args.domain)?;
-    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)))?;
+    // Before this process's own node: none of its nodes counts yet.
+    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)), 0)?;
     let rec = recording(&args, &domain)?;
     let opts = ViewOptions {
         max_rate: args.max_rate,
