@@ -97,7 +97,8 @@ class MotorReport(ctypes.Structure):
                 ("stamps", Timestamps),
                 ("position_x_mm", ctypes.c_double), ("position_y_mm", ctypes.c_double),
                 ("outcome", ctypes.c_uint8), ("stop_escalation", ctypes.c_uint8),
-                ("reserved", ctypes.c_uint8 * 2), ("code", ctypes.c_uint32),
+                ("action", ctypes.c_uint8), ("reserved", ctypes.c_uint8),
+                ("code", ctypes.c_uint32),
                 ("stop_distance_mm", ctypes.c_double), ("stop_ns", ctypes.c_uint64)]
     OUTCOMES = ("Moved", "Stopped", "DryRun", "Rejected", "Alarm", "Skipped")
 

@@ -240,7 +240,7 @@ fn the_saved_view_holds_the_image_balls_actions_scalars_and_policy() {
         "{matched} of the {in_window} states of frames {first}..={last} logged; {view_log}"
     );
 
-    // Actions: one arrow per motor report after the first, named by the move.
+    // Actions: one arrow per motor report once a tool was seen, named by the chosen action.
     let actions: Vec<&str> = got["actions"]
         .as_array()
         .unwrap()
@@ -248,9 +248,9 @@ fn the_saved_view_holds_the_image_balls_actions_scalars_and_policy() {
         .map(|a| a.as_str().unwrap())
         .collect();
     assert!(actions.len() >= 50, "{} arrows", actions.len());
-    let names = ["E", "NE", "N", "NW", "W", "SW", "S", "SE", "no move"];
+    let names = ["E", "NE", "N", "NW", "W", "SW", "S", "SE", "stop"];
     assert!(actions.iter().all(|a| names.contains(a)), "{actions:?}");
-    assert!(actions.iter().any(|a| *a != "no move"), "{actions:?}");
+    assert!(actions.iter().any(|a| *a != "stop"), "{actions:?}");
 
     // Scalars.
     let scalars = got["scalars"].as_object().unwrap();

@@ -9,7 +9,6 @@ use std::time::{Duration, Instant};
 
 use pushq_latency::Stage;
 use pushq_messages::{GroundTruth, LearningStats, MotorReport, TrackedState};
-use pushq_world::Action;
 use rerun::datatypes::Rgba32;
 use rerun::{
     Arrows2D, Color, Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamResult,
@@ -63,8 +62,6 @@ pub struct Logger {
     tool: Option<[f32; 2]>,
     /// The frame the newest message belonged to: stats and rates have none of their own.
     seq: u64,
-    /// The stage position of the previous motor report, mm.
-    stage: Option<[f64; 2]>,
 }
 
 impl Logger {
@@ -77,7 +74,6 @@ impl Logger {
             trail_len: opts.trail,
             tool: None,
             seq: 0,
-            stage: None,
         }
     }
 
@@ -158,22 +154,22 @@ impl Logger {
         Ok(())
     }
 
-    /// The action arrow at the tool: the move between this report's stage position and
-    /// the previous one's (the chosen action, unless a travel bound clipped it).
+    /// The action arrow at the tool: the learner's chosen action, which the report
+    /// carries from its command (the view does not subscribe to `pushq/command`).
     fn action(&mut self, r: &MotorReport) -> RecordingStreamResult<()> {
-        let pos = [r.position_x_mm, r.position_y_mm];
-        if !pos.iter().all(|v| v.is_finite()) {
-            return Ok(());
-        }
-        let (Some(prev), Some(origin)) = (self.stage.replace(pos), self.tool) else {
+        let Some(origin) = self.tool else {
             return Ok(());
         };
-        let (vector, label) = match moved(prev, pos) {
+        let Ok(action) = r.action() else {
+            // An invalid action byte: the motor skipped it, nothing to draw.
+            return Ok(());
+        };
+        let (vector, label) = match action {
             Some(a) => {
                 let d = a.direction().normalize() * f64::from(self.arrow_px * self.scale);
                 ([d.x as f32, d.y as f32], a.name())
             }
-            None => ([0.0, 0.0], "no move"),
+            None => ([0.0, 0.0], "stop"),
         };
         self.rec.log(
             "camera/action",
@@ -228,28 +224,6 @@ impl Logger {
         self.scalar("tracking/lost", bit(TrackedState::BALL_LOST))?;
         Ok(())
     }
-}
-
-/// The action whose direction a stage move from `a` to `b` (mm) has, or `None` for
-/// no move (under 0.1 mm). An axis counts when it moved at least half as far as the
-/// other: an action moves one step along each axis it drives.
-pub fn moved(a: [f64; 2], b: [f64; 2]) -> Option<Action> {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let big = dx.abs().max(dy.abs());
-    if big < 0.1 {
-        return None;
-    }
-    let sign = |v: f64| {
-        if v.abs() >= big / 2.0 {
-            v.signum()
-        } else {
-            0.0
-        }
-    };
-    let (sx, sy) = (sign(dx), sign(dy));
-    Action::ALL
-        .into_iter()
-        .find(|a| a.direction().x == sx && a.direction().y == sy)
 }
 
 /// Checks `dir`'s table every `every` and logs its policy when its checksum changed, at
@@ -353,29 +327,4 @@ fn log_policy(rec: &RecordingStream, p: &Policy, radius: i32) -> RecordingStream
         )),
     )?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_stage_move_names_its_action() {
-        let step = 2.197;
-        assert_eq!(moved([10.0, 10.0], [10.0 + step, 10.0]), Some(Action::East));
-        assert_eq!(
-            moved([10.0, 10.0], [10.0, 10.0 - step]),
-            Some(Action::North)
-        );
-        assert_eq!(
-            moved([10.0, 10.0], [10.0 - step, 10.0 + step]),
-            Some(Action::SouthWest)
-        );
-        // A bound clipped one axis of a diagonal: what the stage did is shown.
-        assert_eq!(
-            moved([10.0, 10.0], [10.0 + step, 10.0 + 0.05]),
-            Some(Action::East)
-        );
-        assert_eq!(moved([10.0, 10.0], [10.0, 10.0]), None);
-    }
 }

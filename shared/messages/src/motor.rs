@@ -4,7 +4,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::Timestamps;
+use crate::{MotorCommand, Timestamps};
 
 /// How a command ended at the motor.
 #[repr(u8)]
@@ -56,8 +56,13 @@ pub struct MotorReport {
     /// For a verified stop, what it took: 1 jog cancel, 2 feed hold, 3 soft reset while
     /// moving; 0 = no stop figures (not a stop, or an open-loop controller).
     pub stop_escalation: u8,
+    /// The command's action byte (as `MotorCommand::action`: the learner's chosen action,
+    /// whatever the stage made of it); [`MotorCommand::STOP`] for a report that answers
+    /// no command (the watchdog's stop). Monitors read the chosen action here, since they
+    /// must not subscribe to `pushq/command`, whose queue never overflows.
+    pub action: u8,
     /// Zero; makes the padding explicit for foreign clients.
-    pub reserved: [u8; 2],
+    pub reserved: u8,
     /// Controller error or alarm number for `Rejected` / `Alarm` (and the alarm a
     /// `Stopped` left the controller in), the jogs queued for a busy `Skipped`, else 0.
     pub code: u32,
@@ -68,6 +73,7 @@ pub struct MotorReport {
 }
 
 impl MotorReport {
+    /// A report answering no command (its action is STOP); see [`MotorReport::answering`].
     pub fn new(
         frame_seq: u64,
         command_seq: u64,
@@ -82,11 +88,25 @@ impl MotorReport {
             position_y_mm: f64::NAN,
             outcome: outcome as u8,
             stop_escalation: 0,
-            reserved: [0; 2],
+            action: MotorCommand::STOP,
+            reserved: 0,
             code: 0,
             stop_distance_mm: f64::NAN,
             stop_ns: 0,
         }
+    }
+
+    /// The report of `cmd`: its seqs and action byte, with `stamps` and `outcome`.
+    pub fn answering(cmd: &MotorCommand, stamps: Timestamps, outcome: MotorOutcome) -> MotorReport {
+        MotorReport {
+            action: cmd.action,
+            ..MotorReport::new(cmd.frame_seq, cmd.command_seq, stamps, outcome)
+        }
+    }
+
+    /// The chosen action of the command (`None` = STOP).
+    pub fn action(&self) -> Result<Option<pushq_world::Action>, crate::InvalidAction> {
+        crate::decode_action(self.action)
     }
 
     pub fn outcome(&self) -> Option<MotorOutcome> {
@@ -108,11 +128,22 @@ mod tests {
         assert_eq!(offset_of!(MotorReport, position_y_mm), 88);
         assert_eq!(offset_of!(MotorReport, outcome), 96);
         assert_eq!(offset_of!(MotorReport, stop_escalation), 97);
-        assert_eq!(offset_of!(MotorReport, reserved), 98);
+        assert_eq!(offset_of!(MotorReport, action), 98);
+        assert_eq!(offset_of!(MotorReport, reserved), 99);
         assert_eq!(offset_of!(MotorReport, code), 100);
         assert_eq!(offset_of!(MotorReport, stop_distance_mm), 104);
         assert_eq!(offset_of!(MotorReport, stop_ns), 112);
         assert_eq!(size_of::<MotorReport>(), 120);
+    }
+
+    #[test]
+    fn a_report_carries_its_commands_action() {
+        let cmd = MotorCommand::new(7, 3, Timestamps::NONE, Some(pushq_world::Action::ALL[5]));
+        let r = MotorReport::answering(&cmd, Timestamps::NONE, MotorOutcome::DryRun);
+        assert_eq!((r.frame_seq, r.command_seq), (7, 3));
+        assert_eq!(r.action(), Ok(Some(pushq_world::Action::ALL[5])));
+        let stop = MotorReport::new(7, 3, Timestamps::NONE, MotorOutcome::Stopped);
+        assert_eq!(stop.action(), Ok(None));
     }
 
     #[test]

@@ -163,7 +163,7 @@ impl Loop<'_> {
         let Some(motor) = self.motor else {
             return;
         };
-        let mut report = MotorReport::new(cmd.frame_seq, cmd.command_seq, stamps, outcome);
+        let mut report = MotorReport::answering(cmd, stamps, outcome);
         let magnet = self.sim.world().magnet();
         report.position_x_mm = magnet.x;
         report.position_y_mm = magnet.y;

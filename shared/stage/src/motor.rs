@@ -97,15 +97,18 @@ struct Loop<'a> {
 }
 
 impl Loop<'_> {
+    /// `action`: the command's action byte, STOP for the watchdog's own stop.
     fn report(
         &mut self,
         frame_seq: u64,
         command_seq: u64,
+        action: u8,
         stamps: Timestamps,
         ack: Option<&Ack>,
     ) -> Result<(), MotorError> {
         let (outcome, code) = ack.map_or((MotorOutcome::Skipped, 0), motor_outcome);
         let mut r = MotorReport::new(frame_seq, command_seq, stamps, outcome);
+        r.action = action;
         r.code = code;
         if let Some(stop) = ack.and_then(|a| a.stop) {
             r.stop_escalation = stop.escalation as u8;
@@ -156,7 +159,7 @@ impl Loop<'_> {
             Err(e) => {
                 tracing::warn!("command {}: {e}; skipped", c.command_seq);
                 self.summary.skipped += 1;
-                return self.report(c.frame_seq, c.command_seq, stamps, None);
+                return self.report(c.frame_seq, c.command_seq, c.action, stamps, None);
             }
             Ok(None) => {
                 let ack = self.stage.stop()?;
@@ -187,7 +190,7 @@ impl Loop<'_> {
             self.summary.serial_legs += 1;
         }
         self.count(&ack);
-        self.report(c.frame_seq, c.command_seq, stamps, Some(&ack))
+        self.report(c.frame_seq, c.command_seq, c.action, stamps, Some(&ack))
     }
 
     fn log_stop(&self, ack: &Ack) {
@@ -222,7 +225,13 @@ impl Loop<'_> {
             ..Timestamps::NONE
         };
         self.count(&ack);
-        self.report(frame_seq, command_seq, stamps, Some(&ack))
+        self.report(
+            frame_seq,
+            command_seq,
+            MotorCommand::STOP,
+            stamps,
+            Some(&ack),
+        )
     }
 }
 
