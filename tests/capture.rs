@@ -564,6 +564,7 @@ fn launch_replay_toml_runs_to_the_end_of_the_recording() {
     let mut text = shipped
         .replace("runs/recording", rec.folder().to_str().unwrap())
         .replace("runs/learner", table.to_str().unwrap())
+        .replace("runs/replay", dir.path().join("replay").to_str().unwrap())
         .replace("domain = \"auto\"", &format!("domain = \"{domain}\""));
     assert_ne!(
         text, shipped,
@@ -602,6 +603,9 @@ fn launch_replay_toml_runs_to_the_end_of_the_recording() {
         text.contains("unanswered=0"),
         "every frame answered; log:\n{text}"
     );
+    // The comparison with the recording (tests/replay.rs checks what it says).
+    assert!(text.contains("[compare] replay vs recording: "), "{text}");
+    assert!(dir.path().join("replay/comparison.json").is_file());
     if with_motor {
         // The dry-run motor ran to the end and stopped cleanly with the rest.
         assert!(

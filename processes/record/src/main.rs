@@ -1,14 +1,16 @@
-//! `pushq-record`: command line over [`pushq_video::record::run`].
+//! `pushq-record`: command line over [`pushq_video::record::run`], and `pushq-record
+//! compare` over [`pushq_video::compare`] (a replay of a recording compared with it).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use anyhow::{Context, bail};
-use clap::{Parser, ValueEnum};
-use pushq_messages::{DOMAIN_ENV, Domain, domains_on_host};
+use clap::{Parser, Subcommand, ValueEnum};
+use pushq_messages::{DOMAIN_ENV, Domain, NoPipeline, wait_for_pipeline};
+use pushq_video::compare::{self, Recorded};
 use pushq_video::record::{RecordFormat, RecordOptions, run};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -20,16 +22,53 @@ enum FormatArg {
 }
 
 /// Records pushq/frames losslessly, with a CSV of the sim's truth and the tracker's
-/// positions per frame (DIR/frames.csv). Ctrl-C finishes the files and exits 0.
+/// positions per frame (DIR/frames.csv), the commands (DIR/commands.csv, from the motor
+/// reports) and the learner's stats (DIR/stats.csv). Ctrl-C finishes the files and exits 0.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    record: Args,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Compare a replay of a recording (launch/replay.toml) with the recording: listens to
+    /// the replay's states, motor reports and stats until SIGINT / SIGTERM, then writes
+    /// OUT/comparison.json and OUT/comparison.csv and prints a one-line summary.
+    Compare(CompareArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct CompareArgs {
+    /// iceoryx2 domain of the replay.
+    #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
+    domain: String,
+    /// Folder of the recording being replayed.
+    #[arg(long, value_name = "DIR")]
+    recording: PathBuf,
+    /// Folder for comparison.json and comparison.csv (created).
+    #[arg(long, value_name = "DIR", default_value = "runs/replay")]
+    out: PathBuf,
+    /// Seconds to wait for another process of the domain before refusing it.
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    wait_s: f64,
+}
+
+#[derive(Debug, clap::Args)]
 struct Args {
     /// iceoryx2 domain of the pipeline.
     #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
     domain: String,
     /// Folder of the recording (created; must not hold a recording already).
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
+    #[arg(long, value_name = "DIR", required = true)]
+    out: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = FormatArg::Png)]
     format: FormatArg,
     /// Stop after N recorded frames (0 = until SIGINT/SIGTERM).
@@ -51,13 +90,32 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    pushq_process::run("pushq-record", real_main)
+    let cli = Cli::parse();
+    pushq_process::run("pushq-record", || match cli.command {
+        Some(Command::Compare(args)) => compare_replay(&args),
+        None => record(cli.record),
+    })
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+fn compare_replay(args: &CompareArgs) -> anyhow::Result<()> {
     let domain = Domain::from_name(&args.domain)?;
-    let mut opts = RecordOptions::new(args.out);
+    // Read first: a wrong folder fails before the replay starts.
+    let recorded = Recorded::load(&args.recording)?;
+    let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)));
+    let replayed = compare::listen(&domain).with_context(|| format!("domain {}", domain.name()));
+    if let Some(refusal) = watch.finish() {
+        bail!(refusal);
+    }
+    let (c, rows) = compare::compare(&recorded, &replayed?);
+    let [json, csv] = compare::write(&args.out, &c, &rows)?;
+    tracing::info!(json = %json.display(), csv = %csv.display(), "comparison written");
+    println!("{}", c.summary());
+    Ok(())
+}
+
+fn record(args: Args) -> anyhow::Result<()> {
+    let domain = Domain::from_name(&args.domain)?;
+    let mut opts = RecordOptions::new(args.out.expect("clap requires --out"));
     opts.format = match args.format {
         FormatArg::Png => RecordFormat::Png,
         FormatArg::Ffv1 => RecordFormat::Ffv1,
@@ -83,6 +141,7 @@ fn real_main() -> anyhow::Result<()> {
         dropped = s.dropped,
         untracked = s.untracked,
         rows = s.rows,
+        commands = s.commands,
         mean_encode_us = s.mean_encode_ns / 1000,
         max_encode_us = s.max_encode_ns / 1000,
         stop = ?s.stop,
@@ -99,65 +158,36 @@ fn real_main() -> anyhow::Result<()> {
 }
 
 /// Refuses a domain in which no other process comes alive within the wait (a typo'd
-/// `--domain` would otherwise record nothing, forever): a thread that, when the wait ends
-/// with this process's node the only live one, ends the recording as Ctrl-C would.
+/// `--domain` would otherwise record nothing, forever). The recorder listens meanwhile,
+/// so it may start before its pipeline: a thread waits beside it and, when the wait
+/// fails, ends the recording as Ctrl-C would.
 struct Watch {
-    refusal: Arc<std::sync::Mutex<Option<String>>>,
+    refusal: Arc<Mutex<Option<NoPipeline>>>,
     done: Arc<AtomicBool>,
 }
 
 impl Watch {
     fn start(domain: &Domain, wait: Duration) -> Watch {
-        let refusal = Arc::new(std::sync::Mutex::new(None));
+        let refusal = Arc::new(Mutex::new(None));
         let done = Arc::new(AtomicBool::new(false));
         let (d, r, stop) = (domain.clone(), refusal.clone(), done.clone());
         std::thread::spawn(move || {
-            let start = Instant::now();
-            // This process's own node is one: a pipeline is a second.
-            while !others_alive(&d) {
-                if stop.load(Ordering::SeqCst) {
-                    return;
+            // The recorder's own node is one live node: a pipeline is more.
+            if let Err(e) = wait_for_pipeline(&d, wait, 1) {
+                *r.lock().unwrap() = Some(e);
+                if !stop.load(Ordering::SeqCst) {
+                    // SAFETY: kill(2) on this process; its WaitSet turns SIGTERM into
+                    // the end of the recording loop.
+                    unsafe { libc::kill(libc::getpid(), libc::SIGTERM) };
                 }
-                if start.elapsed() >= wait {
-                    *r.lock().unwrap() = Some(no_pipeline(&d, wait));
-                    if !stop.load(Ordering::SeqCst) {
-                        // SAFETY: kill(2) on this process; its WaitSet turns SIGTERM into
-                        // the end of the recording loop.
-                        unsafe { libc::kill(libc::getpid(), libc::SIGTERM) };
-                    }
-                    return;
-                }
-                std::thread::sleep(Duration::from_millis(100));
             }
         });
         Watch { refusal, done }
     }
 
     /// The refusal, if the watch ended the recording.
-    fn finish(self) -> Option<String> {
+    fn finish(self) -> Option<NoPipeline> {
         self.done.store(true, Ordering::SeqCst);
         self.refusal.lock().unwrap().take()
     }
-}
-
-fn others_alive(d: &Domain) -> bool {
-    d.node_counts().is_ok_and(|c| c.alive >= 2)
-}
-
-fn no_pipeline(domain: &Domain, wait: Duration) -> String {
-    let running: Vec<String> = domains_on_host()
-        .into_iter()
-        .filter(|n| n != domain.name())
-        .filter(|n| Domain::from_name(n).is_ok_and(|d| d.node_counts().is_ok_and(|c| c.alive > 0)))
-        .collect();
-    format!(
-        "domain {}: no running pipeline (no other live process after {} s); running domains: {}",
-        domain.name(),
-        wait.as_secs_f64(),
-        if running.is_empty() {
-            "none".to_string()
-        } else {
-            running.join(", ")
-        }
-    )
 }

@@ -3,6 +3,7 @@
 //! of a running pipeline (PNG sequence or FFV1 .avi plus a CSV of truth and tracked positions).
 
 pub mod capture;
+pub mod compare;
 pub mod record;
 mod sidecar;
 mod source;
@@ -12,3 +13,7 @@ pub use source::{Grabbed, SourceError, SourceSpec, VideoSource};
 
 /// A recording's sidecar CSV, next to its images or video (see [`record::CSV_HEADER`]).
 pub const FRAMES_CSV: &str = "frames.csv";
+/// A recording's motor reports, one row per command (see [`record::COMMANDS_HEADER`]).
+pub const COMMANDS_CSV: &str = "commands.csv";
+/// A recording's learning stats (see [`record::STATS_HEADER`]).
+pub const STATS_CSV: &str = "stats.csv";

@@ -1,6 +1,8 @@
 //! `pushq-record`'s loop: every frame of `pushq/frames` to a lossless file (PNG sequence or
 //! FFV1 .avi) on a writer thread, and per frame one CSV row per object joining the sim's
 //! truth and the tracker's state by frame seq. Seq gaps (frames it never saw) are counted.
+//! The motor reports (each carries its command's action) go to `commands.csv` and the
+//! learner's stats to `stats.csv`, which a replay is compared with ([`crate::compare`]).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -16,11 +18,12 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pushq_messages::{
-    Domain, DomainError, FrameReceiver, GroundTruth, LoopEnd, MessagesError, PixelFormat,
-    StateReceiver, TrackedState, TruthReceiver, waitset,
+    Domain, DomainError, FrameReceiver, GroundTruth, LearningStats, LoopEnd, MessagesError,
+    MotorReport, MotorReportReceiver, PixelFormat, StateReceiver, StatsReceiver, TrackedState,
+    TruthReceiver, waitset,
 };
 
-use crate::FRAMES_CSV;
+use crate::{COMMANDS_CSV, FRAMES_CSV, STATS_CSV};
 
 /// The CSV header of `frames.csv`: `frame` is the index of the image in the recording
 /// (the PNG's number, the video frame), `seq` the pipeline's frame seq, `kind` tool or
@@ -29,6 +32,14 @@ use crate::FRAMES_CSV;
 /// empty when no state came for the frame), then the true and the tracked positions
 /// (empty when unknown).
 pub const CSV_HEADER: &str = "frame,seq,kind,truth_index,track_id,flags,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm";
+
+/// The CSV header of `commands.csv`: one row per motor report, `seq` the frame the
+/// command was chosen on, `action` the command's action byte (0-7 an action index, 255
+/// STOP), `outcome` the report's `MotorOutcome` byte.
+pub const COMMANDS_HEADER: &str = "seq,command_seq,action,outcome";
+/// The CSV header of `stats.csv`: one row per `pushq/stats` message (`avg_reward` empty
+/// until the learner's first window closed).
+pub const STATS_HEADER: &str = "steps,avg_reward,window,epsilon,frozen";
 
 /// Image file names of a PNG recording (OpenCV's image-sequence pattern).
 pub const PNG_PATTERN: &str = "frames_%06d.png";
@@ -100,6 +111,8 @@ pub struct RecordSummary {
     pub dropped: u64,
     /// CSV rows written.
     pub rows: u64,
+    /// Motor reports written to commands.csv.
+    pub commands: u64,
     /// Recorded frames written without a tracked state (tracker skipped or late).
     pub untracked: u64,
     pub mean_encode_ns: u64,
@@ -339,11 +352,73 @@ fn prepare_dir(dir: &Path) -> Result<(), RecordError> {
     let entries = std::fs::read_dir(dir).map_err(|e| RecordError::Io(dir.into(), e))?;
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if name == FRAMES_CSV || name == AVI_FILE || name.starts_with("frames_") {
+        if [FRAMES_CSV, COMMANDS_CSV, STATS_CSV, AVI_FILE].contains(&name.as_str())
+            || name.starts_with("frames_")
+        {
             return Err(RecordError::NotEmpty(dir.into(), name));
         }
     }
     Ok(())
+}
+
+/// An appended CSV file of whole rows.
+struct SideCsv {
+    file: File,
+    path: PathBuf,
+    line: String,
+}
+
+impl SideCsv {
+    fn create(path: PathBuf, header: &str) -> Result<SideCsv, RecordError> {
+        let mut file = File::create(&path).map_err(|e| RecordError::Io(path.clone(), e))?;
+        writeln!(file, "{header}").map_err(|e| RecordError::Io(path.clone(), e))?;
+        Ok(SideCsv {
+            file,
+            path,
+            line: String::new(),
+        })
+    }
+
+    fn report(&mut self, r: &MotorReport) {
+        if !crate::compare::answers_command(r) {
+            return;
+        }
+        let _ = writeln!(
+            self.line,
+            "{},{},{},{}",
+            r.frame_seq, r.command_seq, r.action, r.outcome
+        );
+    }
+
+    fn stats(&mut self, s: &LearningStats) {
+        let reward = if s.avg_reward.is_finite() {
+            s.avg_reward.to_string()
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            self.line,
+            "{},{reward},{},{},{}",
+            s.steps, s.window, s.epsilon, s.frozen
+        );
+    }
+
+    fn flush(&mut self) -> Result<(), RecordError> {
+        if !self.line.is_empty() {
+            self.file
+                .write_all(self.line.as_bytes())
+                .map_err(|e| RecordError::Io(self.path.clone(), e))?;
+            self.line.clear();
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<(), RecordError> {
+        self.flush()?;
+        self.file
+            .sync_all()
+            .map_err(|e| RecordError::Io(self.path.clone(), e))
+    }
 }
 
 struct Recorder {
@@ -397,17 +472,25 @@ impl Recorder {
 }
 
 /// Records `pushq/frames`, `pushq/truth` and `pushq/state` of `domain` into `opts.out`
-/// until the frame limit or SIGINT / SIGTERM; finishes every queued frame before returning.
+/// (and `pushq/motor`, `pushq/stats` into commands.csv, stats.csv) until the frame limit
+/// or SIGINT / SIGTERM; finishes every queued frame before returning.
 pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, RecordError> {
     prepare_dir(&opts.out)?;
     let node = domain.node("pushq-record")?;
     let frames = FrameReceiver::new(&node)?;
     let states = StateReceiver::new(&node)?;
     let truths = TruthReceiver::new(&node)?;
+    let reports = MotorReportReceiver::new(&node)?;
+    let stats = StatsReceiver::new(&node)?;
     let ws = waitset()?;
     let frame_guard = frames.attach_deadline(&ws, opts.deadline)?;
     let state_guard = states.attach(&ws)?;
     let truth_guard = truths.attach(&ws)?;
+    let report_guard = reports.attach(&ws)?;
+    let stats_guard = stats.attach(&ws)?;
+    let mut commands_csv = SideCsv::create(opts.out.join(COMMANDS_CSV), COMMANDS_HEADER)?;
+    let mut stats_csv = SideCsv::create(opts.out.join(STATS_CSV), STATS_HEADER)?;
+    let mut commands = 0;
 
     let csv_path = opts.out.join(FRAMES_CSV);
     let mut csv = File::create(&csv_path).map_err(|e| RecordError::Io(csv_path.clone(), e))?;
@@ -439,7 +522,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     tracing::info!(
         out = %opts.out.display(),
         format = ?opts.format,
-        "recording pushq/frames, pushq/truth, pushq/state"
+        "recording pushq/frames, pushq/truth, pushq/state, pushq/motor, pushq/stats"
     );
     let mut limit_at: Option<Instant> = None;
     let mut stalled = false;
@@ -519,6 +602,17 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
                 rec.entry(seq).state = Some(s);
             }
         }
+        if id.has_event_from(&report_guard) {
+            reports.drain(|r| {
+                commands += u64::from(crate::compare::answers_command(r));
+                commands_csv.report(r);
+            })?;
+            commands_csv.flush()?;
+        }
+        if id.has_event_from(&stats_guard) {
+            stats.drain(|s| stats_csv.stats(s))?;
+            stats_csv.flush()?;
+        }
         if id.has_event_from(&frame_guard) || id.has_missed_deadline(&frame_guard) {
             match (&job_tx, limit_at) {
                 (Some(tx), None) => on_frame(&mut rec, tx)?,
@@ -560,6 +654,8 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     };
     let encoded = encoded?;
     flushed?;
+    commands_csv.finish()?;
+    stats_csv.finish()?;
     rec.csv
         .sync_all()
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
@@ -572,6 +668,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         missed: rec.missed,
         dropped: rec.dropped,
         rows: rec.rows,
+        commands,
         untracked: rec.untracked,
         mean_encode_ns: encoded.ns_sum.checked_div(encoded.frames).unwrap_or(0),
         max_encode_ns: encoded.ns_max,
