@@ -13,7 +13,7 @@ const MATCH_MM: f64 = 1.0;
 /// Examples of paid-but-not-earned backups logged per report.
 const EXAMPLES: u64 = 3;
 /// Chebyshev distance in cells from the tool beyond which a ball counts as far.
-const FAR_CELLS: i32 = 40;
+const FAR_CELLS: i32 = 60;
 /// No honest backup of a far ball has a target above this (values fall as γ^distance).
 const FAR_TARGET: f64 = 1e-3;
 
