@@ -14,14 +14,14 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum ReproduceError {
-    #[error("{}: {source}", path.display())]
+    #[error("{}: cannot write", path.display())]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
     #[error("{}: plotting failed: {message}", path.display())]
     Plot { path: PathBuf, message: String },
-    #[error("{}: cannot read the plot font ({source}); install it with `apt-get install fonts-dejavu-core`", path.display())]
+    #[error("{}: cannot read the plot font; install it with `apt-get install fonts-dejavu-core`", path.display())]
     Font {
         path: PathBuf,
         source: std::io::Error,
