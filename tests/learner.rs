@@ -257,3 +257,113 @@ fn policy_draws_a_tables_value_map_and_greedy_field_to_a_png() {
     assert_eq!(stderr(&o).trim().lines().count(), 1, "{}", stderr(&o));
     assert!(!dir.path().join("x.png").exists());
 }
+
+#[test]
+fn train_method_records_the_method_and_its_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let dyna = dir.path().join("dyna");
+    let o = train(
+        &dyna,
+        &[
+            "--steps",
+            "20000",
+            "--method",
+            "dyna",
+            "--model-outcomes",
+            "4",
+            "--planning-steps",
+            "20",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // 10 direct backups (N = 10) and 20 planned a step.
+    assert!(
+        stdout(&o).contains("method dyna, 30.0 backups/step"),
+        "{}",
+        stdout(&o)
+    );
+    let meta = std::fs::read_to_string(dyna.join("meta.toml")).unwrap();
+    for field in ["kind = \"dyna\"", "planning_steps = 20", "outcomes = 4"] {
+        assert!(meta.contains(field), "meta.toml lacks {field}: {meta}");
+    }
+
+    let ps = dir.path().join("ps");
+    let o = train(
+        &ps,
+        &[
+            "--steps",
+            "10000",
+            "--method",
+            "ps",
+            "--planning-steps",
+            "10",
+            "--queue-capacity",
+            "1000",
+            "--priority-threshold",
+            "0.01",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let meta = std::fs::read_to_string(ps.join("meta.toml")).unwrap();
+    for field in ["kind = \"ps\"", "queue_capacity = 1000", "threshold = 0.01"] {
+        assert!(meta.contains(field), "meta.toml lacks {field}: {meta}");
+    }
+    // A dyna table continues as any table does, here with parallel Q-learning.
+    let more = dir.path().join("more");
+    let o = train(
+        &more,
+        &["--steps", "10000", "--init", dyna.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let meta = std::fs::read_to_string(more.join("meta.toml")).unwrap();
+    assert!(
+        meta.contains("kind = \"q\"") && meta.contains("steps = 30000"),
+        "{meta}"
+    );
+}
+
+#[test]
+fn method_q_is_the_default_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    assert!(
+        train(&a, &["--steps", "50000", "--seed", "2"])
+            .status
+            .success()
+    );
+    let o = train(&b, &["--steps", "50000", "--seed", "2", "--method", "q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for file in ["curve.csv", "q.npy"] {
+        assert!(
+            std::fs::read(a.join(file)).unwrap() == std::fs::read(b.join(file)).unwrap(),
+            "{file} differs"
+        );
+    }
+}
+
+#[test]
+fn a_method_parameter_the_method_lacks_is_refused_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, expect) in [
+        (
+            &["--planning-steps", "5"][..],
+            "--planning-steps: not a parameter of --method q",
+        ),
+        (
+            &["--method", "dyna", "--queue-capacity", "5"][..],
+            "--queue-capacity: not a parameter of --method dyna",
+        ),
+        (
+            &["--method", "dyna", "--model-outcomes", "0"][..],
+            "expected 1 to 255 outcomes, got 0",
+        ),
+    ] {
+        let out = dir.path().join("x");
+        let o = train(&out, &[&["--steps", "1000"], args].concat());
+        assert!(!o.status.success());
+        let err = stderr(&o);
+        assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+        assert!(err.contains(expect), "expected '{expect}' in: {err}");
+        assert!(!out.exists(), "nothing written on refusal");
+    }
+}
