@@ -82,6 +82,7 @@ pub struct OnlineLearner {
     /// Per ball of the previous step: could anything have pushed it in this step.
     reach: Vec<bool>,
     before: Vec<Point>,
+    moved: Vec<bool>,
     transitions: Vec<Transition>,
 }
 
@@ -110,6 +111,7 @@ impl OnlineLearner {
             columns: Vec::new(),
             reach: Vec::new(),
             before: Vec::new(),
+            moved: Vec::new(),
             transitions: Vec::new(),
         }
     }
@@ -143,7 +145,20 @@ impl OnlineLearner {
             let mut step_reward: f64 = 0.0;
             self.before.clear();
             self.before.extend(prev.balls.iter().map(|h| h.ball.at));
-            within_reach(&self.world, prev.tool, &self.before, &mut self.reach);
+            self.moved.clear();
+            self.moved.extend(prev.balls.iter().map(|h| {
+                balls
+                    .iter()
+                    .find(|b| b.id == h.ball.id)
+                    .is_some_and(|b| (b.at - h.ball.at).norm() >= self.config.min_motion.0)
+            }));
+            within_reach(
+                &self.world,
+                prev.tool,
+                &self.before,
+                &self.moved,
+                &mut self.reach,
+            );
             for b in balls {
                 let column = match prev.balls.iter().find(|h| h.ball.id == b.id) {
                     Some(h) => self.column(h.column, b.at),
@@ -257,24 +272,35 @@ impl OnlineLearner {
     }
 }
 
-/// Marks the balls that something could push in the next step: those the tool can touch
-/// within one step, and, in turn, those a pushed ball can touch (a chain). A ball out of
-/// reach cannot move in the world, so a reward for it can only come from tracking error.
-/// The far field is where that matters: its honest values are γ^distance (1e-14 at 130
-/// cells), so one false reward there (α = 0.1) outranks every honest value for ever after
-/// the max over balls picks it, and bootstrapping spreads it. That was issue 16's collapse.
-pub fn within_reach(world: &WorldConfig, tool: Point, balls: &[Point], reach: &mut Vec<bool>) {
+/// Marks the balls that something could have pushed in the last step: those the tool could
+/// touch within one step, and, in turn, those a ball seen `moved` could touch (a chain).
+/// A ball out of reach cannot move in the world, so a reward for it can only come from
+/// tracking error. The far field is where that matters: its honest values are
+/// γ^distance (1e-14 at 130 cells), so one false reward there (α = 0.1) outranks every
+/// honest value whenever the max over balls picks it, and bootstrapping spreads it. That
+/// was issue 16's collapse. A chain goes on only through balls that moved: a resting
+/// cluster by a wall is not a path, however close its balls are.
+pub fn within_reach(
+    world: &WorldConfig,
+    tool: Point,
+    before: &[Point],
+    moved: &[bool],
+    reach: &mut Vec<bool>,
+) {
     // The tool and what it pushes move at most a diagonal step; 1 mm covers tracking error
     // and the contact solver's slop.
     let travel = world.step.0 * std::f64::consts::SQRT_2 + 1.0;
     let tool_reach = world.tool_radius() + world.ball_radius() + travel;
     let ball_reach = world.ball_diameter.0 + travel;
     reach.clear();
-    reach.extend(balls.iter().map(|&b| (b - tool).norm() <= tool_reach));
-    let mut frontier: Vec<usize> = (0..balls.len()).filter(|&i| reach[i]).collect();
+    reach.extend(before.iter().map(|&b| (b - tool).norm() <= tool_reach));
+    let mut frontier: Vec<usize> = (0..before.len()).filter(|&i| reach[i]).collect();
     while let Some(i) = frontier.pop() {
-        for j in 0..balls.len() {
-            if !reach[j] && (balls[j] - balls[i]).norm() <= ball_reach {
+        if !moved[i] {
+            continue;
+        }
+        for j in 0..before.len() {
+            if !reach[j] && (before[j] - before[i]).norm() <= ball_reach {
                 reach[j] = true;
                 frontier.push(j);
             }
@@ -435,17 +461,25 @@ mod tests {
             };
             let mut rng = Pcg64Mcg::seed_from_u64(seed);
             let mut world = World::new(world_config.clone(), &mut rng).unwrap();
-            let (mut reach, mut before) = (Vec::new(), Vec::new());
+            let (mut reach, mut before, mut moved) = (Vec::new(), Vec::new(), Vec::new());
             let (mut rewarded, mut through_a_chain) = (0u64, 0u64);
+            let min_motion = OnlineConfig::default().min_motion.0;
             for _ in 0..100_000 {
                 before.clear();
                 before.extend_from_slice(world.balls());
                 let tool = world.tool();
-                within_reach(&world_config, tool, &before, &mut reach);
                 let action = Action::ALL[rng.random_range(0..Action::ALL.len())];
                 let report = world.step(action, &mut rng).clone();
+                moved.clear();
+                moved
+                    .extend((0..before.len()).map(|i| report.displacement(i).norm() >= min_motion));
+                within_reach(&world_config, tool, &before, &moved, &mut reach);
                 for (i, &within) in reach.iter().enumerate() {
-                    if RewardRule::Cell.reward(&grid, report.start(i), report.end(i)) > 0.0 {
+                    // What the online learner can pay: a column gained by at least its
+                    // motion gate.
+                    if moved[i]
+                        && RewardRule::Cell.reward(&grid, report.start(i), report.end(i)) > 0.0
+                    {
                         rewarded += 1;
                         assert!(within, "N = {objects}: ball {i} rewarded out of reach");
                         let touch = world_config.tool_radius() + world_config.ball_radius();
@@ -520,6 +554,17 @@ mod tests {
         assert_eq!(paid(&l, 0), Some(0.0));
         assert_eq!(paid(&l, 1), Some(1.0));
         assert_eq!(paid(&l, 2), Some(1.0));
+        // A resting chain is no path: the tool backs away from ball 1, which stays put, and
+        // ball 2 beyond it "jumps" a column (seen at N = 30: clusters by a wall, tracked up
+        // to 2 mm off).
+        // The tool 8.6 mm from ball 1 (within its reach) and 12.3 mm from ball 2 (not).
+        let mut l = learner();
+        l.observe(Point::new(96.0, 60.0), &seen(8.8, 0.0));
+        let mut jumped = seen(8.8, 0.0);
+        jumped[2].at.x += 2.2;
+        l.observe(Point::new(94.0, 60.0), &jumped);
+        assert_eq!(paid(&l, 1), Some(0.0));
+        assert_eq!(paid(&l, 2), Some(0.0));
         // A far ball that vanishes by the right edge was lost, not pushed off: no backup.
         let mut l = learner();
         let edge = SeenBall {
