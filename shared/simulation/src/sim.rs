@@ -24,13 +24,13 @@ pub struct SimSettings {
 /// A rig that cannot be simulated.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("{0}")]
+    #[error(transparent)]
     World(#[from] ConfigError),
     #[error("world.objects: expected at most {MAX_BALLS} (MAX_BALLS of pushq/truth), got {0}")]
     TooManyObjects(usize),
     #[error("image size: expected width and height of 1 to 16384 pixels, got {0}x{1}")]
     ImageSize(u32, u32),
-    #[error("render: {0}")]
+    #[error(transparent)]
     Render(#[from] pushq_camera::RenderError),
 }
 
