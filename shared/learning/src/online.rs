@@ -83,6 +83,7 @@ pub struct OnlineLearner {
     reach: Vec<bool>,
     before: Vec<Point>,
     moved: Vec<bool>,
+    matched: Vec<Option<usize>>,
     transitions: Vec<Transition>,
 }
 
@@ -112,6 +113,7 @@ impl OnlineLearner {
             reach: Vec::new(),
             before: Vec::new(),
             moved: Vec::new(),
+            matched: Vec::new(),
             transitions: Vec::new(),
         }
     }
@@ -145,13 +147,18 @@ impl OnlineLearner {
             let mut step_reward: f64 = 0.0;
             self.before.clear();
             self.before.extend(prev.balls.iter().map(|h| h.ball.at));
-            self.moved.clear();
-            self.moved.extend(prev.balls.iter().map(|h| {
-                balls
+            // Each ball of the last step, found again by id: once, for the gate and the backups.
+            self.matched.clear();
+            self.matched.extend(
+                prev.balls
                     .iter()
-                    .find(|b| b.id == h.ball.id)
-                    .is_some_and(|b| (b.at - h.ball.at).norm() >= self.config.min_motion.0)
-            }));
+                    .map(|h| balls.iter().position(|b| b.id == h.ball.id)),
+            );
+            self.moved.clear();
+            self.moved
+                .extend(prev.balls.iter().zip(&self.matched).map(|(h, k)| {
+                    k.is_some_and(|k| (balls[k].at - h.ball.at).norm() >= self.config.min_motion.0)
+                }));
             within_reach(
                 &self.world,
                 prev.tool,
@@ -167,8 +174,7 @@ impl OnlineLearner {
                 self.columns.push(column);
             }
             for (j, held) in prev.balls.iter().enumerate() {
-                let now = balls.iter().position(|b| b.id == held.ball.id);
-                let (r, next) = match now {
+                let (r, next) = match self.matched[j] {
                     // Nothing can have pushed a ball out of reach: its motion is tracking
                     // error, and paying it would seed the far field (see `within_reach`).
                     Some(k) if !self.reach[j] => (0.0, Some(self.states[k])),
