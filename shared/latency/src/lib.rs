@@ -21,7 +21,7 @@ pub use collect::{
 pub use histogram::{Percentiles, StageHistogram};
 pub use monitor::{
     Outputs, PIPELINE_WAIT, PLOT_FILE, PROFILER_NODE, ProfileError, ProfileOptions, SAMPLES_FILE,
-    SUMMARY_FILE, Stop, TableOutput, profile, wait_for_pipeline,
+    SUMMARY_FILE, Stop, TableOutput, profile,
 };
 pub use report::{
     CsvWriter, ReportError, SUMMARY_VERSION, StageSamples, StageSummary, Summary, csv_header,

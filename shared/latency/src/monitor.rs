@@ -62,51 +62,8 @@ pub enum ProfileError {
     Report(#[from] ReportError),
     #[error("--duration: expected a positive number of seconds")]
     ZeroDuration,
-    #[error(
-        "no pushq process running in it (waited {} s); {} (check --domain)",
-        waited.as_secs_f64(),
-        running_list(running)
-    )]
-    NoPipeline {
-        waited: Duration,
-        running: Vec<String>,
-    },
-}
-
-fn running_list(running: &[String]) -> String {
-    if running.is_empty() {
-        "no domain on this host has one".to_string()
-    } else {
-        format!("running domains: {}", running.join(", "))
-    }
-}
-
-/// The domains on this host with a live node.
-fn running_domains() -> Vec<String> {
-    pushq_messages::domains_on_host()
-        .into_iter()
-        .filter(|name| {
-            Domain::from_name(name)
-                .and_then(|d| d.node_counts())
-                .is_ok_and(|c| c.alive > 0)
-        })
-        .collect()
-}
-
-/// Waits up to `wait` for a live node in `domain`: a profiler attached to a domain
-/// without a pipeline (a typo'd name) would run and write empty files.
-pub fn wait_for_pipeline(domain: &Domain, wait: Duration) -> Result<(), ProfileError> {
-    let start = Instant::now();
-    while domain.node_counts()?.alive == 0 {
-        if start.elapsed() >= wait {
-            return Err(ProfileError::NoPipeline {
-                waited: wait,
-                running: running_domains(),
-            });
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    Ok(())
+    #[error(transparent)]
+    NoPipeline(#[from] pushq_messages::NoPipeline),
 }
 
 /// Why the profiler stopped.
@@ -195,7 +152,8 @@ pub fn profile(domain: &Domain, opts: &ProfileOptions) -> Result<Summary, Profil
     if opts.duration.is_some_and(|d| d.is_zero()) {
         return Err(ProfileError::ZeroDuration);
     }
-    wait_for_pipeline(domain, PIPELINE_WAIT)?;
+    // The profiler's own node comes after the wait: none of its own to discount.
+    pushq_messages::wait_for_pipeline(domain, PIPELINE_WAIT, 0)?;
     std::fs::create_dir_all(&opts.out).map_err(write_err(&opts.out))?;
     let files = Outputs::in_dir(&opts.out);
     let mut csv = CsvWriter::create(&files.samples)?;
