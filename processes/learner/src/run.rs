@@ -8,7 +8,7 @@ use clap::Args;
 use pushq_learning::table_file::{self, Checkpoints, TableMeta};
 use pushq_learning::{
     Agent, Collapse, CollapseGuard, Config, CurvePoint, Grid, OnlineConfig, OnlineLearner, QTable,
-    SeenBall,
+    SeenBall, Zeroing, ZeroingGuard,
 };
 use pushq_messages::{
     CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
@@ -135,6 +135,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         CollapseGuard::DEFAULT_WINDOWS,
         checkpoints.best().or(start_score),
     );
+    let mut zeroing = ZeroingGuard::new(ZeroingGuard::DEFAULT_FRACTION);
+    zeroing.push(&table);
     let mut learner = OnlineLearner::new(
         Agent::new(table, config.agent),
         grid,
@@ -287,6 +289,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             // `checkpoint.step` is what the last save held (0 at start: the loaded table).
             if l.is_learning() && l.steps() != checkpoint.step {
                 save(&l, &mut checkpoint, score.take())?;
+                on_checkpoint(&mut zeroing, l.agent().table(), &args.out);
             }
         }
         Ok(true)
@@ -353,6 +356,31 @@ fn on_window(guard: &mut CollapseGuard, avg_reward: f64, out: &Path) {
         ),
         Collapse::Ended => warn!(avg_reward, "online reward back above half the best"),
         Collapse::Steady => {}
+    }
+}
+
+/// Says so, loudly, when learning has zeroed a tenth of the table's positive values.
+fn on_checkpoint(guard: &mut ZeroingGuard, table: &QTable, out: &Path) {
+    match guard.push(table) {
+        Zeroing::Started {
+            share,
+            threshold,
+            at_start,
+        } => error!(
+            "online learning is zeroing the table: {:.1} % of its values are positive, below \
+             {:.1} % (a tenth fewer than the {:.1} % it started with); the best table is kept \
+             in {}; `pushq-learner restore --out {}` brings it back",
+            share * 100.0,
+            threshold * 100.0,
+            at_start * 100.0,
+            out.join(table_file::BEST_DIR).display(),
+            out.display()
+        ),
+        Zeroing::Ended { share } => warn!(
+            positive = share,
+            "the table's share of positive values is back above the line"
+        ),
+        Zeroing::Steady => {}
     }
 }
 

@@ -21,7 +21,8 @@ pub use curve::{CurvePoint, PLATEAU_TAIL, RewardWindow, plateau};
 pub use grid::{Grid, GridConfig, RelativeCell, StateIndex};
 pub use method::{BallTransition, Learner, MethodConfig, ModelParams, SweepParams};
 pub use online::{
-    Collapse, CollapseGuard, OnlineConfig, OnlineLearner, SeenBall, Transition, left_over_edge,
+    Collapse, CollapseGuard, OnlineConfig, OnlineLearner, SeenBall, Transition, Zeroing,
+    ZeroingGuard, left_over_edge, positive_share,
 };
 pub use reward::RewardRule;
 pub use table_file::{TableError, TableMeta};

@@ -2,7 +2,7 @@
 //! across frames by the tracker's ids and earn the headless trainer's reward on their
 //! observed positions, through a hysteresis that tracking jitter cannot cross.
 
-use crate::{Agent, CurvePoint, Grid, RewardRule, RewardWindow, StateIndex};
+use crate::{Agent, CurvePoint, Grid, QTable, RewardRule, RewardWindow, StateIndex};
 use pushq_world::{Action, Millimetres, Point, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -394,6 +394,78 @@ impl CollapseGuard {
     pub fn is_collapsed(&self) -> bool {
         self.low >= self.windows
     }
+}
+
+/// Watches the share of a table's values above zero, checkpoint by checkpoint: learning
+/// that drives learned values to zero (issue 16's first cause took a table from 92 % to
+/// 67 % positive) has lost what the table knew, whatever the reward says yet. A fall of
+/// more than `fraction` of the positive values at start is a loss; it ends when the share
+/// is back above that line.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ZeroingGuard {
+    fraction: f64,
+    at_start: Option<f64>,
+    lost: bool,
+}
+
+/// What one checkpoint's table changed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Zeroing {
+    /// No change.
+    Steady,
+    /// The share of positive values has just fallen below `threshold` (from `at_start`).
+    Started {
+        share: f64,
+        threshold: f64,
+        at_start: f64,
+    },
+    /// Back above the threshold.
+    Ended { share: f64 },
+}
+
+impl ZeroingGuard {
+    /// A tenth of the positive values gone: healthy online runs of 0.4–2 M frames moved the
+    /// share by less than 3 % of itself (0.577 → 0.583 at N = 10, 0.616 → 0.631 at N = 30).
+    pub const DEFAULT_FRACTION: f64 = 0.1;
+
+    pub fn new(fraction: f64) -> ZeroingGuard {
+        ZeroingGuard {
+            fraction,
+            at_start: None,
+            lost: false,
+        }
+    }
+
+    /// Takes the table of a checkpoint; the first one (or the table loaded) is the start.
+    pub fn push(&mut self, table: &QTable) -> Zeroing {
+        let share = positive_share(table);
+        let Some(at_start) = self.at_start.filter(|&s| s > 0.0) else {
+            self.at_start = Some(share);
+            return Zeroing::Steady;
+        };
+        let threshold = at_start * (1.0 - self.fraction);
+        match (share < threshold, self.lost) {
+            (true, false) => {
+                self.lost = true;
+                Zeroing::Started {
+                    share,
+                    threshold,
+                    at_start,
+                }
+            }
+            (false, true) => {
+                self.lost = false;
+                Zeroing::Ended { share }
+            }
+            _ => Zeroing::Steady,
+        }
+    }
+}
+
+/// The share of a table's values above zero.
+pub fn positive_share(table: &QTable) -> f64 {
+    let values = table.values();
+    values.iter().filter(|&&v| v > 0.0).count() as f64 / values.len().max(1) as f64
 }
 
 #[cfg(test)]
