@@ -209,10 +209,17 @@ pub enum MessagesError {
         service: &'static str,
         detail: String,
     },
+    /// The frame error's message is shown here, not again as a source.
     #[error("service {service}: {0}", service = FRAMES)]
-    BadFrame(#[from] FrameError),
+    BadFrame(FrameError),
     #[error("waitset: {0}")]
     WaitSet(String),
+}
+
+impl From<FrameError> for MessagesError {
+    fn from(e: FrameError) -> MessagesError {
+        MessagesError::BadFrame(e)
+    }
 }
 
 type PubSub<P, H> = publish_subscribe::PortFactory<ipc::Service, P, H>;
@@ -856,3 +863,20 @@ pub type TruthSender = Sender<GroundTruth>;
 pub type TruthReceiver = Receiver<GroundTruth>;
 pub type MotorReportSender = Sender<MotorReport>;
 pub type MotorReportReceiver = Receiver<MotorReport>;
+
+#[cfg(test)]
+mod error_tests {
+    use super::{FrameError, MessagesError};
+    use std::error::Error;
+
+    #[test]
+    fn a_bad_frame_is_printed_once_in_a_chain() {
+        let e = MessagesError::from(FrameError::UnknownFormat(7));
+        assert!(e.source().is_none(), "the message already holds the cause");
+        assert_eq!(
+            e.to_string().matches("unknown pixel format 7").count(),
+            1,
+            "{e}"
+        );
+    }
+}

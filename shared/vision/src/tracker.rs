@@ -32,8 +32,9 @@ pub enum TrackError {
     Frame(#[from] RenderError),
     #[error("frame: {width}×{height} exceeds OpenCV's image size limits")]
     TooLarge { width: usize, height: usize },
+    /// OpenCV's message is the whole story: it is shown here, not again as a source.
     #[error("OpenCV: {0}")]
-    OpenCv(#[from] opencv::Error),
+    OpenCv(opencv::Error),
     #[error(
         "reference frame is {rw}×{rh}, the frame {width}×{height}: capture it at the camera's size"
     )]
@@ -43,6 +44,12 @@ pub enum TrackError {
         width: usize,
         height: usize,
     },
+}
+
+impl From<opencv::Error> for TrackError {
+    fn from(e: opencv::Error) -> TrackError {
+        TrackError::OpenCv(e)
+    }
 }
 
 /// Extra window radius around a blob's expected rim, in pixels: covers the anti-aliased edge
@@ -758,4 +765,17 @@ fn window_around(view: &GreyView<'_>, r: Rect, margin: i64) -> Window {
         r.height.into(),
         margin,
     )
+}
+
+#[cfg(test)]
+mod error_tests {
+    use super::TrackError;
+    use std::error::Error;
+
+    #[test]
+    fn an_opencv_failure_is_printed_once_in_a_chain() {
+        let e = TrackError::from(opencv::Error::new(-215, "Assertion failed: size"));
+        assert!(e.source().is_none(), "the message already holds the cause");
+        assert_eq!(e.to_string().matches("Assertion failed").count(), 1, "{e}");
+    }
 }
