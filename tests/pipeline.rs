@@ -514,3 +514,65 @@ fn a_second_frame_publisher_is_refused() {
     assert!(more.len() >= 10);
     p.stop(libc::SIGINT);
 }
+
+/// Issue 12 online: Dyna-Q in the pipeline learns from an empty table in tens of thousands
+/// of frames, where parallel Q-learning headless has barely started (≈ 0.03 at 40 k steps).
+#[test]
+fn dyna_learns_in_the_pipeline_from_an_empty_table() {
+    const FRAMES: u64 = 40_000;
+    let dir = tempfile::tempdir().unwrap();
+    let q = dir.path().join("q");
+    let o = command("pushq-learner")
+        .args(["train", "--quiet", "--steps", &FRAMES.to_string(), "--out"])
+        .arg(&q)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let curve = std::fs::read_to_string(q.join("curve.csv")).unwrap();
+    let headless_q: f64 = curve
+        .lines()
+        .last()
+        .and_then(|l| l.split(',').nth(1))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let p = start_paced(
+        "dyna",
+        &["--pace", "lockstep", "--camera", "flat"],
+        &["--fresh", "--method", "dyna", "--window", "2000"],
+        "never",
+    );
+    let domain = p.domain();
+    let node = domain.node("e2e-stats").unwrap();
+    let stats = Receiver::<LearningStats>::new(&node).unwrap();
+    let mut last = None;
+    let start = Instant::now();
+    while last.is_none_or(|(steps, _)| steps < FRAMES) && start.elapsed() < Duration::from_secs(400)
+    {
+        while let Some(s) = stats.receive().unwrap() {
+            last = Some((s.steps, s.avg_reward));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(stats);
+    drop(node);
+    let (steps, online) = last.unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    assert!(
+        steps >= FRAMES,
+        "only {steps} frames in 400 s; log:\n{}",
+        p.log()
+    );
+    assert!(
+        p.log().contains("method=\"dyna\""),
+        "the learner did not say it runs dyna; log:\n{}",
+        p.log()
+    );
+    eprintln!(
+        "online dyna {online:.3} after {steps} frames; headless q {headless_q:.3} after {FRAMES} steps"
+    );
+    assert!(
+        online >= 0.15 && online > 3.0 * headless_q,
+        "online dyna {online:.3} after {steps} frames vs headless q {headless_q:.3} after {FRAMES} steps"
+    );
+    p.stop(libc::SIGTERM);
+}

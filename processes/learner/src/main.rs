@@ -2,6 +2,7 @@
 //! pipeline) learns and acts on tracked state.
 
 mod audit;
+mod method;
 mod policy;
 mod reproduce;
 mod restore;

@@ -3,6 +3,7 @@
 //! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
 
 use crate::audit::Audit;
+use crate::method::MethodArgs;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use pushq_learning::table_file::{self, Checkpoints, TableMeta};
@@ -50,6 +51,8 @@ pub struct RunArgs {
     /// Exploration rate ε (overrides [agent] epsilon).
     #[arg(long)]
     epsilon: Option<f64>,
+    #[command(flatten)]
+    method: MethodArgs,
     /// Folder the table is checkpointed to; its curve.csv gets one line per window.
     #[arg(long, value_name = "DIR", default_value = "runs/learner")]
     out: PathBuf,
@@ -88,6 +91,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         None => Config::default(),
     };
     config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
+    config.method = args.method.resolve(config.method)?;
     config
         .validate()
         .map_err(|(field, message)| anyhow::anyhow!("{field}: {message}"))?;
@@ -147,6 +151,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         args.seed,
     );
     learner.set_learning(!args.frozen);
+    learner.set_method(&config.method);
 
     let domain = Domain::from_name(&args.domain)?;
     let node = domain.node("pushq-learner")?;
@@ -176,6 +181,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     info!(
         domain = domain.name(),
         frozen = args.frozen,
+        method = config.method.name(),
         "learner running"
     );
 

@@ -1,12 +1,13 @@
 //! `pushq-learner train`: world and agent in-process, progress on the terminal, results
 //! written atomically to `--out`. Ctrl-C stops at the next window and saves.
 
+use crate::method::MethodArgs;
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use pushq_learning::table_file::{self, TableMeta, write_atomic};
 use pushq_learning::train::curve_csv;
-use pushq_learning::{Config, MethodConfig, ModelParams, SweepParams, Trainer};
+use pushq_learning::{Config, Trainer};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,25 +30,8 @@ pub struct TrainArgs {
     /// Exploration rate ε (overrides [agent] epsilon).
     #[arg(long)]
     epsilon: Option<f64>,
-    /// Learning method (overrides [method] kind): parallel Q-learning, Dyna-Q, or
-    /// prioritised sweeping.
-    #[arg(long, value_enum)]
-    method: Option<MethodKind>,
-    /// dyna, ps: outcomes h kept per (state, action) pair.
-    #[arg(long, value_name = "H")]
-    model_outcomes: Option<usize>,
-    /// dyna, ps: planning backups K after each real step (ps: at most K).
-    #[arg(long, value_name = "K")]
-    planning_steps: Option<usize>,
-    /// dyna, ps: step size of a planning backup towards the model's mean target.
-    #[arg(long)]
-    planning_alpha: Option<f64>,
-    /// ps: pairs queued at most.
-    #[arg(long, value_name = "PAIRS")]
-    queue_capacity: Option<usize>,
-    /// ps: smallest relative priority |δ| / max(|target|, |q|) that is queued.
-    #[arg(long)]
-    priority_threshold: Option<f64>,
+    #[command(flatten)]
+    method: MethodArgs,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// TOML file with [world], [grid], [agent], [reward], [training] tables.
@@ -75,7 +59,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     config.agent.alpha = args.alpha.unwrap_or(config.agent.alpha);
     config.agent.gamma = args.gamma.unwrap_or(config.agent.gamma);
     config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
-    config.method = method(&args, config.method)?;
+    config.method = args.method.resolve(config.method)?;
     config.validate().map_err(|(field, message)| {
         anyhow::anyhow!(
             "--{}: {message}",
@@ -160,77 +144,4 @@ pub fn run(args: TrainArgs) -> Result<()> {
         &meta.table_sha256[..12],
     );
     Ok(())
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
-enum MethodKind {
-    Q,
-    Dyna,
-    Ps,
-}
-
-/// The method the flags ask for: `--method` (else the config's) with its parameters from
-/// the flags, else the config's own, else the defaults. A parameter the method does not
-/// have is refused rather than ignored.
-fn method(args: &TrainArgs, from_config: MethodConfig) -> Result<MethodConfig> {
-    let kind = args.method.unwrap_or(match from_config {
-        MethodConfig::Q => MethodKind::Q,
-        MethodConfig::Dyna { .. } => MethodKind::Dyna,
-        MethodConfig::Ps { .. } => MethodKind::Ps,
-    });
-    let (model, planning_steps, sweep) = match from_config {
-        MethodConfig::Q => (
-            ModelParams::default(),
-            pushq_learning::method::DEFAULT_PLANNING_STEPS,
-            SweepParams::default(),
-        ),
-        MethodConfig::Dyna {
-            model,
-            planning_steps,
-        } => (model, planning_steps, SweepParams::default()),
-        MethodConfig::Ps {
-            model,
-            planning_steps,
-            sweep,
-        } => (model, planning_steps, sweep),
-    };
-    let model = ModelParams {
-        outcomes: args.model_outcomes.unwrap_or(model.outcomes),
-        planning_alpha: args.planning_alpha.unwrap_or(model.planning_alpha),
-    };
-    let planning_steps = args.planning_steps.unwrap_or(planning_steps);
-    let sweep = SweepParams {
-        queue_capacity: args.queue_capacity.unwrap_or(sweep.queue_capacity),
-        threshold: args.priority_threshold.unwrap_or(sweep.threshold),
-    };
-    let model_flags = [
-        ("--model-outcomes", args.model_outcomes.is_some()),
-        ("--planning-steps", args.planning_steps.is_some()),
-        ("--planning-alpha", args.planning_alpha.is_some()),
-    ];
-    let sweep_flags = [
-        ("--queue-capacity", args.queue_capacity.is_some()),
-        ("--priority-threshold", args.priority_threshold.is_some()),
-    ];
-    let refused = match kind {
-        MethodKind::Q => model_flags.iter().chain(&sweep_flags).find(|f| f.1),
-        MethodKind::Dyna => sweep_flags.iter().find(|f| f.1),
-        MethodKind::Ps => None,
-    };
-    if let Some((flag, _)) = refused {
-        let name = kind.to_possible_value().expect("no skipped variants");
-        anyhow::bail!("{flag}: not a parameter of --method {}", name.get_name());
-    }
-    Ok(match kind {
-        MethodKind::Q => MethodConfig::Q,
-        MethodKind::Dyna => MethodConfig::Dyna {
-            model,
-            planning_steps,
-        },
-        MethodKind::Ps => MethodConfig::Ps {
-            model,
-            planning_steps,
-            sweep,
-        },
-    })
 }

@@ -2,7 +2,10 @@
 //! across frames by the tracker's ids and earn the headless trainer's reward on their
 //! observed positions, through a hysteresis that tracking jitter cannot cross.
 
-use crate::{Agent, CurvePoint, Grid, QTable, RewardRule, RewardWindow, StateIndex};
+use crate::{
+    Agent, BallTransition, CurvePoint, Grid, Learner, MethodConfig, QTable, RewardRule,
+    RewardWindow, StateIndex,
+};
 use pushq_world::{Action, Millimetres, Point, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -85,6 +88,9 @@ pub struct OnlineLearner {
     moved: Vec<bool>,
     matched: Vec<Option<usize>>,
     transitions: Vec<Transition>,
+    /// How a step's transitions become backups: the paper's, or with planning.
+    method: Learner,
+    backups: Vec<BallTransition>,
 }
 
 impl OnlineLearner {
@@ -115,7 +121,21 @@ impl OnlineLearner {
             moved: Vec::new(),
             matched: Vec::new(),
             transitions: Vec::new(),
+            method: Learner::new(&MethodConfig::Q, grid.states()),
+            backups: Vec::new(),
         }
+    }
+
+    /// Learns with `method` from now on (parallel Q-learning until then): the headless
+    /// trainer's [`Learner`], fed every ball's transition of each frame, plans once per
+    /// frame after the direct backups.
+    pub fn set_method(&mut self, method: &MethodConfig) {
+        self.method = Learner::new(method, self.grid.states());
+    }
+
+    /// The method's backups so far, direct and planned.
+    pub fn backups(&self) -> u64 {
+        self.method.backups()
     }
 
     /// Frozen: act on the table, never change it.
@@ -143,6 +163,7 @@ impl OnlineLearner {
         let mut kept = Vec::new();
         self.columns.clear();
         self.transitions.clear();
+        self.backups.clear();
         if let Some(prev) = self.previous.take() {
             let mut step_reward: f64 = 0.0;
             self.before.clear();
@@ -198,9 +219,15 @@ impl OnlineLearner {
                     reward: r,
                     next,
                 });
-                if self.learning {
-                    self.agent.backup(held.state, prev.action, r, next);
-                }
+                self.backups.push(BallTransition {
+                    state: held.state,
+                    reward: r,
+                    next,
+                });
+            }
+            if self.learning {
+                self.method
+                    .step(&mut self.agent, prev.action, &self.backups, &mut self.rng);
             }
             self.steps += 1;
             point = self.window.push(step_reward);
