@@ -576,3 +576,56 @@ fn dyna_learns_in_the_pipeline_from_an_empty_table() {
     );
     p.stop(libc::SIGTERM);
 }
+
+/// A table trained headless with prioritised sweeping (its meta.toml says `ps`) loads and
+/// acts frozen in the pipeline like any other.
+#[test]
+fn a_table_trained_with_ps_runs_frozen_in_the_pipeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("ps");
+    let o = command("pushq-learner")
+        .args([
+            "train", "--quiet", "--method", "ps", "--steps", "5000", "--out",
+        ])
+        .arg(&table)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let meta = std::fs::read_to_string(table.join("meta.toml")).unwrap();
+    assert!(meta.contains("kind = \"ps\""), "{meta}");
+    let before = std::fs::read(table.join("q.npy")).unwrap();
+    let p = start(
+        "ps-frozen",
+        &["--table", table.to_str().unwrap(), "--frozen"],
+        "never",
+    );
+    let domain = p.domain();
+    let node = domain.node("e2e-stats").unwrap();
+    let stats = Receiver::<LearningStats>::new(&node).unwrap();
+    let mut last = None;
+    let start = Instant::now();
+    while last.is_none_or(|s: LearningStats| s.steps < 2000)
+        && start.elapsed() < Duration::from_secs(60)
+    {
+        while let Some(s) = stats.receive().unwrap() {
+            last = Some(*s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(stats);
+    drop(node);
+    let last = last.unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    assert!(
+        last.steps >= 2000,
+        "{} steps; log:\n{}",
+        last.steps,
+        p.log()
+    );
+    assert_eq!(last.frozen, 1);
+    p.stop(libc::SIGTERM);
+    assert_eq!(
+        std::fs::read(table.join("q.npy")).unwrap(),
+        before,
+        "a frozen run changed the table"
+    );
+}
