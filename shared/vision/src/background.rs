@@ -7,10 +7,18 @@ use crate::blob::GreyView;
 
 /// Samples per block side (the block is sampled on a `SAMPLES × SAMPLES` lattice).
 const SAMPLES: usize = 8;
-/// A block whose level is this far (relative) from its neighbours' median is mostly covered by
-/// objects (a cluster of balls, the tool) and takes the neighbours' level instead. Smooth
-/// lighting changes far less between neighbouring blocks.
-const OUTLIER: f64 = 0.2;
+/// A block whose level is this far (relative) from what its neighbours predict (see `repair`)
+/// is mostly covered by objects (a cluster of balls, the tool) and takes the prediction
+/// instead. Smooth light departs from a straight line over three blocks by about 1 % (35 %
+/// vignetting, the corner of a 640 × 480 frame) and a prediction's noise is 1–2 %; a clean
+/// block replaced by mistake gets that prediction, as good. A border block under a
+/// five-ball cluster read 6 % bright (contrast 0.34 measured for 0.49).
+const OUTLIER: f64 = 0.05;
+/// A block whose sample spread is within this many times the frame's noise is clean: most of
+/// it is background, and a trimmed mean about its median is its level.
+const CLEAN_SPREAD: f32 = 2.0;
+/// Mean-shift steps towards a block's background mode.
+const MODE_STEPS: usize = 3;
 
 /// Block levels of one frame and what they say about the frame.
 #[derive(Clone, Debug, Default)]
@@ -25,8 +33,12 @@ pub(crate) struct Background {
     pub sigma: f64,
     /// Blocks replaced by their neighbours' level.
     pub repaired: usize,
-    samples: Vec<u8>,
+    /// Every block's samples, `SAMPLES²` per block, row-major blocks.
+    all_samples: Vec<u8>,
+    medians: Vec<f32>,
     spreads: Vec<f32>,
+    /// Median block level, computed once per frame.
+    typical: f64,
     scratch: Vec<f32>,
     /// With a reference frame: its block means (for `block`), and this frame's exposure
     /// relative to it.
@@ -45,52 +57,70 @@ impl Background {
         self.ny = view.height.div_ceil(block);
         self.level.clear();
         self.spreads.clear();
+        self.medians.clear();
+        self.all_samples.clear();
         for by in 0..self.ny {
             let (j0, j1) = (by * block, ((by + 1) * block).min(view.height));
             for bx in 0..self.nx {
                 let (i0, i1) = (bx * block, ((bx + 1) * block).min(view.width));
-                self.samples.clear();
+                let start = self.all_samples.len();
                 for sj in 0..SAMPLES {
                     let j = j0 + (2 * sj + 1) * (j1 - j0) / (2 * SAMPLES);
                     let row = &view.data[j * view.stride..];
                     for si in 0..SAMPLES {
-                        self.samples
+                        self.all_samples
                             .push(row[i0 + (2 * si + 1) * (i1 - i0) / (2 * SAMPLES)]);
                     }
                 }
-                let n = self.samples.len();
-                let median = f32::from(*self.samples.select_nth_unstable(n / 2).1);
-                // Spread: median absolute deviation, then the mean of the samples within 3
-                // robust σ of the median (objects' pixels are far outside), which is less
-                // noisy than the median and not pulled by a ball's few bright samples.
+                let samples = &mut self.all_samples[start..];
+                let n = samples.len();
+                let median = f32::from(*samples.select_nth_unstable(n / 2).1);
                 self.scratch.clear();
                 self.scratch
-                    .extend(self.samples.iter().map(|&v| (f32::from(v) - median).abs()));
+                    .extend(samples.iter().map(|&v| (f32::from(v) - median).abs()));
                 let mad = *self.scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-                let sd = (1.4826 * mad).max(0.5);
-                let (mut sum, mut count) = (0.0f32, 0.0f32);
-                for &v in &self.samples {
-                    let v = f32::from(v);
-                    if (v - median).abs() <= 3.0 * sd {
-                        sum += v;
-                        count += 1.0;
-                    }
-                }
-                self.level
-                    .push(if count > 0.0 { sum / count } else { median });
-                self.spreads.push(sd);
+                self.medians.push(median);
+                self.spreads.push((1.4826 * mad).max(0.5));
             }
         }
         let n = self.spreads.len();
         self.sigma = if n > 0 {
-            f64::from(*self.spreads.select_nth_unstable_by(n / 2, f32::total_cmp).1)
+            self.scratch.clear();
+            self.scratch.extend_from_slice(&self.spreads);
+            f64::from(*self.scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1)
         } else {
             0.0
         };
+        let sigma = self.sigma as f32;
+        let per_block = SAMPLES * SAMPLES;
+        for (k, samples) in self.all_samples.chunks_exact_mut(per_block).enumerate() {
+            let (median, sd) = (self.medians[k], self.spreads[k]);
+            // Where to start: the median while the background is a clear majority of the
+            // samples; where objects cover so much of the block (a cluster of balls beside the
+            // tool) that it is not, the median and its deviation fall between the populations
+            // (a block 14 % too bright under a three-ball cluster miscounted it as two), but
+            // the background is still the densest population at the frame's noise: the most
+            // samples within ±3 σ of one another.
+            let start = if sd <= CLEAN_SPREAD * sigma {
+                median
+            } else {
+                densest_mean(samples, 3.0 * sigma.max(0.5)).unwrap_or(median)
+            };
+            // Then the mode: the mean of the samples within ±1.5 σ, re-centred. A mean within
+            // ±3 deviations of the median took in the rims of balls covering part of the
+            // block and read blocks 2 % bright, enough to miscount a cluster of five as four.
+            let reach = 1.5 * sigma.max(0.5);
+            let mut level = start;
+            for _ in 0..MODE_STEPS {
+                level = trimmed_mean(samples, level, reach);
+            }
+            self.level.push(level);
+        }
         match reference {
             Some(r) => self.scale_reference(r, view),
             None => self.repair(),
         }
+        self.typical = median_of(&self.level, &mut self.scratch);
     }
 
     /// With a reference: the illumination's shape is the reference's, and this frame only
@@ -136,7 +166,7 @@ impl Background {
         self.repaired = 0;
     }
 
-    /// Replaces blocks that differ from the median of their neighbours by more than `OUTLIER`.
+    /// Replaces blocks that differ from what their neighbours predict by more than `OUTLIER`.
     fn repair(&mut self) {
         let (nx, ny) = (self.nx, self.ny);
         self.repaired = 0;
@@ -147,19 +177,52 @@ impl Background {
         let mut original = original;
         original.clear();
         original.extend_from_slice(&self.level);
-        let mut around = Vec::with_capacity(8);
+        let mut around = Vec::with_capacity(16);
+        let at = |x: isize, y: isize| -> Option<f32> {
+            (x >= 0 && y >= 0 && (x as usize) < nx && (y as usize) < ny)
+                .then(|| original[y as usize * nx + x as usize])
+        };
         for by in 0..ny {
             for bx in 0..nx {
+                // What the smooth light predicts here from the neighbours: the mean of the two
+                // either side and the straight extension of two on one side, in the eight
+                // directions; their median. At a corner every neighbour is on the bright side
+                // of the vignetting, so their plain median reads ≈ 10 % too bright, and a corner
+                // block 87 % covered by a cluster, 33 % too bright, passed.
                 around.clear();
-                for y in by.saturating_sub(1)..=(by + 1).min(ny - 1) {
-                    for x in bx.saturating_sub(1)..=(bx + 1).min(nx - 1) {
-                        if (x, y) != (bx, by) {
-                            around.push(original[y * nx + x]);
+                let (x, y) = (bx as isize, by as isize);
+                for (dx, dy) in [
+                    (1, 0),
+                    (1, 1),
+                    (0, 1),
+                    (-1, 1),
+                    (-1, 0),
+                    (-1, -1),
+                    (0, -1),
+                    (1, -1),
+                ] {
+                    if let Some(a) = at(x + dx, y + dy) {
+                        if let Some(b) = at(x + 2 * dx, y + 2 * dy) {
+                            around.push(2.0 * a - b);
+                        }
+                        if (dx > 0 || (dx == 0 && dy > 0))
+                            && let Some(b) = at(x - dx, y - dy)
+                        {
+                            around.push((a + b) / 2.0);
+                        }
+                    }
+                }
+                if around.is_empty() {
+                    for yy in by.saturating_sub(1)..=(by + 1).min(ny - 1) {
+                        for xx in bx.saturating_sub(1)..=(bx + 1).min(nx - 1) {
+                            if (xx, yy) != (bx, by) {
+                                around.push(original[yy * nx + xx]);
+                            }
                         }
                     }
                 }
                 let m = around.len() / 2;
-                let med = *around.select_nth_unstable_by(m, f32::total_cmp).1;
+                let med = (*around.select_nth_unstable_by(m, f32::total_cmp).1).max(1.0);
                 let k = by * nx + bx;
                 if (f64::from(original[k]) - f64::from(med)).abs() > OUTLIER * f64::from(med) {
                     self.level[k] = med;
@@ -200,12 +263,7 @@ impl Background {
 
     /// Median block level (the frame's typical background).
     pub fn typical(&self) -> f64 {
-        let mut v: Vec<f32> = self.level.clone();
-        if v.is_empty() {
-            return 0.0;
-        }
-        let m = v.len() / 2;
-        f64::from(*v.select_nth_unstable_by(m, f32::total_cmp).1)
+        self.typical
     }
 
     /// Range of the block levels: lowest and highest.
@@ -272,6 +330,51 @@ impl Reference {
     pub fn level(&self, i: usize, j: usize) -> f32 {
         self.level[j * self.width + i]
     }
+}
+
+/// Mean of the samples within `reach` of `centre`.
+fn trimmed_mean(samples: &[u8], centre: f32, reach: f32) -> f32 {
+    let (mut sum, mut count) = (0.0f32, 0.0f32);
+    for &v in samples {
+        let v = f32::from(v);
+        if (v - centre).abs() <= reach {
+            sum += v;
+            count += 1.0;
+        }
+    }
+    if count > 0.0 { sum / count } else { centre }
+}
+
+/// Mean of the largest set of samples spanning at most `2 · reach` grey levels (sorts them).
+fn densest_mean(samples: &mut [u8], reach: f32) -> Option<f32> {
+    samples.sort_unstable();
+    let width = 2.0 * reach;
+    let (mut best, mut best_n, mut lo) = (None, 0usize, 0usize);
+    let (mut sum, mut lo_sum) = (0u32, 0u32);
+    for (hi, &v) in samples.iter().enumerate() {
+        sum += u32::from(v);
+        while f32::from(v) - f32::from(samples[lo]) > width {
+            lo_sum += u32::from(samples[lo]);
+            lo += 1;
+        }
+        let n = hi + 1 - lo;
+        if n > best_n {
+            best_n = n;
+            best = Some((sum - lo_sum) as f32 / n as f32);
+        }
+    }
+    best
+}
+
+/// Median of `values` (0 when empty), using `scratch`.
+fn median_of(values: &[f32], scratch: &mut Vec<f32>) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    scratch.clear();
+    scratch.extend_from_slice(values);
+    let m = scratch.len() / 2;
+    f64::from(*scratch.select_nth_unstable_by(m, f32::total_cmp).1)
 }
 
 /// The background near one object, linearised: `1 / level` at `(x, y)` and its gradient.

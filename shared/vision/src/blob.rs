@@ -58,7 +58,8 @@ impl GreyView<'_> {
     /// background are scaled by the same light, so the weights stay symmetric about the centre.
     /// Weights up to `weight_floor` count as zero (pure background noise). Also returns how many
     /// pixels exceed `half` contrast (the object's area at half contrast, where a blurred edge
-    /// crosses the true rim).
+    /// crosses the true rim). Pixels that are `foreign` (a neighbour's) weigh nothing.
+    #[allow(clippy::too_many_arguments)]
     pub fn disc_centroid(
         &self,
         centre: Point2<f64>,
@@ -67,6 +68,7 @@ impl GreyView<'_> {
         polarity: Polarity,
         half: f32,
         weight_floor: f32,
+        foreign: &Foreign<'_>,
     ) -> Option<Centroid> {
         let j0 = (centre.y - radius).ceil().max(0.0) as usize;
         let j1 = ((centre.y + radius).floor()).min(self.height as f64 - 1.0);
@@ -98,10 +100,19 @@ impl GreyView<'_> {
             let row = &self.row(j)[a..=b];
             let (inv0, dinv) = bg.row(a, j);
             let (mut rs, mut rx, mut n) = (0f32, 0f32, 0u32);
+            let others = !foreign.is_none();
             for (k, &v) in row.iter().enumerate() {
                 let inv = inv0 + dinv * k as f32;
                 let c = sign * (f32::from(v) * inv - 1.0);
                 let c = if c > weight_floor { c } else { 0.0 };
+                let c = if others && c > 0.0 && {
+                    let p = Point2::new((a + k) as f64, j as f64);
+                    foreign.nearer(p, (p - centre).norm_squared())
+                } {
+                    0.0
+                } else {
+                    c
+                };
                 rs += c;
                 rx += c * k as f32;
                 n += u32::from(c > half);
@@ -118,16 +129,79 @@ impl GreyView<'_> {
         })
     }
 
-    /// Pixels in `w` brighter than the background by more than `half` contrast.
-    pub fn count_light(&self, w: Window, bg: &Local, half: f32) -> usize {
+    /// Pixels in `w` brighter than the background by more than `half` contrast, other than
+    /// `foreign` balls' own.
+    pub fn count_light(&self, w: Window, bg: &Local, half: f32, foreign: &Foreign<'_>) -> usize {
         (w.j0..=w.j1)
             .map(|j| {
                 let (inv0, dinv) = bg.row(w.i0, j);
                 self.row(j)[w.i0..=w.i1]
                     .iter()
                     .enumerate()
-                    .filter(|&(k, &v)| f32::from(v) * (inv0 + dinv * k as f32) - 1.0 > half)
+                    .filter(|&(k, &v)| {
+                        f32::from(v) * (inv0 + dinv * k as f32) - 1.0 > half
+                            && !foreign.covers(Point2::new((w.i0 + k) as f64, j as f64))
+                    })
                     .count()
+            })
+            .sum()
+    }
+
+    /// Median contrast of the pixels within `radius` of `centre` (`None` under 8 pixels): a
+    /// disc's plateau, where blur has not reached, is its contrast.
+    pub fn plateau(
+        &self,
+        centre: Point2<f64>,
+        radius: f64,
+        bg: &Local,
+        scratch: &mut Vec<f32>,
+    ) -> Option<f64> {
+        scratch.clear();
+        let r2 = radius * radius;
+        let j0 = (centre.y - radius).ceil().max(0.0) as usize;
+        let j1 = (centre.y + radius).floor().min(self.height as f64 - 1.0);
+        if j1 < j0 as f64 {
+            return None;
+        }
+        for j in j0..=j1 as usize {
+            let dy = j as f64 - centre.y;
+            let span2 = r2 - dy * dy;
+            if span2 < 0.0 {
+                continue;
+            }
+            let span = span2.sqrt();
+            let a = ceil(centre.x - span).max(0.0) as usize;
+            let b = floor(centre.x + span).min(self.width as f64 - 1.0);
+            if b < a as f64 {
+                continue;
+            }
+            let (inv0, dinv) = bg.row(a, j);
+            for (k, &v) in self.row(j)[a..=b as usize].iter().enumerate() {
+                scratch.push(f32::from(v) * (inv0 + dinv * k as f32) - 1.0);
+            }
+        }
+        if scratch.len() < 8 {
+            return None;
+        }
+        let m = scratch.len() / 2;
+        Some(f64::from(
+            *scratch.select_nth_unstable_by(m, f32::total_cmp).1,
+        ))
+    }
+
+    /// Light mass in `w`: the sum of the contrasts above `weight_floor`.
+    pub fn light_mass(&self, w: Window, bg: &Local, weight_floor: f32) -> f64 {
+        (w.j0..=w.j1)
+            .map(|j| {
+                let (inv0, dinv) = bg.row(w.i0, j);
+                self.row(j)[w.i0..=w.i1]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &v)| {
+                        let c = f32::from(v) * (inv0 + dinv * k as f32) - 1.0;
+                        if c > weight_floor { f64::from(c) } else { 0.0 }
+                    })
+                    .sum::<f64>()
             })
             .sum()
     }
@@ -136,22 +210,27 @@ impl GreyView<'_> {
     /// two equal touching discs the partition converges to their common tangent, so each centre
     /// lands on its disc's centre. Weights are contrasts to the local background, so the split
     /// does not depend on how bright the light is there. `centres` holds the initial guesses
-    /// and receives the result.
+    /// and receives the result. Pixels nearer a `foreign` ball's centre than to every one of
+    /// `centres` are that ball's and take no part: it is a centre that does not move. Returns
+    /// the weighted sum of squared distances of the last partition (to compare starts).
     pub fn split_light(
         &self,
         w: Window,
         bg: &Local,
         weight_floor: f32,
         centres: &mut [Point2<f64>],
+        foreign: &Foreign<'_>,
         iterations: usize,
-    ) {
+    ) -> f64 {
         let k = centres.len();
         if k == 0 {
-            return;
+            return 0.0;
         }
         let mut sums = vec![(0.0f64, 0.0f64, 0.0f64); k];
+        let mut cost = 0.0;
         for _ in 0..iterations {
             sums.iter_mut().for_each(|s| *s = (0.0, 0.0, 0.0));
+            cost = 0.0;
             for j in w.j0..=w.j1 {
                 let r = &self.row(j)[w.i0..=w.i1];
                 let (inv0, dinv) = bg.row(w.i0, j);
@@ -162,13 +241,14 @@ impl GreyView<'_> {
                     }
                     let c = f64::from(c);
                     let p = Point2::new(i as f64, j as f64);
-                    let nearest = (0..k)
-                        .min_by(|&a, &b| {
-                            (centres[a] - p)
-                                .norm_squared()
-                                .total_cmp(&(centres[b] - p).norm_squared())
-                        })
-                        .unwrap_or(0);
+                    let (nearest, d2) = (0..k)
+                        .map(|a| (a, (centres[a] - p).norm_squared()))
+                        .min_by(|a, b| a.1.total_cmp(&b.1))
+                        .unwrap_or((0, 0.0));
+                    if foreign.nearer(p, d2) {
+                        continue;
+                    }
+                    cost += c * d2;
                     let s = &mut sums[nearest];
                     s.0 += c;
                     s.1 += c * p.x;
@@ -187,15 +267,18 @@ impl GreyView<'_> {
                 break;
             }
         }
+        cost
     }
 
     /// Weighted mean and principal axis (unit vector, standard deviation along it) of the light
-    /// mass in `w`: the initial guess for splitting a blob when no earlier positions fit.
+    /// mass in `w`, other than `foreign` balls' own: the initial guess for splitting a blob
+    /// when no earlier positions fit.
     pub fn principal_axis(
         &self,
         w: Window,
         bg: &Local,
         weight_floor: f32,
+        foreign: &Foreign<'_>,
     ) -> Option<(Point2<f64>, Vector2<f64>, f64)> {
         let (mut m0, mut mx, mut my, mut mxx, mut myy, mut mxy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
         for j in w.j0..=w.j1 {
@@ -203,8 +286,12 @@ impl GreyView<'_> {
             let (inv0, dinv) = bg.row(w.i0, j);
             for (n, (i, &v)) in (w.i0..).zip(r).enumerate() {
                 let c = f32::from(v) * (inv0 + dinv * n as f32) - 1.0;
-                let c = if c > weight_floor { f64::from(c) } else { 0.0 };
                 let (x, y) = (i as f64, j as f64);
+                let c = if c > weight_floor && !foreign.covers(Point2::new(x, y)) {
+                    f64::from(c)
+                } else {
+                    0.0
+                };
                 m0 += c;
                 mx += c * x;
                 my += c * y;
@@ -244,6 +331,85 @@ fn ceil(x: f64) -> f64 {
 fn floor(x: f64) -> f64 {
     let t = x as i64 as f64;
     if t > x { t - 1.0 } else { t }
+}
+
+/// What in a blob's window is not the blob's: other blobs' detected pixels, and the light of
+/// balls already measured near it (a neighbour a fraction of a millimetre away, or one in the
+/// empty corner of a diagonal pair's bounding box). A measured ball's light is cut from the
+/// blob's by the Voronoi property of equal discs that do not overlap: every point of a disc is
+/// at least as near its own centre as any other disc's centre, so its blurred rim below the
+/// detection threshold, which no blob holds, goes to it too.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Foreign<'a> {
+    /// Centres of balls measured outside the blob.
+    pub centres: &'a [Point2<f64>],
+    /// Squared radius of such a ball's own light (its radius plus half a pixel): what the
+    /// blob's pixel counts leave out before the blob's own centres are known.
+    pub radius2: f64,
+    /// Connected-component labels of the detection mask over the window (row-major, `cols`
+    /// wide, detection pixel `(x0, y0)` first, `scale` frame pixels per detection pixel), and
+    /// the blob's own labels; 0 is the background.
+    pub labels: &'a [i32],
+    pub cols: usize,
+    pub x0: usize,
+    pub y0: usize,
+    pub scale: usize,
+    pub own: [i32; 4],
+}
+
+impl Foreign<'_> {
+    pub const NONE: Foreign<'static> = Foreign {
+        centres: &[],
+        radius2: 0.0,
+        labels: &[],
+        cols: 0,
+        x0: 0,
+        y0: 0,
+        scale: 1,
+        own: [0; 4],
+    };
+
+    /// Whether frame pixel `p` was detected as part of another blob.
+    /// Nothing to leave out.
+    #[inline]
+    pub fn is_none(&self) -> bool {
+        self.labels.is_empty() && self.centres.is_empty()
+    }
+
+    #[inline]
+    fn in_other_blob(&self, p: Point2<f64>) -> bool {
+        if self.labels.is_empty() {
+            return false;
+        }
+        let (x, y) = (p.x as usize / self.scale, p.y as usize / self.scale);
+        if x < self.x0 || y < self.y0 {
+            return false;
+        }
+        let (x, y) = (x - self.x0, y - self.y0);
+        if x >= self.cols {
+            return false;
+        }
+        match self.labels.get(y * self.cols + x) {
+            Some(&l) => l != 0 && !self.own.contains(&l),
+            None => false,
+        }
+    }
+
+    #[inline]
+    fn covers(&self, p: Point2<f64>) -> bool {
+        self.in_other_blob(p)
+            || self
+                .centres
+                .iter()
+                .any(|c| (c - p).norm_squared() < self.radius2)
+    }
+
+    /// Whether `p` is another's: another blob's, or nearer a measured ball's centre than `d2`
+    /// (squared).
+    #[inline]
+    pub fn nearer(&self, p: Point2<f64>, d2: f64) -> bool {
+        self.in_other_blob(p) || self.centres.iter().any(|c| (c - p).norm_squared() < d2)
+    }
 }
 
 /// An intensity-weighted centroid.
@@ -310,6 +476,7 @@ mod tests {
                 Polarity::Light,
                 0.5,
                 0.0,
+                &Foreign::NONE,
             )
             .unwrap();
         assert!((got.at - c).norm() < 0.02, "{:?}", got.at);
@@ -340,12 +507,13 @@ mod tests {
             j1: 44,
         };
         let bg = flat(100.0);
-        let (mean, axis, sd) = v.principal_axis(w, &bg, 0.0).unwrap();
+        let none = Foreign::NONE;
+        let (mean, axis, sd) = v.principal_axis(w, &bg, 0.0, &none).unwrap();
         let mut c = [mean - axis * sd, mean + axis * sd];
-        v.split_light(w, &bg, 0.0, &mut c, 30);
+        v.split_light(w, &bg, 0.0, &mut c, &none, 30);
         c.sort_by(|p, q| p.x.total_cmp(&q.x));
         assert!((c[0] - a).norm() < 0.1 && (c[1] - b).norm() < 0.1, "{c:?}");
-        let area = v.count_light(w, &bg, 0.5) as f64;
+        let area = v.count_light(w, &bg, 0.5, &none) as f64;
         assert!((area / (2.0 * std::f64::consts::PI * r * r) - 1.0).abs() < 0.05);
     }
 }

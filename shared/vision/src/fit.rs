@@ -4,7 +4,7 @@
 //! left it at up to 2.2× the Cramér–Rao floor on large, low-contrast balls, the fit near it.
 
 use crate::background::Local;
-use crate::blob::GreyView;
+use crate::blob::{Foreign, GreyView};
 use nalgebra::{Matrix2, Point2, Vector2};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
@@ -55,8 +55,10 @@ impl EdgeModel {
 
     /// Fits the centre of a light disc of radius `radius` px starting from `start`, over the
     /// pixels within the model's reach of the rim: Gauss–Newton steps on the
-    /// centre from a first `contrast` (relative), re-estimated linearly in each. Returns `None`
+    /// centre from a first `contrast` (relative), re-estimated linearly in each; pixels that
+    /// are `foreign` (a neighbour's) take no part. Returns `None`
     /// when the rim holds too little signal or a step diverges.
+    #[allow(clippy::too_many_arguments)]
     pub fn fit(
         &self,
         view: &GreyView<'_>,
@@ -65,7 +67,9 @@ impl EdgeModel {
         bg: &Local,
         flat: Option<Flat<'_>>,
         contrast: f64,
+        foreign: &Foreign<'_>,
     ) -> Option<Point2<f64>> {
+        let others = !foreign.is_none();
         let mut m = start;
         let mut contrast = contrast as f32;
         let reach = f64::from(self.reach);
@@ -98,6 +102,10 @@ impl EdgeModel {
                     let dx = i as f32 - mx;
                     let q2 = dx * dx + dy2;
                     if q2 >= outer2 as f32 || q2 <= inner2 as f32 {
+                        continue;
+                    }
+                    // A neighbour's pixel: its light is no evidence of this rim.
+                    if others && foreign.nearer(Point2::new(i as f64, j as f64), f64::from(q2)) {
                         continue;
                     }
                     let q = q2.sqrt();

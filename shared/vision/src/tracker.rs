@@ -12,7 +12,7 @@
 //! All measurement is done on the full-resolution frame.
 
 use crate::background::{Background, Reference};
-use crate::blob::{GreyView, Polarity, Window};
+use crate::blob::{Foreign, GreyView, Polarity, Window};
 use crate::config::TrackerConfig;
 use crate::fit::{EdgeModel, Flat};
 use crate::link::Linker;
@@ -20,7 +20,7 @@ use crate::result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, Tracke
 use nalgebra::Point2;
 use opencv::core::{CV_8UC1, Mat, Point, Rect, Size, Vector};
 use opencv::imgproc;
-use opencv::prelude::MatTraitConst;
+use opencv::prelude::{MatTraitConst, MatTraitConstManual};
 use pushq_camera::{CameraModel, FrameLayout, RenderError};
 use std::ffi::c_void;
 use thiserror::Error;
@@ -73,6 +73,13 @@ const TOOL_AREA: (f64, f64) = (0.5, 1.8);
 /// only noise. Clipping a symmetric profile at a constant level keeps it symmetric.
 const WEIGHT_FLOOR_SIGMAS: f32 = 2.5;
 
+/// A disc's plateau is this many blur σ (the configured blur) inside its rim.
+const PLATEAU_BLUR_SIGMAS: f64 = 2.5;
+
+/// Two k-means partitions of a blob whose costs differ by less than this fraction fit it
+/// equally well.
+const SAME_FIT: f64 = 0.02;
+
 /// A blob found at detection resolution, in full-frame pixels.
 #[derive(Clone, Copy, Debug)]
 struct Candidate {
@@ -84,6 +91,18 @@ struct Candidate {
     rect: Rect,
     /// The blob reaches the frame border.
     at_edge: bool,
+    /// Mask pixels of the blob (detection pixels), one per fragment merged into it (up to 4):
+    /// what tells its connected components from other blobs'.
+    seeds: [Point; 4],
+    fragments: u8,
+}
+
+/// A ball found in a blob of several.
+#[derive(Clone, Copy, Debug)]
+struct Part {
+    px: Point2<f64>,
+    flags: Flags,
+    blob_count: u8,
 }
 
 /// Finds the tool and balls in Grey8 frames; see the crate docs.
@@ -108,6 +127,22 @@ pub struct Tracker {
     contrasts: Vec<f64>,
     /// Lone-ball candidates measured: index, centre, mass in ball areas.
     lone: Vec<(usize, Point2<f64>, f64)>,
+    /// Merged candidates, balls found before splitting them, their parts (first pass and
+    /// final) and one blob's foreign balls.
+    merged: Vec<usize>,
+    known: Vec<Point2<f64>>,
+    parts: Vec<Part>,
+    foreign: Vec<Point2<f64>>,
+    axis_start: Vec<Point2<f64>>,
+    /// Pixel contrasts of one plateau.
+    scratch: Vec<f32>,
+    /// The balls' contrast in the latest frame that had a lone ball.
+    last_contrast: Option<f64>,
+    /// Connected components of the ball mask over one split window.
+    label_mat: Mat,
+    labels: Vec<i32>,
+    /// Detection scale of the latest frame.
+    scale: usize,
     /// Relative noise σ of one frame pixel, and the weight floor derived from it.
     noise_rel: f32,
     ball_half: f32,
@@ -135,6 +170,16 @@ impl Tracker {
             seeds: Vec::new(),
             contrasts: Vec::new(),
             lone: Vec::new(),
+            merged: Vec::new(),
+            known: Vec::new(),
+            parts: Vec::new(),
+            foreign: Vec::new(),
+            axis_start: Vec::new(),
+            last_contrast: None,
+            scratch: Vec::new(),
+            label_mat: Mat::default(),
+            labels: Vec::new(),
+            scale: 1,
             noise_rel: 0.0,
             ball_half: 0.0,
         }
@@ -279,6 +324,7 @@ impl Tracker {
             ..Diagnostics::default()
         };
 
+        self.scale = scale;
         let (dw, dh) = ((width / scale) as i32, (height / scale) as i32);
         if dw == 0 || dh == 0 {
             self.tools.clear();
@@ -427,6 +473,7 @@ impl Tracker {
         radius_px: f64,
         polarity: Polarity,
         half: f32,
+        foreign: &Foreign<'_>,
     ) -> Option<(Point2<f64>, f64, f64, f64)> {
         let bg = self.background.local(at.x, at.y);
         let floor = WEIGHT_FLOOR_SIGMAS
@@ -441,6 +488,7 @@ impl Tracker {
             polarity,
             half,
             floor,
+            foreign,
         )?;
         {
             let bg = self.background.local(c.at.x, c.at.y);
@@ -451,6 +499,7 @@ impl Tracker {
                 polarity,
                 half,
                 floor,
+                foreign,
             )?;
         }
         Some((c.at, c.area, c.mass, bg.level))
@@ -481,8 +530,14 @@ impl Tracker {
         let (_, best) = best?;
         let (radius_px, _) = self.expected(best.at, radius);
         let half = (self.diagnostics.tool_threshold / 2.0) as f32;
-        let (px, area_px, mass, _) =
-            self.refine_disc(view, best.at, radius_px, Polarity::Dark, half)?;
+        let (px, area_px, mass, _) = self.refine_disc(
+            view,
+            best.at,
+            radius_px,
+            Polarity::Dark,
+            half,
+            &Foreign::NONE,
+        )?;
         let (_, expect) = self.expected(px, radius);
         self.diagnostics.tool_contrast = Some(-mass / expect);
         Some(TrackedBlob {
@@ -512,10 +567,22 @@ impl Tracker {
                 continue;
             }
             if let Some((px, _, mass, _)) =
-                self.refine_disc(view, c.at, radius_px, Polarity::Light, 0.0)
+                self.refine_disc(view, c.at, radius_px, Polarity::Light, 0.0, &Foreign::NONE)
             {
-                if !c.at_edge && (0.6..=1.3).contains(&(c.area / expect)) {
-                    self.contrasts.push(mass / expect);
+                // The contrast is the plateau's, inside the reach of the blur. Mass / area
+                // read it 12 % low at 1.8 px blur and noise σ 9 (the blurred rim's tail under
+                // the weight floor is clipped), and half of that as the count level put a ball
+                // too many in clusters.
+                if !c.at_edge
+                    && (0.6..=1.3).contains(&(c.area / expect))
+                    && let Some(p) = view.plateau(
+                        px,
+                        radius_px - PLATEAU_BLUR_SIGMAS * self.cfg.blur_px.max(0.5),
+                        &self.background.local(px.x, px.y),
+                        &mut self.scratch,
+                    )
+                {
+                    self.contrasts.push(p);
                 }
                 // The centroid is the start; the edge fit the measurement.
                 let bg = self.background.local(px.x, px.y);
@@ -526,18 +593,103 @@ impl Tracker {
                 });
                 let px = self
                     .edge
-                    .fit(view, px, radius_px, &bg, flat, mass / expect)
+                    .fit(
+                        view,
+                        px,
+                        radius_px,
+                        &bg,
+                        flat,
+                        mass / expect,
+                        &Foreign::NONE,
+                    )
                     .filter(|p| (p - px).norm() < 1.0)
                     .unwrap_or(px);
                 lone.push((n, px, mass / expect));
             }
         }
+        // A lone ball with another blob's light in its windows (a neighbour under a millimetre
+        // away; two of them pulled a ball 1.1 px): measured again without that light, now that
+        // the neighbours' centres are known.
+        for k in 0..lone.len() {
+            let (n, px, _) = lone[k];
+            let (radius_px, _) = self.expected(px, radius);
+            let reach = radius_px + FIRST_MARGIN_PX + self.blur_margin() + 1.0;
+            let near = |q: Point2<f64>| (q - px).norm() < reach + radius_px;
+            let crowded = (0..self.balls.len()).any(|m| {
+                m != n && {
+                    let o = self.balls[m].rect;
+                    f64::from(o.x) <= px.x + reach
+                        && f64::from(o.x + o.width) >= px.x - reach
+                        && f64::from(o.y) <= px.y + reach
+                        && f64::from(o.y + o.height) >= px.y - reach
+                }
+            });
+            if !crowded {
+                continue;
+            }
+            let mut foreign = std::mem::take(&mut self.foreign);
+            foreign.clear();
+            foreign.extend(
+                lone.iter()
+                    .filter(|&&(m, q, _)| m != n && near(q))
+                    .map(|&(_, q, _)| q),
+            );
+            let r = reach.ceil() as i64;
+            let w = Window::around(
+                view,
+                px.x as i64 - r,
+                px.y as i64 - r,
+                2 * r + 1,
+                2 * r + 1,
+                0,
+            );
+            let (x0, y0, cols) = self.label_window(w).unwrap_or((0, 0, 0));
+            if cols == 0 {
+                self.labels.clear();
+            }
+            let own = self.own_labels(n, x0, y0, cols);
+            let labels = std::mem::take(&mut self.labels);
+            let theirs = Foreign {
+                centres: &foreign,
+                radius2: 0.0,
+                labels: &labels,
+                cols,
+                x0,
+                y0,
+                scale: self.scale.max(1),
+                own,
+            };
+            let c = self.balls[n];
+            if let Some((p, _, mass, _)) =
+                self.refine_disc(view, c.at, radius_px, Polarity::Light, 0.0, &theirs)
+            {
+                let bg = self.background.local(p.x, p.y);
+                let flat = self.reference.as_ref().map(|r| Flat {
+                    inv: &r.inv,
+                    width: r.width,
+                    scale: self.background.exposure.max(f32::EPSILON).recip(),
+                });
+                let (_, expect) = self.expected(p, radius);
+                lone[k].1 = self
+                    .edge
+                    .fit(view, p, radius_px, &bg, flat, mass / expect, &theirs)
+                    .filter(|q| (q - p).norm() < 1.0)
+                    .unwrap_or(p);
+            }
+            self.foreign = foreign;
+            self.labels = labels;
+        }
         let contrast = if self.contrasts.is_empty() {
-            // No lone ball to measure: assume the threshold sits at 40 % of the contrast.
-            self.diagnostics.ball_threshold * 2.5
+            // No lone ball to measure (every ball in a cluster): the last frame's contrast,
+            // which the camera keeps; before any, assume the threshold sits at 40 % of it.
+            self.last_contrast
+                .or_else(|| self.cluster_contrast(view))
+                .unwrap_or(self.diagnostics.ball_threshold * 2.5)
         } else {
             let m = self.contrasts.len() / 2;
-            *self.contrasts.select_nth_unstable_by(m, f64::total_cmp).1
+            let c = *self.contrasts.select_nth_unstable_by(m, f64::total_cmp).1;
+            self.last_contrast = Some(c);
+            c
         };
         self.diagnostics.ball_contrast = (!self.contrasts.is_empty()).then_some(contrast);
         self.ball_half = (contrast / 2.0) as f32;
@@ -553,50 +705,203 @@ impl Tracker {
             }
         }
         self.lone = lone;
+        // Blobs of several balls. A blob's window (its bounding box and a margin) can hold light
+        // of balls outside the blob: a lone neighbour a fraction of a millimetre away, or one
+        // in the empty corner of a diagonal pair's box. Their pixels are left to them: first
+        // the lone balls measured above, then, for a blob near another merged blob, that
+        // blob's balls from a first pass.
+        let mut merged = std::mem::take(&mut self.merged);
+        merged.clear();
         for n in 0..self.balls.len() {
             let c = self.balls[n];
-            let (radius_px, expect) = self.expected(c.at, radius);
+            let (_, expect) = self.expected(c.at, radius);
             if c.area > self.cfg.merged_area_fraction * expect {
-                self.diagnostics.merged_candidates += 1;
-                self.split(view, &c, radius_px, expect);
+                merged.push(n);
             }
         }
-    }
-
-    fn lone_ball(
-        &mut self,
-        view: &GreyView<'_>,
-        c: &Candidate,
-        at: Point2<f64>,
-        radius_px: f64,
-        expect: f64,
-    ) {
-        if let Some((px, area_px, _, _)) =
-            self.refine_disc(view, at, radius_px, Polarity::Light, self.ball_half)
-            && area_px >= self.cfg.min_area_fraction * expect
-        {
-            let flags = if c.at_edge {
-                Flags::AT_EDGE
-            } else {
-                Flags::empty()
-            };
-            self.push_ball(px, flags, 1);
+        self.diagnostics.merged_candidates += merged.len();
+        let mut known = std::mem::take(&mut self.known);
+        known.clear();
+        known.extend(self.result.balls.iter().map(|b| b.px));
+        let mut parts = std::mem::take(&mut self.parts);
+        parts.clear();
+        for &n in &merged {
+            self.split(view, n, &known, &mut parts);
         }
+        for p in &parts {
+            if p.flags.contains(Flags::BALLS_MERGED) {
+                self.result.flags.insert(Flags::BALLS_MERGED);
+            }
+            self.push_ball(p.px, p.flags, p.blob_count);
+        }
+        self.merged = merged;
+        self.known = known;
+        self.parts = parts;
     }
 
-    /// A blob larger than one ball: count the balls it holds from its area at half the frame's
-    /// ball contrast (independent of how bright the light is there) and split its light mass
-    /// by k-means, seeded with earlier positions inside the blob when there are enough. Parts
-    /// that turn out separated by more than a pixel are reported as lone balls.
-    fn split(&mut self, view: &GreyView<'_>, c: &Candidate, radius_px: f64, expect: f64) {
-        let r = c.rect;
-        let w = window_around(view, r, 2 + self.blur_margin().ceil() as i64);
+    /// The balls' contrast from the largest blob when every ball is in a cluster and no frame
+    /// has shown one alone: a blurred disc keeps its mass (contrast × area) and its area at
+    /// half contrast, so the contrast is the fixed point of mass / (area at half of it),
+    /// approached from a guess (each step cuts the error by about half at 2 px blur).
+    fn cluster_contrast(&self, view: &GreyView<'_>) -> Option<f64> {
+        let c = self.balls.iter().max_by(|a, b| a.area.total_cmp(&b.area))?;
+        let w = window_around(view, c.rect, self.split_margin());
         let centre = Point2::new((w.i0 + w.i1) as f64 / 2.0, (w.j0 + w.j1) as f64 / 2.0);
         let bg = self.background.local(centre.x, centre.y);
-        let count = view.count_light(w, &bg, self.ball_half) as f64;
+        let mass = view.light_mass(w, &bg, self.weight_floor(&bg));
+        let mut contrast = self.diagnostics.ball_threshold * 2.5;
+        for _ in 0..8 {
+            let area = view.count_light(w, &bg, (contrast / 2.0) as f32, &Foreign::NONE) as f64;
+            if area <= 0.0 {
+                return None;
+            }
+            contrast = mass / area;
+        }
+        (contrast.is_finite() && contrast > 0.0).then_some(contrast)
+    }
+
+    /// Connected components of the ball mask over `w` (frame pixels) into `self.labels`; returns
+    /// the detection-pixel origin and width of the labelled area.
+    fn label_window(&mut self, w: Window) -> Result<(usize, usize, usize), TrackError> {
+        let s = self.scale.max(1);
+        let (cols, rows) = (self.mask.cols() as usize, self.mask.rows() as usize);
+        let (x0, y0) = (w.i0 / s, w.j0 / s);
+        let (x1, y1) = (
+            (w.i1 / s).min(cols.saturating_sub(1)),
+            (w.j1 / s).min(rows.saturating_sub(1)),
+        );
+        self.labels.clear();
+        if x1 < x0 || y1 < y0 {
+            return Ok((x0, y0, 0));
+        }
+        let roi = self.mask.roi(Rect::new(
+            x0 as i32,
+            y0 as i32,
+            (x1 - x0 + 1) as i32,
+            (y1 - y0 + 1) as i32,
+        ))?;
+        imgproc::connected_components(&roi, &mut self.label_mat, 8, opencv::core::CV_32S)?;
+        let width = x1 - x0 + 1;
+        for y in 0..(y1 - y0 + 1) {
+            self.labels
+                .extend_from_slice(self.label_mat.at_row::<i32>(y as i32)?);
+        }
+        Ok((x0, y0, width))
+    }
+
+    /// The labels of candidate `n`'s own components in `self.labels` (see `label_window`).
+    fn own_labels(&self, n: usize, x0: usize, y0: usize, cols: usize) -> [i32; 4] {
+        let c = &self.balls[n];
+        let mut own = [-1i32; 4];
+        for (o, s) in own.iter_mut().zip(&c.seeds[..usize::from(c.fragments)]) {
+            let (sx, sy) = (s.x as usize, s.y as usize);
+            if cols > 0
+                && sx >= x0
+                && sy >= y0
+                && sx - x0 < cols
+                && let Some(&l) = self.labels.get((sy - y0) * cols + (sx - x0))
+            {
+                *o = l;
+            }
+        }
+        own
+    }
+
+    /// Whether a ball centred at `p` may have light in candidate `n`'s split window.
+    fn reaches(&self, n: usize, p: Point2<f64>) -> bool {
+        let r = self.balls[n].rect;
+        let reach = self.split_margin() as f64 + self.ball_radius_at(p) + 1.0;
+        p.x >= f64::from(r.x) - reach
+            && p.x <= f64::from(r.x + r.width - 1) + reach
+            && p.y >= f64::from(r.y) - reach
+            && p.y <= f64::from(r.y + r.height - 1) + reach
+    }
+
+    /// Ball radius in pixels at `p`.
+    fn ball_radius_at(&self, p: Point2<f64>) -> f64 {
+        self.expected(p, self.cfg.ball_radius.get()).0
+    }
+
+    /// Margin of a split window around the blob's bounding box: the blurred rim.
+    fn split_margin(&self) -> i64 {
+        2 + self.blur_margin().ceil() as i64
+    }
+
+    /// A blob larger than one ball (candidate `n`): count the balls it holds from its area at
+    /// half the frame's ball contrast (independent of how bright the light is there) and split
+    /// its light mass by k-means, seeded with earlier positions inside the blob when there are
+    /// enough. Parts that turn out separated by more than a pixel are reported as lone balls.
+    /// The window is the blob's bounding box and a margin, but only the blob's light is split:
+    /// pixels other blobs were detected in, and light nearer a ball of `known` than to this
+    /// blob's, are theirs (see `Foreign`). The balls go to `out`.
+    fn split(&mut self, view: &GreyView<'_>, n: usize, known: &[Point2<f64>], out: &mut Vec<Part>) {
+        let c = self.balls[n];
+        let (radius_px, expect) = self.expected(c.at, self.cfg.ball_radius.get());
+        let r = c.rect;
+        let w = window_around(view, r, self.split_margin());
+        let mut foreign = std::mem::take(&mut self.foreign);
+        foreign.clear();
+        foreign.extend(known.iter().copied().filter(|&p| self.reaches(n, p)));
+        // Another candidate's pixels may be in the window: label the mask there (cheap, the
+        // window is small) unless no other candidate's box comes near.
+        let crowded = (0..self.balls.len()).any(|m| {
+            m != n && {
+                let o = self.balls[m].rect;
+                let margin = self.split_margin() as i32;
+                o.x <= r.x + r.width + margin
+                    && o.x + o.width + margin >= r.x
+                    && o.y <= r.y + r.height + margin
+                    && o.y + o.height + margin >= r.y
+            }
+        });
+        let (x0, y0, cols) = if crowded {
+            self.label_window(w).unwrap_or((0, 0, 0))
+        } else {
+            self.labels.clear();
+            (0, 0, 0)
+        };
+        if cols == 0 {
+            self.labels.clear();
+        }
+        let own = self.own_labels(n, x0, y0, cols);
+        let labels = std::mem::take(&mut self.labels);
+        let edge = if c.at_edge {
+            Flags::AT_EDGE
+        } else {
+            Flags::empty()
+        };
+        let centre = Point2::new((w.i0 + w.i1) as f64 / 2.0, (w.j0 + w.j1) as f64 / 2.0);
+        let bg = self.background.local(centre.x, centre.y);
+        let theirs = Foreign {
+            centres: &foreign,
+            radius2: (radius_px + 0.5).powi(2),
+            labels: &labels,
+            cols,
+            x0,
+            y0,
+            scale: self.scale.max(1),
+            own,
+        };
+        let count = view.count_light(w, &bg, self.ball_half, &theirs) as f64;
         let k = ((count / expect).round() as usize).clamp(1, MAX_SPLIT);
         if k == 1 {
-            self.lone_ball(view, c, c.at, radius_px, expect);
+            if let Some((px, area_px, _, _)) = self.refine_disc(
+                view,
+                c.at,
+                radius_px,
+                Polarity::Light,
+                self.ball_half,
+                &theirs,
+            ) && area_px >= self.cfg.min_area_fraction * expect
+            {
+                out.push(Part {
+                    px,
+                    flags: edge,
+                    blob_count: 1,
+                });
+            }
+            self.foreign = foreign;
+            self.labels = labels;
             return;
         }
         self.seeds.clear();
@@ -610,7 +915,11 @@ impl Tracker {
         );
         for mm in self.linker.recent_positions() {
             let p = self.model.plane_to_pixel(mm);
-            if (lo_x..=hi_x).contains(&p.x) && (lo_y..=hi_y).contains(&p.y) {
+            // A neighbour's earlier position is not a seed of this blob.
+            let neighbour = foreign
+                .iter()
+                .any(|f| (f - p).norm_squared() < radius_px * radius_px);
+            if (lo_x..=hi_x).contains(&p.x) && (lo_y..=hi_y).contains(&p.y) && !neighbour {
                 self.seeds.push(((p - c.at).norm_squared(), p));
             }
         }
@@ -619,46 +928,62 @@ impl Tracker {
         let floor = self.weight_floor(&bg);
         // Two balls: the long axis is the exact start. More: earlier positions keep a
         // cluster's partition (and so its identities) from flipping between frames.
-        if k > 2 && self.seeds.len() >= k {
-            self.seeds.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-            centres.extend(self.seeds[..k].iter().map(|s| s.1));
-        } else if let Some((mean, axis, sd)) = view.principal_axis(w, &bg, floor) {
+        // The long axis, unless earlier positions are a better start: they are when the
+        // cluster held still (they keep its partition, and so its identities, from flipping
+        // between frames), not when a ball was just put back next to others or tracks were
+        // lost, which ends k-means in a wrong partition (three balls found 10–26 px off). The
+        // start whose partition fits the light better wins; a tie keeps the earlier positions.
+        let mut axis_start = std::mem::take(&mut self.axis_start);
+        axis_start.clear();
+        if let Some((mean, axis, sd)) = view.principal_axis(w, &bg, floor, &theirs) {
             // Spread along the blob's long axis; for two touching discs ±sd is near their centres.
             let spread = sd * ((k - 1) as f64).sqrt();
             for n in 0..k {
                 let t = -1.0 + 2.0 * n as f64 / (k - 1) as f64;
-                centres.push(mean + axis * (t * spread));
+                axis_start.push(mean + axis * (t * spread));
             }
         }
-        view.split_light(w, &bg, floor, &mut centres, 20);
+        let cost_axis = if axis_start.is_empty() {
+            f64::INFINITY
+        } else {
+            view.split_light(w, &bg, floor, &mut axis_start, &theirs, 20)
+        };
+        if k > 2 && self.seeds.len() >= k {
+            self.seeds.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            centres.extend(self.seeds[..k].iter().map(|s| s.1));
+            let cost = view.split_light(w, &bg, floor, &mut centres, &theirs, 20);
+            if cost_axis < cost * (1.0 - SAME_FIT) {
+                centres.clear();
+                centres.extend_from_slice(&axis_start);
+            }
+        } else {
+            centres.extend_from_slice(&axis_start);
+        }
+        self.axis_start = axis_start;
         // Each k-means centre is the contrast-weighted centroid of its own cell of the blob
         // (its pixels nearer it than any other centre): for parts separated by a gap, that
         // cell holds the whole disc and nothing of the neighbour's, as good as a lone ball's
         // measurement. Only parts closer than a diameter plus a pixel actually touch.
         let apart = 2.0 * radius_px + 1.0;
-        let mut any_merged = false;
-        for (n, &p) in centres.iter().enumerate() {
+        for (m, &p) in centres.iter().enumerate() {
             let alone = centres
                 .iter()
                 .enumerate()
-                .all(|(m, &q)| m == n || (q - p).norm() > apart);
-            let mut flags = if c.at_edge {
-                Flags::AT_EDGE
+                .all(|(l, &q)| l == m || (q - p).norm() > apart);
+            let (flags, blob_count) = if alone {
+                (edge, 1)
             } else {
-                Flags::empty()
+                (edge | Flags::BALLS_MERGED, k as u8)
             };
-            if alone {
-                self.push_ball(p, flags, 1);
-            } else {
-                any_merged = true;
-                flags.insert(Flags::BALLS_MERGED);
-                self.push_ball(p, flags, k as u8);
-            }
-        }
-        if any_merged {
-            self.result.flags.insert(Flags::BALLS_MERGED);
+            out.push(Part {
+                px: p,
+                flags,
+                blob_count,
+            });
         }
         self.centres = centres;
+        self.foreign = foreign;
+        self.labels = labels;
     }
 
     fn push_ball(&mut self, px: Point2<f64>, flags: Flags, blob_count: u8) {
@@ -715,6 +1040,8 @@ fn find(
             at: Point2::new(to_frame(at.x), to_frame(at.y)),
             rect: Rect::new(rect.x * si, rect.y * si, rect.width * si, rect.height * si),
             at_edge,
+            seeds: [contour.get(0)?; 4],
+            fragments: 1,
         });
     }
     Ok(())
@@ -737,11 +1064,21 @@ fn merge_fragments(candidates: &mut Vec<Candidate>, radius_at: impl Fn(Point2<f6
                 let y0 = a.rect.y.min(b.rect.y);
                 let x1 = (a.rect.x + a.rect.width).max(b.rect.x + b.rect.width);
                 let y1 = (a.rect.y + a.rect.height).max(b.rect.y + b.rect.height);
+                let mut seeds = a.seeds;
+                let mut fragments = a.fragments;
+                for &s in &b.seeds[..usize::from(b.fragments)] {
+                    if usize::from(fragments) < seeds.len() {
+                        seeds[usize::from(fragments)] = s;
+                        fragments += 1;
+                    }
+                }
                 candidates[n] = Candidate {
                     area,
                     at,
                     rect: Rect::new(x0, y0, x1 - x0, y1 - y0),
                     at_edge: a.at_edge || b.at_edge,
+                    seeds,
+                    fragments,
                 };
                 candidates.swap_remove(m);
                 merged = true;

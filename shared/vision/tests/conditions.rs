@@ -483,3 +483,133 @@ fn a_frame_without_the_tool_is_flagged_not_filled_with_a_corner() {
         assert!(!result.flags.contains(Flags::TOOL_FOUND));
     }
 }
+
+/// Balls in clusters of `sizes` balls, each ball 0–1 mm (gap drawn uniformly) from one
+/// already placed, none overlapping; the first ball of every other cluster 0–1 mm from a wall,
+/// clusters more than a millimetre (and four ball radii) apart.
+fn clusters(rng: &mut Pcg64Mcg, world: &WorldConfig, sizes: &[usize]) -> Vec<Point2<f64>> {
+    let r = world.ball_radius();
+    let (pw, ph) = (world.width.0, world.height.0);
+    let mut balls: Vec<Point2<f64>> = Vec::new();
+    let on_plane = |p: Point2<f64>| p.x >= r && p.y >= r && p.x <= pw - r && p.y <= ph - r;
+    let clear = |balls: &[Point2<f64>], p: Point2<f64>, gap: f64| {
+        balls.iter().all(|b| (b - p).norm() >= 2.0 * r + gap)
+    };
+    for (c, &size) in sizes.iter().enumerate() {
+        'cluster: for _ in 0..100 {
+            let wall = r + rng.random_range(0.0..=1.0);
+            let mut p = Point2::new(rng.random_range(r..pw - r), rng.random_range(r..ph - r));
+            if c % 2 == 0 {
+                match rng.random_range(0..4) {
+                    0 => p.x = wall,
+                    1 => p.x = pw - wall,
+                    2 => p.y = wall,
+                    _ => p.y = ph - wall,
+                }
+            }
+            if !on_plane(p) || !clear(&balls, p, 1.0 + 4.0 * r) {
+                continue;
+            }
+            let mut mine = vec![p];
+            while mine.len() < size {
+                let placed = (0..200).find_map(|_| {
+                    let from = mine[rng.random_range(0..mine.len())];
+                    let angle = rng.random_range(0.0..std::f64::consts::TAU);
+                    let q = from
+                        + Vector2::new(angle.cos(), angle.sin())
+                            * (2.0 * r + rng.random_range(0.0..=1.0));
+                    (on_plane(q) && clear(&mine, q, 0.0) && clear(&balls, q, 1.0)).then_some(q)
+                });
+                match placed {
+                    Some(q) => mine.push(q),
+                    None => continue 'cluster,
+                }
+            }
+            balls.extend(mine);
+            break;
+        }
+    }
+    balls
+}
+
+/// Issue 9's closed-loop failure: resting balls in clusters were found 0.3–2 mm off (measured
+/// with `examples/loop_errors`: 624 of 900 k ball positions over 0.1 mm, up to 2.8 mm, in
+/// 30 k frames of 30 balls; none after the fix). The band the free-ball (≥ 1 mm apart) and
+/// touching-pair tests miss: pairs and clusters of 3–5 balls with gaps of 0–1 mm, half of
+/// them 0–1 mm from a wall, the tool 0–1 mm beside one cluster, a new layout every frame (as
+/// when balls are put back). Bounds, per condition: the touching-ball test's (issue 9: mean
+/// error ≤ 0.3 px), with "found" made strict, within 1 px (0.11–0.22 mm, a third of a learner
+/// grid cell or less), for ≥ 98 % of the balls instead of 95 %; and on the loop's own camera
+/// (the realistic profile at 768 × 576) every ball within 1 px. The 2 % allowed are the
+/// hardest corner of the range (640 × 480, blur ≈ 1.8 px on an 8.4 px radius, noise σ ≈ 9):
+/// blur fills 0–1 mm gaps there, and a cluster's area at half contrast can round to one ball
+/// more or less.
+#[test]
+fn clusters_and_near_neighbours_by_walls_over_random_conditions() {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed("clusters"));
+    let cases = 6;
+    for case in 0..=cases {
+        let loop_camera = case == cases;
+        let ((w, h), camera) = if loop_camera {
+            ((768, 576), RenderConfig::realistic())
+        } else {
+            (SIZES[rng.random_range(0..SIZES.len())], condition(&mut rng))
+        };
+        let mut rig = Rig::new(camera, w, h, 10);
+        let (mut found, mut total, mut err, mut max): (usize, usize, f64, f64) = (0, 0, 0.0, 0.0);
+        let mut worst = String::new();
+        for frame in 0..20 {
+            let balls = clusters(&mut rng, &rig.world, &[2, 3, 3, 4, 5, 3]);
+            // The tool 0–1 mm from the first cluster's first ball.
+            let (tr, rt) = (
+                rig.world.tool_radius(),
+                rig.world.tool_radius() + rig.world.ball_radius(),
+            );
+            let tool = (0..100)
+                .map(|_| {
+                    let a = rng.random_range(0.0..std::f64::consts::TAU);
+                    balls[0] + Vector2::new(a.cos(), a.sin()) * (rt + rng.random_range(0.0..=1.0))
+                })
+                .find(|t| {
+                    t.x >= tr
+                        && t.y >= tr
+                        && t.x <= rig.world.width.0 - tr
+                        && t.y <= rig.world.height.0 - tr
+                        && balls.iter().all(|b| (b - t).norm() >= rt)
+                });
+            let result = rig.track(tool, &balls);
+            for &b in &balls {
+                total += 1;
+                let e =
+                    nearest(&result, rig.model.plane_to_pixel(b)).map_or(f64::INFINITY, |n| n.0);
+                if e < 1.0 {
+                    found += 1;
+                    err += e;
+                }
+                if e > max {
+                    max = e;
+                    worst = format!("frame {frame}, ball at ({:.2}, {:.2}) mm", b.x, b.y);
+                }
+            }
+        }
+        let rate = found as f64 / total as f64;
+        let mean = err / found.max(1) as f64;
+        eprintln!(
+            "case {case}{}: {}\n  clusters: {:.1} % of {total} within 1 px, mean error {mean:.4} px, \
+             max {max:.3} px ({worst})",
+            if loop_camera {
+                " (the loop's camera)"
+            } else {
+                ""
+            },
+            describe(&camera, w, h, 10),
+            100.0 * rate
+        );
+        if loop_camera {
+            assert_eq!(found, total, "the loop's camera: {max} px off at {worst}");
+        } else {
+            assert!(rate >= 0.98, "case {case}: {rate} within 1 px");
+        }
+        assert!(mean <= 0.3, "case {case}: mean error {mean} px");
+    }
+}
