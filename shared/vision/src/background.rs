@@ -111,8 +111,14 @@ impl Background {
             // block and read blocks 2 % bright, enough to miscount a cluster of five as four.
             let reach = 1.5 * sigma.max(0.5);
             let mut level = start;
+            let mut bounds = None;
             for _ in 0..MODE_STEPS {
-                level = trimmed_mean(samples, level, reach);
+                let (mean, used) = trimmed_mean(samples, level, reach);
+                level = mean;
+                if bounds == Some(used) {
+                    break;
+                }
+                bounds = Some(used);
             }
             self.level.push(level);
         }
@@ -333,16 +339,24 @@ impl Reference {
 }
 
 /// Mean of the samples within `reach` of `centre`.
-fn trimmed_mean(samples: &[u8], centre: f32, reach: f32) -> f32 {
-    let (mut sum, mut count) = (0.0f32, 0.0f32);
+/// Also returns which grey levels that was, so that a repeat with the same can stop.
+fn trimmed_mean(samples: &[u8], centre: f32, reach: f32) -> (f32, (i32, i32)) {
+    // Integer bounds and sums: the same samples as |v − centre| ≤ reach, and a loop the
+    // compiler vectorises (the float one was a chain of dependent adds, 15 % of a frame).
+    let lo = (centre - reach).ceil() as i32;
+    let hi = (centre + reach).floor() as i32;
+    let (mut sum, mut count) = (0u32, 0u32);
     for &v in samples {
-        let v = f32::from(v);
-        if (v - centre).abs() <= reach {
-            sum += v;
-            count += 1.0;
-        }
+        let inside = u32::from((lo..=hi).contains(&i32::from(v)));
+        sum += inside * u32::from(v);
+        count += inside;
     }
-    if count > 0.0 { sum / count } else { centre }
+    let mean = if count > 0 {
+        sum as f32 / count as f32
+    } else {
+        centre
+    };
+    (mean, (lo, hi))
 }
 
 /// Mean of the largest set of samples spanning at most `2 · reach` grey levels (sorts them).

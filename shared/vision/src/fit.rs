@@ -9,6 +9,9 @@ use nalgebra::{Matrix2, Point2, Vector2};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
 const ITERATIONS: usize = 4;
+/// A step shorter than this ends the fit: a tenth or less of the error floor of any condition
+/// the tests draw (≥ 0.02 px), where a thousandth took a further pass over the rim.
+const STEP_DONE_PX: f64 = 2e-3;
 /// Table entries per pixel of signed distance to the rim.
 const PER_PX: f32 = 32.0;
 /// The model reaches this many blur σ either side of the rim; beyond it the edge is flat and
@@ -98,7 +101,35 @@ impl EdgeModel {
                 let dy2 = dy * dy;
                 let row = &view.data[j * view.stride..j * view.stride + view.width];
                 let (inv0, dinv) = bg.row(i0, j);
-                for (n, i) in (i0..=i1).enumerate() {
+                // Only the row's span of the annulus (a pixel of slack each side; the test
+                // below is exact): the square around it is half as large again.
+                let (a, b) = {
+                    let reach2 = outer2 - f64::from(dy2);
+                    if reach2 <= 0.0 {
+                        continue;
+                    }
+                    let span = reach2.sqrt() + 1.0;
+                    (
+                        ((m.x - span).floor().max(i0 as f64)) as usize,
+                        ((m.x + span).ceil().min(i1 as f64)) as usize,
+                    )
+                };
+                let hole = {
+                    let in2 = inner2 - f64::from(dy2);
+                    (in2 > 1.0).then(|| {
+                        let span = in2.sqrt() - 1.0;
+                        (
+                            ((m.x - span).ceil().max(a as f64)) as usize,
+                            ((m.x + span).floor().min(b as f64)) as usize,
+                        )
+                    })
+                };
+                let (left, right) = match hole {
+                    Some((h0, h1)) if h1 > h0 => (a..h0, h1 + 1..b + 1),
+                    _ => (a..b + 1, b + 1..b + 1),
+                };
+                for i in left.chain(right) {
+                    let n = i - i0;
                     let dx = i as f32 - mx;
                     let q2 = dx * dx + dy2;
                     if q2 >= outer2 as f32 || q2 <= inner2 as f32 {
@@ -156,7 +187,7 @@ impl EdgeModel {
                 return None;
             }
             m += step;
-            if step.norm() < 1e-3 {
+            if step.norm() < STEP_DONE_PX {
                 break;
             }
         }
