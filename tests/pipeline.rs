@@ -336,15 +336,17 @@ fn sigterm_leaves_no_process_and_no_file() {
     p.stop(libc::SIGTERM);
 }
 
-/// SIGSTOP for 3 s, then SIGCONT (Ctrl-Z, then `fg`) of each process in turn: the
-/// resumed process goes on (a continued wait returns EINTR, which is no signal to stop),
+/// SIGSTOP for 3 s, then SIGCONT (Ctrl-Z, then `fg`) of each process in turn, five rounds:
+/// the resumed process goes on (a continued wait returns EINTR, which is no signal to stop),
 /// and states flow again within a second (asserted: two, for a loaded machine).
 fn pause_each_process(tag: &str, sim_args: &[&str]) {
     let p = start_paced(tag, sim_args, &[], "never");
     let (before, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 20);
     assert!(before.len() >= 20, "log:\n{}", p.log());
     let mut last_seq = before.last().unwrap().frame_seq;
-    for name in ["pushq-sim", "pushq-tracker", "pushq-learner"] {
+    for (round, name) in
+        (1..=5).flat_map(|r| ["pushq-sim", "pushq-tracker", "pushq-learner"].map(move |n| (r, n)))
+    {
         let pid = p.pid_of(name);
         // SAFETY: kill(2) on a process this test's pipeline started.
         assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) }, 0);
@@ -352,15 +354,15 @@ fn pause_each_process(tag: &str, sim_args: &[&str]) {
         assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGCONT) }, 0);
         let (back, newest) = p.states_back(last_seq);
         // The goal is 1 s; 2 s leaves room for a loaded CI machine.
-        eprintln!("{name}: states back {back:?} after SIGCONT");
+        eprintln!("{name}, round {round}: states back {back:?} after SIGCONT");
         assert!(
             newest > last_seq && back < Duration::from_secs(2),
-            "{name}: states back after {back:?} (newest seq {newest}, before {last_seq}); log:\n{}",
+            "{name}, round {round}: states back after {back:?} (newest seq {newest}, before {last_seq}); log:\n{}",
             p.log()
         );
         assert!(
             pids_in_domain(&p.domain).iter().any(|(q, _)| *q == pid),
-            "{name} exited after SIGCONT; log:\n{}",
+            "{name} exited after SIGCONT (round {round}); log:\n{}",
             p.log()
         );
         let (more, _) = watch(&p, Duration::from_secs(10), false, |s, _| s.len() >= 10);
