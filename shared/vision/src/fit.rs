@@ -9,9 +9,13 @@ use nalgebra::{Matrix2, Point2, Vector2};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
 const ITERATIONS: usize = 4;
-/// A step shorter than this ends the fit: a tenth or less of the error floor of any condition
-/// the tests draw (≥ 0.02 px), where a thousandth took a further pass over the rim.
-const STEP_DONE_PX: f64 = 2e-3;
+/// A step shorter than this ends the fit. Gauss–Newton converges quadratically here: after a
+/// step δ the error left is of order δ² / radius, 5·10⁻⁵ px for δ = 0.02 px on an 8 px ball,
+/// far below the lowest error floor the tests draw (0.02 px). At 2·10⁻³ most balls took one
+/// more pass over the rim only to confirm: 768 × 576, 10 balls went 0.587 → 0.418 ms a frame
+/// (`cargo bench -p pushq-vision --bench track`, quiet machine), the condition tests' errors
+/// within ±0.0004 px of before.
+const STEP_DONE_PX: f64 = 2e-2;
 /// Table entries per pixel of signed distance to the rim.
 const PER_PX: f32 = 32.0;
 /// The model reaches this many blur σ either side of the rim; beyond it the edge is flat and
