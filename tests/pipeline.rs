@@ -252,13 +252,39 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-fn headless_table(dir: &Path) -> f64 {
+/// `pushq-learner train --quiet ARGS --out DIR`, which must succeed.
+fn train(dir: &Path, args: &[&str]) {
     let o = command("pushq-learner")
-        .args(["train", "--quiet", "--steps", "3000000", "--out"])
+        .args(["train", "--quiet"])
+        .args(args)
+        .arg("--out")
         .arg(dir)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// The learner's newest stats, read until `enough` holds for them or `limit` passes.
+fn last_stats(
+    p: &Pipeline,
+    limit: Duration,
+    enough: impl Fn(&LearningStats) -> bool,
+) -> Option<LearningStats> {
+    let domain = p.domain();
+    let node = domain.node("e2e-stats").unwrap();
+    let stats = Receiver::<LearningStats>::new(&node).unwrap();
+    let (mut last, start) = (None, Instant::now());
+    while !last.as_ref().is_some_and(&enough) && start.elapsed() < limit {
+        while let Some(s) = stats.receive().unwrap() {
+            last = Some(*s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    last
+}
+
+fn headless_table(dir: &Path) -> f64 {
+    train(dir, &["--steps", "3000000"]);
     let curve = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
     let rewards: Vec<f64> = curve
         .lines()
@@ -524,12 +550,7 @@ fn dyna_learns_in_the_pipeline_from_an_empty_table() {
     const FRAMES: u64 = 40_000;
     let dir = tempfile::tempdir().unwrap();
     let q = dir.path().join("q");
-    let o = command("pushq-learner")
-        .args(["train", "--quiet", "--steps", &FRAMES.to_string(), "--out"])
-        .arg(&q)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    train(&q, &["--steps", &FRAMES.to_string()]);
     let curve = std::fs::read_to_string(q.join("curve.csv")).unwrap();
     let headless_q: f64 = curve
         .lines()
@@ -544,21 +565,9 @@ fn dyna_learns_in_the_pipeline_from_an_empty_table() {
         &["--fresh", "--method", "dyna", "--window", "2000"],
         "never",
     );
-    let domain = p.domain();
-    let node = domain.node("e2e-stats").unwrap();
-    let stats = Receiver::<LearningStats>::new(&node).unwrap();
-    let mut last = None;
-    let start = Instant::now();
-    while last.is_none_or(|(steps, _)| steps < FRAMES) && start.elapsed() < Duration::from_secs(400)
-    {
-        while let Some(s) = stats.receive().unwrap() {
-            last = Some((s.steps, s.avg_reward));
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    drop(stats);
-    drop(node);
-    let (steps, online) = last.unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    let last = last_stats(&p, Duration::from_secs(400), |s| s.steps >= FRAMES)
+        .unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    let (steps, online) = (last.steps, last.avg_reward);
     assert!(
         steps >= FRAMES,
         "only {steps} frames in 400 s; log:\n{}",
@@ -585,14 +594,7 @@ fn dyna_learns_in_the_pipeline_from_an_empty_table() {
 fn a_table_trained_with_ps_runs_frozen_in_the_pipeline() {
     let dir = tempfile::tempdir().unwrap();
     let table = dir.path().join("ps");
-    let o = command("pushq-learner")
-        .args([
-            "train", "--quiet", "--method", "ps", "--steps", "5000", "--out",
-        ])
-        .arg(&table)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    train(&table, &["--method", "ps", "--steps", "5000"]);
     let meta = std::fs::read_to_string(table.join("meta.toml")).unwrap();
     assert!(meta.contains("kind = \"ps\""), "{meta}");
     let before = std::fs::read(table.join("q.npy")).unwrap();
@@ -601,22 +603,8 @@ fn a_table_trained_with_ps_runs_frozen_in_the_pipeline() {
         &["--table", table.to_str().unwrap(), "--frozen"],
         "never",
     );
-    let domain = p.domain();
-    let node = domain.node("e2e-stats").unwrap();
-    let stats = Receiver::<LearningStats>::new(&node).unwrap();
-    let mut last = None;
-    let start = Instant::now();
-    while last.is_none_or(|s: LearningStats| s.steps < 2000)
-        && start.elapsed() < Duration::from_secs(60)
-    {
-        while let Some(s) = stats.receive().unwrap() {
-            last = Some(*s);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    drop(stats);
-    drop(node);
-    let last = last.unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    let last = last_stats(&p, Duration::from_secs(60), |s| s.steps >= 2000)
+        .unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
     assert!(
         last.steps >= 2000,
         "{} steps; log:\n{}",
