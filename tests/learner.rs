@@ -186,7 +186,14 @@ fn reproduce_quick_writes_report_plots_and_csvs() {
         .arg(&out);
     let o = run(&mut cmd);
     assert!(o.status.success(), "{}", stderr(&o));
-    for fig in ["fig8", "fig9", "fig10", "fig11"] {
+    for fig in [
+        "fig8",
+        "fig9",
+        "fig10",
+        "fig11",
+        "methods",
+        "methods_curves",
+    ] {
         let png = std::fs::read(out.join(format!("{fig}.png"))).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{fig}.png is a PNG");
         let csv = std::fs::read_to_string(out.join(format!("{fig}.csv"))).unwrap();
@@ -204,9 +211,25 @@ fn reproduce_quick_writes_report_plots_and_csvs() {
         "## Fig. 9",
         "## Fig. 10",
         "## Fig. 11",
+        "## Beyond the paper: q, dyna and ps",
     ] {
         assert!(report.contains(heading), "report lacks {heading}");
     }
+    // Dyna-Q and prioritised sweeping learn within the quick run's 300 k steps at N = 10,
+    // where q (Fig. 11's run) is still near a random walk's reward.
+    let methods = std::fs::read_to_string(out.join("methods_curves.csv")).unwrap();
+    let last: Vec<f64> = methods
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        last[0] < 0.15 && last[1] > 0.3 && last[2] > 0.3,
+        "q, dyna, ps at 300 k steps: {last:?}"
+    );
     // Even the quick run learns: its Fig. 8 plateau is far above a random walk's.
     let fig8 = std::fs::read_to_string(out.join("fig8.csv")).unwrap();
     let last: f64 = fig8

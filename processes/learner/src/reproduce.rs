@@ -1,10 +1,11 @@
-//! `pushq-learner reproduce`: the paper's Figs. 8–11 rerun on every core, with plots,
-//! CSVs and a report comparing our numbers with the paper's.
+//! `pushq-learner reproduce`: the paper's Figs. 8–11 and the methods figure rerun on
+//! every core, with plots, CSVs and a report comparing our numbers with the paper's.
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use pushq_learning::Config;
+use pushq_reproduce::experiments::Figure;
 use pushq_reproduce::{Plan, reproduce};
 use std::path::PathBuf;
 
@@ -19,6 +20,13 @@ pub struct ReproduceArgs {
     /// TOML file with the base [world], [grid], [agent], [reward], [training] tables.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// The figures to run, comma-separated, from fig8, fig9, fig10, fig11 and methods
+    /// (which also runs fig11, its q); default all.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    figures: Vec<String>,
+    /// Seeds of every figure, comma-separated (default 1,2,3; --quick: 1,2 and 1).
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    seeds: Vec<u64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -29,11 +37,26 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
-    let plan = if args.quick {
+    let mut plan = if args.quick {
         Plan::quick(base)
     } else {
         Plan::full(base)
     };
+    if !args.figures.is_empty() {
+        plan.figures = Vec::new();
+        for name in &args.figures {
+            match Figure::ALL.iter().find(|f| f.name() == name) {
+                Some(&f) => plan.figures.push(f),
+                None => {
+                    bail!("--figures: expected fig8, fig9, fig10, fig11 or methods, got `{name}`")
+                }
+            }
+        }
+    }
+    if !args.seeds.is_empty() {
+        plan.seeds = args.seeds.clone();
+        plan.methods_seeds = args.seeds.clone();
+    }
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {

@@ -26,8 +26,9 @@ pub enum MethodConfig {
         planning_steps: usize,
     },
     /// Prioritised sweeping (Moore & Atkeson 1993) over the same model: up to
-    /// `planning_steps` backups a step, largest priority first, each queueing the
-    /// predecessors of the state it changed.
+    /// `planning_steps` backups a step, largest priority first. A backup that changed
+    /// V(s) = max_b q(s,b) by Δ queues every predecessor pair p of s with the priority of
+    /// the change Δ makes to p's target, γ Δ / (outcomes p stores), relative to q(p).
     Ps {
         model: ModelParams,
         planning_steps: usize,
@@ -80,6 +81,25 @@ impl MethodConfig {
             MethodConfig::Q => "q",
             MethodConfig::Dyna { .. } => "dyna",
             MethodConfig::Ps { .. } => "ps",
+        }
+    }
+
+    /// The name with its parameters, e.g. `dyna K = 100, h = 10`.
+    pub fn label(&self) -> String {
+        match self {
+            MethodConfig::Q => "q".into(),
+            MethodConfig::Dyna {
+                model,
+                planning_steps,
+            } => format!("dyna K = {planning_steps}, h = {}", model.outcomes),
+            MethodConfig::Ps {
+                model,
+                planning_steps,
+                sweep,
+            } => format!(
+                "ps K = {planning_steps}, h = {}, queue {}, threshold {}",
+                model.outcomes, sweep.queue_capacity, sweep.threshold
+            ),
         }
     }
 
@@ -224,18 +244,43 @@ impl Learner {
                     let pair = model.record(t.state, action, t.reward, t.next);
                     queue.push(pair, model.priority(agent, pair), *threshold);
                 }
+                let gamma = agent.params().gamma;
                 for _ in 0..*steps {
                     let Some(pair) = queue.pop() else { break };
+                    let changed = pair.state();
+                    let before = agent.max_value(changed);
                     model.plan(agent, pair);
                     self.backups += 1;
-                    let changed = pair.state();
-                    model.for_each_predecessor(changed, |pred| {
-                        queue.push(pred, model.priority(agent, pred), *threshold);
-                    });
+                    let delta_v = agent.max_value(changed) - before;
+                    queue_predecessors(model, agent, queue, changed, gamma * delta_v, *threshold);
                 }
             }
         }
     }
+}
+
+/// After V(s) changed so that each of its predecessors' outcomes into s changed by
+/// `change` (γ ΔV), queues every predecessor pair with the relative change of its target:
+/// an outcome is 1 / (outcomes the pair stores) of it. Nothing when V(s) did not move.
+fn queue_predecessors(
+    model: &Model,
+    agent: &Agent,
+    queue: &mut PairQueue,
+    changed: StateIndex,
+    change: QValue,
+    threshold: f64,
+) {
+    if change == 0.0 {
+        return;
+    }
+    model.for_each_predecessor_outcome(changed, |pred, outcomes| {
+        let q = agent.table().get(pred.state(), pred.action());
+        queue.push(
+            pred,
+            relative_change(q, q + change / outcomes as f64),
+            threshold,
+        );
+    });
 }
 
 /// A (state, action) pair as one index, `state * 8 + action`.
@@ -428,10 +473,17 @@ impl Model {
     /// Calls `f` with every seen pair that has `state` among its stored next states, once
     /// per such outcome (a pair that led there twice comes twice).
     pub fn for_each_predecessor(&self, state: StateIndex, mut f: impl FnMut(Pair)) {
+        self.for_each_predecessor_outcome(state, |pair, _| f(pair));
+    }
+
+    /// As [`Model::for_each_predecessor`], with the number of outcomes the pair stores:
+    /// one outcome's share of the pair's target is 1 / that.
+    pub fn for_each_predecessor_outcome(&self, state: StateIndex, mut f: impl FnMut(Pair, usize)) {
         let h = self.params.outcomes;
         let mut entry = self.pred_head[state.get()];
         while entry != NONE {
-            f(self.pair_of[entry as usize / h]);
+            let slot = entry as usize / h;
+            f(self.pair_of[slot], usize::from(self.len[slot]));
             entry = self.pred_next[entry as usize];
         }
     }
@@ -467,13 +519,17 @@ impl Model {
     /// model's finding); relative ones are as large there as near the ball.
     pub fn priority(&self, agent: &Agent, pair: Pair) -> f64 {
         let target = self.target(agent, pair);
-        let q = agent.table().get(pair.state(), pair.action());
-        let scale = target.abs().max(q.abs());
-        if scale > 0.0 {
-            (target - q).abs() / scale
-        } else {
-            0.0
-        }
+        relative_change(agent.table().get(pair.state(), pair.action()), target)
+    }
+}
+
+/// `|to − from| / max(|to|, |from|)`, in [0, 2]; 0 when both are 0.
+fn relative_change(from: QValue, to: QValue) -> f64 {
+    let scale = to.abs().max(from.abs());
+    if scale > 0.0 {
+        (to - from).abs() / scale
+    } else {
+        0.0
     }
 }
 
@@ -596,6 +652,36 @@ mod tests {
         assert_eq!(q.pop(), Some(p(2)));
         assert_eq!(q.pop(), Some(p(4)));
         assert_eq!(q.pop(), None);
+    }
+
+    #[test]
+    fn a_change_of_v_queues_predecessors_by_their_share_of_it() {
+        use crate::{AgentParams, QTable};
+        let params = ModelParams {
+            outcomes: 4,
+            planning_alpha: 1.0,
+        };
+        let mut m = Model::new(10, params);
+        let (a, b) = (Action::ALL[0], Action::ALL[1]);
+        // (1, a) led to 5 once in 2 outcomes; (2, b) led to 5 in its only outcome.
+        m.record(s(1), a, 0.0, Some(s(5)));
+        m.record(s(1), a, 0.0, Some(s(6)));
+        m.record(s(2), b, 0.0, Some(s(5)));
+        let mut agent = Agent::new(QTable::zeros(10), AgentParams::default());
+        agent.set(s(1), a, 0.2);
+        agent.set(s(2), b, 0.2);
+        let mut queue = PairQueue::new(80, 10);
+        queue_predecessors(&m, &agent, &mut queue, s(5), 0.0, 1e-3);
+        assert!(queue.heap.is_empty(), "V(s) unchanged: nothing to sweep");
+        queue_predecessors(&m, &agent, &mut queue, s(5), 0.1, 1e-3);
+        let mut queued = queue.heap.clone();
+        queued.sort_by(|x, y| x.0.total_cmp(&y.0));
+        // (1, a): 0.2 → 0.25, relative 0.05 / 0.25; (2, b): 0.2 → 0.3, 0.1 / 0.3.
+        assert_eq!(queued.len(), 2);
+        assert_eq!(queued[0].1, Pair::new(s(1), a));
+        assert!((queued[0].0 - 0.2).abs() < 1e-12, "{queued:?}");
+        assert_eq!(queued[1].1, Pair::new(s(2), b));
+        assert!((queued[1].0 - 1.0 / 3.0).abs() < 1e-12, "{queued:?}");
     }
 
     #[test]

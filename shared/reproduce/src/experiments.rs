@@ -2,7 +2,7 @@
 //! Every run is headless training from an empty table with its own seed.
 
 use crate::analysis::{Spread, convergence_step, learned, plateau};
-use pushq_learning::{Config, Trainer};
+use pushq_learning::{Config, MethodConfig, ModelParams, SweepParams, Trainer};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -22,6 +22,38 @@ pub struct Plan {
     /// `fig11_min_steps`): convergence takes about 1/N as long.
     pub fig11_budget: u64,
     pub fig11_min_steps: u64,
+    /// The methods figure: `dyna` and `ps` at each N of Fig. 11 (whose runs are `q`'s),
+    /// with their own seeds and `methods_budget / N` steps (at least `methods_min_steps`).
+    pub methods: Vec<MethodConfig>,
+    pub methods_objects: Vec<usize>,
+    pub methods_seeds: Vec<u64>,
+    pub methods_budget: u64,
+    pub methods_min_steps: u64,
+    /// The figures to run; the methods figure also runs Fig. 11 (its `q`).
+    pub figures: Vec<Figure>,
+}
+
+/// The methods figure's steps at N objects are `METHODS_BUDGET / N`, at least
+/// `METHODS_MIN_STEPS`: several times `dyna`'s convergence step at every N
+/// (docs/reproduction.md), and at N = 10 long enough for a plateau.
+pub const METHODS_BUDGET: u64 = 6_000_000;
+pub const METHODS_MIN_STEPS: u64 = 1_000_000;
+
+/// `dyna` and `ps` as the methods figure runs them: h = 10 outcomes, K = 100.
+pub fn planning_methods() -> Vec<MethodConfig> {
+    let model = ModelParams::default();
+    let planning_steps = pushq_learning::method::DEFAULT_PLANNING_STEPS;
+    vec![
+        MethodConfig::Dyna {
+            model,
+            planning_steps,
+        },
+        MethodConfig::Ps {
+            model,
+            planning_steps,
+            sweep: SweepParams::default(),
+        },
+    ]
 }
 
 impl Plan {
@@ -38,6 +70,12 @@ impl Plan {
             fig11_objects: (1..=10).collect(),
             fig11_budget: 120_000_000,
             fig11_min_steps: 8_000_000,
+            methods: planning_methods(),
+            methods_objects: (1..=10).collect(),
+            methods_seeds: vec![1, 2, 3],
+            methods_budget: METHODS_BUDGET,
+            methods_min_steps: METHODS_MIN_STEPS,
+            figures: Figure::ALL.to_vec(),
         }
     }
 
@@ -50,56 +88,91 @@ impl Plan {
             fig11_objects: vec![1, 2, 5, 10],
             fig11_budget: 30_000_000,
             fig11_min_steps: 3_000_000,
+            methods_objects: vec![10],
+            methods_seeds: vec![1],
+            methods_budget: 3_000_000,
+            methods_min_steps: 300_000,
             ..Plan::full(base)
         }
+    }
+
+    /// Whether the plan runs `figure`'s jobs.
+    pub fn runs(&self, figure: Figure) -> bool {
+        self.figures.contains(&figure)
+            || (figure == Figure::Fig11 && self.figures.contains(&Figure::Methods))
     }
 
     fn fig11_steps(&self, objects: usize) -> u64 {
         (self.fig11_budget / objects as u64).max(self.fig11_min_steps)
     }
 
+    pub fn methods_steps(&self, objects: usize) -> u64 {
+        (self.methods_budget / objects as u64).max(self.methods_min_steps)
+    }
+
     fn jobs(&self) -> Vec<Job> {
         let mut jobs = Vec::new();
+        let job = |figure, x, seed, steps, config| Job {
+            figure,
+            x,
+            seed,
+            steps,
+            config,
+        };
         for &seed in &self.seeds {
-            jobs.push(Job {
-                figure: Figure::Fig8,
-                x: 10.0,
-                seed,
-                steps: self.fig8_steps,
-                config: self.base.clone(),
-            });
-            for &alpha in &self.fig9_alphas {
-                let mut config = self.base.clone();
-                config.agent.alpha = alpha;
-                jobs.push(Job {
-                    figure: Figure::Fig9,
-                    x: alpha,
+            if self.runs(Figure::Fig8) {
+                jobs.push(job(
+                    Figure::Fig8,
+                    10.0,
                     seed,
-                    steps: self.sweep_steps,
-                    config,
-                });
+                    self.fig8_steps,
+                    self.base.clone(),
+                ));
             }
-            for &gamma in &self.fig10_gammas {
-                let mut config = self.base.clone();
-                config.agent.gamma = gamma;
-                jobs.push(Job {
-                    figure: Figure::Fig10,
-                    x: gamma,
-                    seed,
-                    steps: self.sweep_steps,
-                    config,
-                });
+            if self.runs(Figure::Fig9) {
+                for &alpha in &self.fig9_alphas {
+                    let mut config = self.base.clone();
+                    config.agent.alpha = alpha;
+                    jobs.push(job(Figure::Fig9, alpha, seed, self.sweep_steps, config));
+                }
             }
-            for &n in &self.fig11_objects {
-                let mut config = self.base.clone();
-                config.world.objects = n;
-                jobs.push(Job {
-                    figure: Figure::Fig11,
-                    x: n as f64,
-                    seed,
-                    steps: self.fig11_steps(n),
-                    config,
-                });
+            if self.runs(Figure::Fig10) {
+                for &gamma in &self.fig10_gammas {
+                    let mut config = self.base.clone();
+                    config.agent.gamma = gamma;
+                    jobs.push(job(Figure::Fig10, gamma, seed, self.sweep_steps, config));
+                }
+            }
+            if self.runs(Figure::Fig11) {
+                for &n in &self.fig11_objects {
+                    let mut config = self.base.clone();
+                    config.world.objects = n;
+                    jobs.push(job(
+                        Figure::Fig11,
+                        n as f64,
+                        seed,
+                        self.fig11_steps(n),
+                        config,
+                    ));
+                }
+            }
+        }
+        if self.runs(Figure::Methods) {
+            for &seed in &self.methods_seeds {
+                for method in &self.methods {
+                    for &n in &self.methods_objects {
+                        let mut config = self.base.clone();
+                        config.world.objects = n;
+                        config.method = *method;
+                        jobs.push(job(
+                            Figure::Methods,
+                            n as f64,
+                            seed,
+                            self.methods_steps(n),
+                            config,
+                        ));
+                    }
+                }
             }
         }
         jobs
@@ -116,6 +189,29 @@ pub enum Figure {
     Fig9,
     Fig10,
     Fig11,
+    /// Beyond the paper (issue 12): real steps to converge of `q`, `dyna` and `ps` vs N.
+    Methods,
+}
+
+impl Figure {
+    pub const ALL: [Figure; 5] = [
+        Figure::Fig8,
+        Figure::Fig9,
+        Figure::Fig10,
+        Figure::Fig11,
+        Figure::Methods,
+    ];
+
+    /// Its name on the command line and in file names: `fig8` … `fig11`, `methods`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Figure::Fig8 => "fig8",
+            Figure::Fig9 => "fig9",
+            Figure::Fig10 => "fig10",
+            Figure::Fig11 => "fig11",
+            Figure::Methods => "methods",
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -127,15 +223,35 @@ struct Job {
     config: Config,
 }
 
+impl Job {
+    /// Relative run time: a `q` step costs about N + 4 table rows, and a planning
+    /// backup about 50 of those (measured: `dyna`, K = 100, ≈ 400× a `q` step at N = 10).
+    fn cost(&self) -> u64 {
+        let planning = match self.config.method {
+            MethodConfig::Q => 0,
+            MethodConfig::Dyna { planning_steps, .. } | MethodConfig::Ps { planning_steps, .. } => {
+                planning_steps as u64
+            }
+        };
+        self.steps * (self.config.world.objects as u64 + 4 + 50 * planning)
+    }
+}
+
 /// One training run's learning curve.
 #[derive(Clone, Debug)]
 pub struct Run {
     pub figure: Figure,
-    /// The swept value: N for Figs. 8 and 11, α for Fig. 9, γ for Fig. 10.
+    /// The swept value: N for Figs. 8, 11 and the methods, α for Fig. 9, γ for Fig. 10.
     pub x: f64,
+    /// `q`, `dyna` or `ps`.
+    pub method: &'static str,
     pub seed: u64,
     pub window: u64,
     pub curve: Vec<f64>,
+    pub steps: u64,
+    /// Backups made, direct and planned.
+    pub backups: u64,
+    /// Wall time of the run on one thread (beside the plan's other runs).
     pub seconds: f64,
 }
 
@@ -169,18 +285,38 @@ pub struct Point {
 }
 
 impl Results {
-    pub fn of(&self, figure: Figure) -> impl Iterator<Item = &Run> {
+    pub fn of(&self, figure: Figure) -> impl Iterator<Item = &Run> + Clone {
         self.runs.iter().filter(move |r| r.figure == figure)
+    }
+
+    /// The runs of one learning method vs N: Fig. 11's for `q`, the methods figure's for
+    /// the others.
+    pub fn of_method<'a>(&'a self, method: &'a str) -> impl Iterator<Item = &'a Run> + Clone {
+        let figure = if method == "q" {
+            Figure::Fig11
+        } else {
+            Figure::Methods
+        };
+        self.of(figure).filter(move |r| r.method == method)
     }
 
     /// The figure's points, in increasing x, each over its seeds.
     pub fn points(&self, figure: Figure) -> Vec<Point> {
-        let mut xs: Vec<f64> = self.of(figure).map(|r| r.x).collect();
+        Self::points_of(self.of(figure))
+    }
+
+    /// [`Results::points`] of one method's runs vs N.
+    pub fn method_points(&self, method: &str) -> Vec<Point> {
+        Self::points_of(self.of_method(method))
+    }
+
+    fn points_of<'a>(runs: impl Iterator<Item = &'a Run> + Clone) -> Vec<Point> {
+        let mut xs: Vec<f64> = runs.clone().map(|r| r.x).collect();
         xs.sort_by(f64::total_cmp);
         xs.dedup();
         xs.into_iter()
             .map(|x| {
-                let runs: Vec<&Run> = self.of(figure).filter(|r| r.x == x).collect();
+                let runs: Vec<&Run> = runs.clone().filter(|r| r.x == x).collect();
                 let plateaus: Vec<f64> = runs.iter().map(|r| r.plateau()).collect();
                 Point {
                     x,
@@ -199,7 +335,7 @@ impl Results {
 pub fn run_plan(plan: &Plan, progress: impl Fn(usize, usize) + Sync) -> Results {
     let started = std::time::Instant::now();
     let mut jobs = plan.jobs();
-    jobs.sort_by_key(|j| std::cmp::Reverse(j.steps * (j.config.world.objects as u64 + 4)));
+    jobs.sort_by_key(|j| std::cmp::Reverse(j.cost()));
     let done = AtomicUsize::new(0);
     let total = jobs.len();
     let runs = jobs
@@ -213,9 +349,12 @@ pub fn run_plan(plan: &Plan, progress: impl Fn(usize, usize) + Sync) -> Results 
             Run {
                 figure: job.figure,
                 x: job.x,
+                method: job.config.method.name(),
                 seed: job.seed,
                 window: job.config.training.window,
                 curve,
+                steps: job.steps,
+                backups: trainer.learner().backups(),
                 seconds: t.elapsed().as_secs_f64(),
             }
         })

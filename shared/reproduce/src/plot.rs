@@ -223,3 +223,119 @@ where
         .map_err(e)?;
     root.present().map_err(e)
 }
+
+/// One method's line in a [`LinesPlot`].
+pub struct Series<'a> {
+    pub label: &'a str,
+    pub color: RGBColor,
+    /// (x, mean, min, max)
+    pub points: &'a [(f64, f64, f64, f64)],
+}
+
+/// Several lines on one chart, each with its min–max spread as bars (`bars`) or as a
+/// shaded band; the y axis optionally logarithmic.
+pub struct LinesPlot<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub log_y: bool,
+    pub bars: bool,
+    pub series: &'a [Series<'a>],
+}
+
+/// The methods' colours: `q` as the paper figures' "ours", `dyna` green, `ps` orange.
+pub const METHOD_COLOURS: [RGBColor; 3] = [OURS, RGBColor(30, 140, 60), RGBColor(230, 120, 20)];
+
+pub fn lines(path: &Path, p: &LinesPlot) -> Result<(), ReproduceError> {
+    let points = || p.series.iter().flat_map(|s| s.points.iter());
+    let (x_min, x_max) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), o| {
+        (a.min(o.0), b.max(o.0))
+    });
+    let (y_min, y_max) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), o| {
+        (a.min(o.2), b.max(o.3))
+    });
+    if !x_min.is_finite() {
+        return Err(plot_err(path, "no points to draw"));
+    }
+    let pad = 0.05 * (x_max - x_min).max(1e-9);
+    let x = (x_min - pad)..(x_max + pad);
+    if p.log_y {
+        draw_lines(path, p, x, (y_min / 1.5..y_max * 1.5).log_scale())
+    } else {
+        draw_lines(path, p, x, 0.0..y_max * 1.15)
+    }
+}
+
+fn draw_lines<X, Y>(path: &Path, p: &LinesPlot, x: X, y: Y) -> Result<(), ReproduceError>
+where
+    X: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
+    Y: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
+    X::CoordDescType: plotters::coord::ranged1d::ValueFormatter<f64>,
+    Y::CoordDescType: plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    let e = |e| plot_err(path, e);
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(e)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(p.title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x, y)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(p.x_label)
+        .y_desc(p.y_label)
+        .draw()
+        .map_err(e)?;
+    for s in p.series {
+        let colour = s.color;
+        if p.bars {
+            chart
+                .draw_series(s.points.iter().map(|&(x, _, lo, hi)| {
+                    PathElement::new(vec![(x, lo), (x, hi)], colour.stroke_width(2))
+                }))
+                .map_err(e)?;
+            chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .map(|&(x, m, _, _)| Circle::new((x, m), 4, colour.filled())),
+                )
+                .map_err(e)?;
+        } else {
+            let band: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .map(|o| (o.0, o.3))
+                .chain(s.points.iter().rev().map(|o| (o.0, o.2)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    band,
+                    colour.mix(0.15).filled(),
+                )))
+                .map_err(e)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().map(|o| (o.0, o.1)),
+                colour.stroke_width(2),
+            ))
+            .map_err(e)?
+            .label(s.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)
+}

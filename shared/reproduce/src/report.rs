@@ -89,7 +89,61 @@ fn convergence_spread(p: &Point) -> Option<Spread> {
 }
 
 pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), ReproduceError> {
-    // Fig. 8
+    if plan.runs(Figure::Fig8) {
+        write_fig8(plan, results, out)?;
+    }
+    let p9 = results.points(Figure::Fig9);
+    let p10 = results.points(Figure::Fig10);
+    if plan.runs(Figure::Fig9) {
+        write(
+            &out.join("fig9.csv"),
+            &seeds_csv(results, Figure::Fig9, "alpha"),
+        )?;
+        plot::points(
+            &out.join("fig9.png"),
+            &PointPlot {
+                title: "Fig. 9: plateau average reward vs α (N = 10, γ = 0.5)",
+                x_label: "α (log scale)",
+                y_label: "plateau average reward",
+                log_x: true,
+                log_y: false,
+                ours: &plateau_series(&p9),
+                paper: &paper::FIG9,
+            },
+        )?;
+    }
+    if plan.runs(Figure::Fig10) {
+        write(
+            &out.join("fig10.csv"),
+            &seeds_csv(results, Figure::Fig10, "gamma"),
+        )?;
+        plot::points(
+            &out.join("fig10.png"),
+            &PointPlot {
+                title: "Fig. 10: plateau average reward vs γ (N = 10, α = 0.1)",
+                x_label: "γ",
+                y_label: "plateau average reward",
+                log_x: false,
+                log_y: false,
+                ours: &plateau_series(&p10),
+                paper: &paper::FIG10,
+            },
+        )?;
+    }
+    let p11 = results.points(Figure::Fig11);
+    if plan.runs(Figure::Fig11) {
+        write_fig11(results, &p11, out)?;
+    }
+    if plan.runs(Figure::Methods) {
+        write_methods(plan, results, out)?;
+    }
+    write(
+        &out.join("report.md"),
+        &report_text(plan, results, &p9, &p10, &p11),
+    )
+}
+
+fn write_fig8(plan: &Plan, results: &Results, out: &Path) -> Result<(), ReproduceError> {
     let bins = fig8_bins(results);
     let mut csv = String::from("steps,mean_avg_reward,min,max");
     for s in &plan.seeds {
@@ -118,46 +172,10 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
             ours: &ours8,
             paper: &paper::FIG8,
         },
-    )?;
+    )
+}
 
-    // Figs. 9 and 10
-    let p9 = results.points(Figure::Fig9);
-    let p10 = results.points(Figure::Fig10);
-    write(
-        &out.join("fig9.csv"),
-        &seeds_csv(results, Figure::Fig9, "alpha"),
-    )?;
-    write(
-        &out.join("fig10.csv"),
-        &seeds_csv(results, Figure::Fig10, "gamma"),
-    )?;
-    plot::points(
-        &out.join("fig9.png"),
-        &PointPlot {
-            title: "Fig. 9: plateau average reward vs α (N = 10, γ = 0.5)",
-            x_label: "α (log scale)",
-            y_label: "plateau average reward",
-            log_x: true,
-            log_y: false,
-            ours: &plateau_series(&p9),
-            paper: &paper::FIG9,
-        },
-    )?;
-    plot::points(
-        &out.join("fig10.png"),
-        &PointPlot {
-            title: "Fig. 10: plateau average reward vs γ (N = 10, α = 0.1)",
-            x_label: "γ",
-            y_label: "plateau average reward",
-            log_x: false,
-            log_y: false,
-            ours: &plateau_series(&p10),
-            paper: &paper::FIG10,
-        },
-    )?;
-
-    // Fig. 11
-    let p11 = results.points(Figure::Fig11);
+fn write_fig11(results: &Results, p11: &[Point], out: &Path) -> Result<(), ReproduceError> {
     write(
         &out.join("fig11.csv"),
         &seeds_csv(results, Figure::Fig11, "objects"),
@@ -184,11 +202,151 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
             ours: &ours11,
             paper: &paper11,
         },
-    )?;
+    )
+}
 
-    write(
-        &out.join("report.md"),
-        &report_text(plan, results, &p9, &p10, &p11),
+/// The methods compared: `q` (Fig. 11's runs), then the plan's planning methods.
+fn method_names(plan: &Plan) -> Vec<&'static str> {
+    std::iter::once("q")
+        .chain(plan.methods.iter().map(|m| m.name()))
+        .collect()
+}
+
+/// The N at which the methods are compared in detail, as the issue asks.
+const METHODS_DETAIL_N: f64 = 10.0;
+
+/// Each method's curve at N = 10 over the methods' steps there, binned, over seeds.
+fn methods_curves(plan: &Plan, results: &Results, method: &str) -> Vec<(f64, f64, f64, f64)> {
+    let steps = plan.methods_steps(METHODS_DETAIL_N as usize);
+    let runs: Vec<_> = results
+        .of_method(method)
+        .filter(|r| r.x == METHODS_DETAIL_N)
+        .collect();
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    let per_bin = (FIG8_BIN / first.window).max(1) as usize;
+    let len = runs
+        .iter()
+        .map(|r| r.curve.len())
+        .min()
+        .unwrap_or(0)
+        .min((steps / first.window) as usize);
+    (0..len / per_bin)
+        .map(|b| {
+            let seeds: Vec<f64> = runs
+                .iter()
+                .map(|r| {
+                    r.curve[b * per_bin..(b + 1) * per_bin].iter().sum::<f64>() / per_bin as f64
+                })
+                .collect();
+            let s = Spread::of(&seeds);
+            let end = ((b + 1) * per_bin) as f64 * first.window as f64 / 1e6;
+            (end, s.mean, s.min, s.max)
+        })
+        .collect()
+}
+
+fn method_series<'a>(
+    names: &'a [&'static str],
+    data: &'a [Vec<(f64, f64, f64, f64)>],
+) -> Vec<plot::Series<'a>> {
+    names
+        .iter()
+        .zip(data)
+        .zip(plot::METHOD_COLOURS)
+        .filter(|((_, points), _)| !points.is_empty())
+        .map(|((name, points), color)| plot::Series {
+            label: name,
+            color,
+            points,
+        })
+        .collect()
+}
+
+fn write_methods(plan: &Plan, results: &Results, out: &Path) -> Result<(), ReproduceError> {
+    let names = method_names(plan);
+    let mut csv =
+        String::from("method,objects,seed,plateau,convergence_step,steps,seconds,backups\n");
+    for &name in &names {
+        let mut runs: Vec<_> = results.of_method(name).collect();
+        runs.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.seed.cmp(&b.seed)));
+        for r in runs {
+            let conv = r
+                .convergence_step()
+                .map_or(String::new(), |s| s.to_string());
+            let _ = writeln!(
+                csv,
+                "{name},{},{},{:.6},{conv},{},{:.3},{}",
+                r.x,
+                r.seed,
+                r.plateau(),
+                r.steps,
+                r.seconds,
+                r.backups
+            );
+        }
+    }
+    write(&out.join("methods.csv"), &csv)?;
+
+    let convergence: Vec<Vec<(f64, f64, f64, f64)>> = names
+        .iter()
+        .map(|&name| {
+            results
+                .method_points(name)
+                .iter()
+                .filter_map(|p| {
+                    convergence_spread(p).map(|s| (p.x, s.mean / 1e6, s.min / 1e6, s.max / 1e6))
+                })
+                .collect()
+        })
+        .collect();
+    let curves: Vec<_> = names
+        .iter()
+        .map(|&name| methods_curves(plan, results, name))
+        .collect();
+    let mut csv = String::from("steps");
+    for name in &names {
+        let _ = write!(csv, ",{name}");
+    }
+    csv.push('\n');
+    for (i, point) in curves[0].iter().enumerate() {
+        let _ = write!(csv, "{}", (point.0 * 1e6).round() as u64);
+        for c in &curves {
+            match c.get(i) {
+                Some(p) => {
+                    let _ = write!(csv, ",{:.6}", p.1);
+                }
+                None => csv.push(','),
+            }
+        }
+        csv.push('\n');
+    }
+    write(&out.join("methods_curves.csv"), &csv)?;
+
+    let convergence_series = method_series(&names, &convergence);
+    let curve_series = method_series(&names, &curves);
+    plot::lines(
+        &out.join("methods.png"),
+        &plot::LinesPlot {
+            title: "Real steps to converge vs N: q, dyna and ps (K = 100, h = 10)",
+            x_label: "objects N",
+            y_label: "real steps to converge (millions, log scale)",
+            log_y: true,
+            bars: true,
+            series: &convergence_series,
+        },
+    )?;
+    plot::lines(
+        &out.join("methods_curves.png"),
+        &plot::LinesPlot {
+            title: "Average reward vs real steps at N = 10: q, dyna and ps",
+            x_label: "real steps (millions)",
+            y_label: "average reward (per 20 k steps)",
+            log_y: false,
+            bars: false,
+            series: &curve_series,
+        },
     )
 }
 
@@ -212,6 +370,18 @@ const FIG9_ALPHA1_MAX: f64 = 0.75;
 /// The checks of the reproduction (those of issue 11), each `(what, ours, passed)`.
 pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
     let mut checks = Vec::new();
+    fig8_checks(results, &mut checks);
+    fig10_checks(results, &mut checks);
+    fig9_checks(results, &mut checks);
+    fig11_checks(results, &mut checks);
+    methods_checks(results, &mut checks);
+    checks
+}
+
+fn fig8_checks(results: &Results, checks: &mut Vec<(String, String, bool)>) {
+    if results.of(Figure::Fig8).next().is_none() {
+        return;
+    }
     let paper8 = paper::FIG8[paper::FIG8.len() - 1].2;
     let plateaus: Vec<f64> = results.of(Figure::Fig8).map(|r| r.plateau()).collect();
     let p8 = Spread::of(&plateaus);
@@ -233,7 +403,12 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
         format!("{:.3}", start.mean),
         start.max < 0.1,
     ));
+}
 
+fn fig10_checks(results: &Results, checks: &mut Vec<(String, String, bool)>) {
+    if results.of(Figure::Fig10).next().is_none() {
+        return;
+    }
     let p10 = results.points(Figure::Fig10);
     let mid = p10.iter().find(|p| p.x == 0.5).map(|p| p.plateau.mean);
     let flat: Vec<&Point> = p10.iter().filter(|p| (0.2..=0.8).contains(&p.x)).collect();
@@ -264,7 +439,12 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
             false,
         )),
     }
+}
 
+fn fig9_checks(results: &Results, checks: &mut Vec<(String, String, bool)>) {
+    if results.of(Figure::Fig9).next().is_none() {
+        return;
+    }
     let p9 = results.points(Figure::Fig9);
     if let Some((i, best)) = p9
         .iter()
@@ -295,7 +475,12 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
             )),
         }
     }
+}
 
+fn fig11_checks(results: &Results, checks: &mut Vec<(String, String, bool)>) {
+    if results.of(Figure::Fig11).next().is_none() {
+        return;
+    }
     let p11 = results.points(Figure::Fig11);
     let conv = |n: f64| p11.iter().find(|p| p.x == n).and_then(convergence_spread);
     let all_converged = |n: f64| {
@@ -329,7 +514,74 @@ pub fn checks(results: &Results) -> Vec<(String, String, bool)> {
             false,
         ));
     }
-    checks
+}
+
+/// Issue 12's aims at N = 10: the best planning method converges within this many real
+/// steps in every seed (5× fewer than the paper's 1.2 M)…
+const METHODS_MAX_CONVERGENCE: f64 = 240_000.0;
+/// …with a plateau within this fraction of parallel Q-learning's.
+const METHODS_PLATEAU_TOLERANCE: f64 = 0.03;
+
+fn methods_checks(results: &Results, checks: &mut Vec<(String, String, bool)>) {
+    let at_n = |method: &str| {
+        results
+            .method_points(method)
+            .into_iter()
+            .find(|p| p.x == METHODS_DETAIL_N)
+    };
+    let mut planners: Vec<&'static str> = results.of(Figure::Methods).map(|r| r.method).collect();
+    planners.sort_unstable();
+    planners.dedup();
+    let best = planners
+        .iter()
+        .filter_map(|&m| at_n(m).map(|p| (m, p)))
+        .filter(|(_, p)| p.convergence.len() == p.seeds)
+        .min_by(|a, b| {
+            let mean = |p: &Point| convergence_spread(p).map_or(f64::INFINITY, |s| s.mean);
+            mean(&a.1).total_cmp(&mean(&b.1))
+        });
+    let Some((name, point)) = best else {
+        if !planners.is_empty() {
+            checks.push((
+                "Methods: a planning method converges at N = 10 in every seed".into(),
+                "none did".into(),
+                false,
+            ));
+        }
+        return;
+    };
+    let conv = convergence_spread(&point).expect("every seed converged");
+    checks.push((
+        format!(
+            "Methods: the best ({name}) converges at N = 10 within {:.0} k real steps (every seed)",
+            METHODS_MAX_CONVERGENCE / 1e3
+        ),
+        spread_text(conv, 1e3, 0) + " k",
+        conv.max <= METHODS_MAX_CONVERGENCE,
+    ));
+    match at_n("q") {
+        Some(q) => {
+            let gap = point.plateau.mean / q.plateau.mean - 1.0;
+            checks.push((
+                format!(
+                    "Methods: {name}'s plateau at N = 10 within {:.0} % of q's ({:.3})",
+                    METHODS_PLATEAU_TOLERANCE * 100.0,
+                    q.plateau.mean
+                ),
+                format!(
+                    "{}, {:+.1} %",
+                    spread_text(point.plateau, 1.0, 3),
+                    gap * 100.0
+                ),
+                gap.abs() <= METHODS_PLATEAU_TOLERANCE,
+            ));
+        }
+        None => checks.push((
+            "Methods: plateau within 3 % of q's at N = 10".into(),
+            "q (Fig. 11) not run at N = 10".into(),
+            false,
+        )),
+    }
 }
 
 fn report_text(
@@ -383,24 +635,26 @@ fn report_text(
         );
     }
 
-    let _ = writeln!(
-        r,
-        "\n## Fig. 8: average reward vs steps (N = 10)\n\n![](fig8.png)\n\n| steps (M) | paper | pushq |\n|---|---|---|"
-    );
-    for (a, b, v) in paper::FIG8 {
-        let s = fig8_range(results, a, b);
-        let _ = writeln!(r, "| {a}–{b} | {v:.3} | {} |", spread_text(s, 1.0, 3));
-    }
-    let steps8 = plan.fig8_steps as f64 / 1e6;
-    if steps8 > 2.0 {
-        let s = fig8_range(results, steps8 * (1.0 - PLATEAU_TAIL), steps8);
+    if plan.runs(Figure::Fig8) {
         let _ = writeln!(
             r,
-            "| {:.1}–{:.1} | – | {} |",
-            steps8 * (1.0 - PLATEAU_TAIL),
-            steps8,
-            spread_text(s, 1.0, 3)
+            "\n## Fig. 8: average reward vs steps (N = 10)\n\n![](fig8.png)\n\n| steps (M) | paper | pushq |\n|---|---|---|"
         );
+        for (a, b, v) in paper::FIG8 {
+            let s = fig8_range(results, a, b);
+            let _ = writeln!(r, "| {a}–{b} | {v:.3} | {} |", spread_text(s, 1.0, 3));
+        }
+        let steps8 = plan.fig8_steps as f64 / 1e6;
+        if steps8 > 2.0 {
+            let s = fig8_range(results, steps8 * (1.0 - PLATEAU_TAIL), steps8);
+            let _ = writeln!(
+                r,
+                "| {:.1}–{:.1} | – | {} |",
+                steps8 * (1.0 - PLATEAU_TAIL),
+                steps8,
+                spread_text(s, 1.0, 3)
+            );
+        }
     }
 
     for (title, points, reference, name) in [
@@ -417,6 +671,9 @@ fn report_text(
             "γ",
         ),
     ] {
+        if points.is_empty() {
+            continue;
+        }
         let png = if name == "α" {
             "fig9.png"
         } else {
@@ -432,25 +689,106 @@ fn report_text(
         }
     }
 
-    let _ = writeln!(
-        r,
-        "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | did not learn | plateau |\n|---|---|---|---|---|---|"
-    );
-    for p in p11 {
-        let pv = paper::FIG11
-            .iter()
-            .find(|(n, _)| *n as f64 == p.x)
-            .map_or("–".into(), |(_, m)| format!("{m:.2}"));
-        let ours = convergence_spread(p).map_or("–".into(), |s| spread_text(s, 1e6, 2));
+    if plan.runs(Figure::Fig11) {
         let _ = writeln!(
             r,
-            "| {} | {pv} | {ours} | {}/{} | {} | {} |",
-            p.x,
-            p.convergence.len(),
-            p.seeds,
-            p.not_learned,
-            spread_text(p.plateau, 1.0, 3)
+            "\n## Fig. 11: steps to converge vs N\n\n![](fig11.png)\n\n| N | paper (M) | pushq (M) | converged seeds | did not learn | plateau |\n|---|---|---|---|---|---|"
         );
+        for p in p11 {
+            let pv = paper::FIG11
+                .iter()
+                .find(|(n, _)| *n as f64 == p.x)
+                .map_or("–".into(), |(_, m)| format!("{m:.2}"));
+            let ours = convergence_spread(p).map_or("–".into(), |s| spread_text(s, 1e6, 2));
+            let _ = writeln!(
+                r,
+                "| {} | {pv} | {ours} | {}/{} | {} | {} |",
+                p.x,
+                p.convergence.len(),
+                p.seeds,
+                p.not_learned,
+                spread_text(p.plateau, 1.0, 3)
+            );
+        }
+    }
+    if plan.runs(Figure::Methods) {
+        methods_text(plan, results, &mut r);
     }
     r
+}
+
+fn methods_text(plan: &Plan, results: &Results, r: &mut String) {
+    let names = method_names(plan);
+    let _ = writeln!(
+        r,
+        "\n## Beyond the paper: q, dyna and ps (issue 12)\n\nReal steps to converge (M) and plateau by N: `q` is Fig. 11's runs ({} / N steps, at least {} M); `dyna` and `ps` ({}) run {} M / N steps, at least {} M, seeds {:?}.\n\n![](methods.png)\n",
+        plan.fig11_budget / 1_000_000,
+        plan.fig11_min_steps / 1_000_000,
+        plan.methods
+            .iter()
+            .map(|m| m.label())
+            .collect::<Vec<_>>()
+            .join("; "),
+        plan.methods_budget as f64 / 1e6,
+        plan.methods_min_steps as f64 / 1e6,
+        plan.methods_seeds
+    );
+    let points: Vec<Vec<Point>> = names.iter().map(|m| results.method_points(m)).collect();
+    let _ = write!(r, "| N |");
+    for name in &names {
+        let _ = write!(r, " {name}: converged (M) | {name}: plateau |");
+    }
+    let _ = write!(r, "\n|---|");
+    for _ in &names {
+        let _ = write!(r, "---|---|");
+    }
+    r.push('\n');
+    let mut xs: Vec<f64> = points.iter().flatten().map(|p| p.x).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    for x in xs {
+        let _ = write!(r, "| {x} |");
+        for method in &points {
+            match method.iter().find(|p| p.x == x) {
+                Some(p) => {
+                    let conv =
+                        convergence_spread(p).map_or("–".into(), |s| spread_text(s, 1e6, 3));
+                    let _ = write!(
+                        r,
+                        " {conv} ({}/{}) | {} |",
+                        p.convergence.len(),
+                        p.seeds,
+                        spread_text(p.plateau, 1.0, 3)
+                    );
+                }
+                None => r.push_str(" – | – |"),
+            }
+        }
+        r.push('\n');
+    }
+    let _ = writeln!(
+        r,
+        "\n![](methods_curves.png)\n\nCompute at N = {METHODS_DETAIL_N} (each run on one thread, {} threads running side by side):\n\n| method | µs per real step | backups per real step | backups/s | real steps/s |\n|---|---|---|---|---|",
+        rayon::current_num_threads()
+    );
+    for name in &names {
+        let runs: Vec<_> = results
+            .of_method(name)
+            .filter(|r| r.x == METHODS_DETAIL_N)
+            .collect();
+        let steps: u64 = runs.iter().map(|r| r.steps).sum();
+        let backups: u64 = runs.iter().map(|r| r.backups).sum();
+        let seconds: f64 = runs.iter().map(|r| r.seconds).sum();
+        if steps == 0 || seconds <= 0.0 {
+            continue;
+        }
+        let _ = writeln!(
+            r,
+            "| {name} | {:.2} | {:.1} | {:.3} M | {:.0} |",
+            seconds * 1e6 / steps as f64,
+            backups as f64 / steps as f64,
+            backups as f64 / seconds / 1e6,
+            steps as f64 / seconds
+        );
+    }
 }
