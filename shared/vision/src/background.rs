@@ -59,28 +59,58 @@ impl Background {
         self.spreads.clear();
         self.medians.clear();
         self.all_samples.clear();
+        // Grey levels are bytes: a block's median and median absolute deviation are read
+        // off a histogram of its samples (the same order statistics `select_nth` gave, at a
+        // fraction of the cost; the two selections were a fifth of a frame).
+        let mut hist = [0u8; 256];
+        let n = SAMPLES * SAMPLES;
+        let rank = n / 2 + 1;
+        let mut cols = [0usize; SAMPLES];
         for by in 0..self.ny {
             let (j0, j1) = (by * block, ((by + 1) * block).min(view.height));
             for bx in 0..self.nx {
                 let (i0, i1) = (bx * block, ((bx + 1) * block).min(view.width));
+                for (si, c) in cols.iter_mut().enumerate() {
+                    *c = i0 + (2 * si + 1) * (i1 - i0) / (2 * SAMPLES);
+                }
                 let start = self.all_samples.len();
                 for sj in 0..SAMPLES {
                     let j = j0 + (2 * sj + 1) * (j1 - j0) / (2 * SAMPLES);
-                    let row = &view.data[j * view.stride..];
-                    for si in 0..SAMPLES {
-                        self.all_samples
-                            .push(row[i0 + (2 * si + 1) * (i1 - i0) / (2 * SAMPLES)]);
+                    let row = &view.data[j * view.stride..j * view.stride + view.width];
+                    self.all_samples.extend(cols.iter().map(|&i| row[i]));
+                }
+                let samples = &self.all_samples[start..];
+                let (mut lo, mut hi) = (u8::MAX, u8::MIN);
+                for &v in samples {
+                    hist[usize::from(v)] += 1;
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+                // The median: the smallest level with more than half the samples at or below.
+                let (mut median, mut below) = (usize::from(lo), 0usize);
+                loop {
+                    below += usize::from(hist[median]);
+                    if below >= rank || median >= usize::from(hi) {
+                        break;
+                    }
+                    median += 1;
+                }
+                // Its deviation: the smallest distance holding as many samples around it.
+                let (mut mad, mut within) = (0usize, usize::from(hist[median]));
+                while within < rank {
+                    mad += 1;
+                    if let Some(&h) = hist.get(median + mad) {
+                        within += usize::from(h);
+                    }
+                    if mad <= median {
+                        within += usize::from(hist[median - mad]);
                     }
                 }
-                let samples = &mut self.all_samples[start..];
-                let n = samples.len();
-                let median = f32::from(*samples.select_nth_unstable(n / 2).1);
-                self.scratch.clear();
-                self.scratch
-                    .extend(samples.iter().map(|&v| (f32::from(v) - median).abs()));
-                let mad = *self.scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-                self.medians.push(median);
-                self.spreads.push((1.4826 * mad).max(0.5));
+                for &v in samples {
+                    hist[usize::from(v)] = 0;
+                }
+                self.medians.push(median as f32);
+                self.spreads.push((1.4826 * mad as f32).max(0.5));
             }
         }
         let n = self.spreads.len();

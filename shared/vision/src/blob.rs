@@ -5,6 +5,9 @@
 use crate::background::Local;
 use nalgebra::{Point2, Vector2};
 
+/// Lanes of the vectorised sums.
+const LANES: usize = 8;
+
 /// A read-only Grey8 image with a row stride.
 #[derive(Clone, Copy)]
 pub(crate) struct GreyView<'a> {
@@ -100,22 +103,50 @@ impl GreyView<'_> {
             let row = &self.row(j)[a..=b];
             let (inv0, dinv) = bg.row(a, j);
             let (mut rs, mut rx, mut n) = (0f32, 0f32, 0u32);
-            let others = !foreign.is_none();
-            for (k, &v) in row.iter().enumerate() {
-                let inv = inv0 + dinv * k as f32;
-                let c = sign * (f32::from(v) * inv - 1.0);
-                let c = if c > weight_floor { c } else { 0.0 };
-                let c = if others && c > 0.0 && {
-                    let p = Point2::new((a + k) as f64, j as f64);
-                    foreign.nearer(p, (p - centre).norm_squared())
-                } {
-                    0.0
-                } else {
-                    c
-                };
-                rs += c;
-                rx += c * k as f32;
-                n += u32::from(c > half);
+            if foreign.is_none() {
+                // Eight lanes of sums, so that the loop vectorises (one chain of dependent
+                // adds per sum made this the second largest cost of a frame).
+                let (mut s, mut x, mut m) = ([0f32; LANES], [0f32; LANES], [0u32; LANES]);
+                let mut chunks = row.chunks_exact(LANES);
+                for (q, chunk) in chunks.by_ref().enumerate() {
+                    for l in 0..LANES {
+                        let k = (q * LANES + l) as f32;
+                        let c = sign * (f32::from(chunk[l]) * (inv0 + dinv * k) - 1.0);
+                        let c = if c > weight_floor { c } else { 0.0 };
+                        s[l] += c;
+                        x[l] += c * k;
+                        m[l] += u32::from(c > half);
+                    }
+                }
+                let base = row.len() - chunks.remainder().len();
+                for (l, &v) in chunks.remainder().iter().enumerate() {
+                    let k = (base + l) as f32;
+                    let c = sign * (f32::from(v) * (inv0 + dinv * k) - 1.0);
+                    let c = if c > weight_floor { c } else { 0.0 };
+                    s[l] += c;
+                    x[l] += c * k;
+                    m[l] += u32::from(c > half);
+                }
+                rs = s.iter().sum();
+                rx = x.iter().sum();
+                n = m.iter().sum();
+            } else {
+                for (k, &v) in row.iter().enumerate() {
+                    let inv = inv0 + dinv * k as f32;
+                    let c = sign * (f32::from(v) * inv - 1.0);
+                    let c = if c > weight_floor { c } else { 0.0 };
+                    let c = if c > 0.0 && {
+                        let p = Point2::new((a + k) as f64, j as f64);
+                        foreign.nearer(p, (p - centre).norm_squared())
+                    } {
+                        0.0
+                    } else {
+                        c
+                    };
+                    rs += c;
+                    rx += c * k as f32;
+                    n += u32::from(c > half);
+                }
             }
             area += n;
             m0 += f64::from(rs);
@@ -322,13 +353,13 @@ impl GreyView<'_> {
 /// `f64::ceil` / `floor` without the libm call the baseline x86-64 target makes of them (they
 /// ran per row); exact for the pixel-range magnitudes used here.
 #[inline]
-fn ceil(x: f64) -> f64 {
+pub(crate) fn ceil(x: f64) -> f64 {
     let t = x as i64 as f64;
     if t < x { t + 1.0 } else { t }
 }
 
 #[inline]
-fn floor(x: f64) -> f64 {
+pub(crate) fn floor(x: f64) -> f64 {
     let t = x as i64 as f64;
     if t > x { t - 1.0 } else { t }
 }

@@ -4,7 +4,7 @@
 //! left it at up to 2.2× the Cramér–Rao floor on large, low-contrast balls, the fit near it.
 
 use crate::background::Local;
-use crate::blob::{Foreign, GreyView};
+use crate::blob::{Foreign, GreyView, ceil, floor};
 use nalgebra::{Matrix2, Point2, Vector2};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
@@ -37,8 +37,8 @@ pub(crate) struct Flat<'a> {
 #[derive(Clone, Debug)]
 pub(crate) struct EdgeModel {
     reach: f32,
-    cover: Vec<f32>,
-    slope: Vec<f32>,
+    /// `[T(d), |T′(d)|]` per table entry.
+    table: Vec<[f32; 2]>,
 }
 
 impl EdgeModel {
@@ -46,17 +46,19 @@ impl EdgeModel {
         let s = (blur_px.max(0.0).powi(2) + 1.0 / 12.0).sqrt();
         let reach = (REACH_SIGMAS * s).max(1.0);
         let n = (2.0 * reach * f64::from(PER_PX)).ceil() as usize + 1;
-        let (mut cover, mut slope) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for k in 0..n {
-            let d = k as f64 / f64::from(PER_PX) - reach;
-            let z = d / s;
-            cover.push(phi(-z) as f32);
-            slope.push(((-z * z / 2.0).exp() / (s * (std::f64::consts::TAU).sqrt())) as f32);
-        }
+        let table = (0..n)
+            .map(|k| {
+                let d = k as f64 / f64::from(PER_PX) - reach;
+                let z = d / s;
+                [
+                    phi(-z) as f32,
+                    ((-z * z / 2.0).exp() / (s * (std::f64::consts::TAU).sqrt())) as f32,
+                ]
+            })
+            .collect();
         EdgeModel {
             reach: reach as f32,
-            cover,
-            slope,
+            table,
         }
     }
 
@@ -76,35 +78,72 @@ impl EdgeModel {
         contrast: f64,
         foreign: &Foreign<'_>,
     ) -> Option<Point2<f64>> {
+        // One copy of the pixel loop per background source, so that neither pays for the
+        // other's test in every pixel. Against the reference's own pixel where there is one:
+        // its texture and gain divide out; else the planar model of the background.
+        match flat {
+            Some(f) => self.fit_with(
+                view,
+                start,
+                radius,
+                contrast,
+                foreign,
+                |_, j| &f.inv[j * f.width..(j + 1) * f.width],
+                |row: &&[f32], i, _| row[i] * f.scale,
+            ),
+            None => self.fit_with(
+                view,
+                start,
+                radius,
+                contrast,
+                foreign,
+                |i0, j| bg.row(i0, j),
+                |&(inv0, dinv): &(f32, f32), _, n| inv0 + dinv * n as f32,
+            ),
+        }
+    }
+
+    /// `fit` with the background's inverse level at pixel `i` of row `j` given by
+    /// `inv_at(&row_inv(i0, j), i, i − i0)`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn fit_with<R>(
+        &self,
+        view: &GreyView<'_>,
+        start: Point2<f64>,
+        radius: f64,
+        contrast: f64,
+        foreign: &Foreign<'_>,
+        row_inv: impl Fn(usize, usize) -> R,
+        inv_at: impl Fn(&R, usize, usize) -> f32,
+    ) -> Option<Point2<f64>> {
         let others = !foreign.is_none();
         let mut m = start;
         let mut contrast = contrast as f32;
         let reach = f64::from(self.reach);
-        let last = self.cover.len() - 1;
+        let last = self.table.len() - 1;
         for _ in 0..ITERATIONS {
             let outer = radius + reach;
             let inner = (radius - reach).max(0.0);
             let (outer2, inner2) = (outer * outer, inner * inner);
-            let j0 = (m.y - outer).ceil().max(0.0) as usize;
-            let j1 = (m.y + outer).floor().min(view.height as f64 - 1.0);
-            let i0 = (m.x - outer).ceil().max(0.0) as usize;
-            let i1 = (m.x + outer).floor().min(view.width as f64 - 1.0);
+            let j0 = ceil(m.y - outer).max(0.0) as usize;
+            let j1 = floor(m.y + outer).min(view.height as f64 - 1.0);
+            let i0 = ceil(m.x - outer).max(0.0) as usize;
+            let i1 = floor(m.x + outer).min(view.width as f64 - 1.0);
             if j1 < j0 as f64 || i1 < i0 as f64 {
                 return None;
             }
             let (j1, i1) = (j1 as usize, i1 as usize);
             // Sums for the contrast (Σ cT, Σ T²) and for the centre step (Σ g²uuᵀ, Σ g u r).
-            let (mut ct, mut tt) = (0f32, 0f32);
-            let (mut hxx, mut hxy, mut hyy) = (0f32, 0f32, 0f32);
-            let (mut bx, mut by) = (0f32, 0f32);
-            let mut pixels = 0u32;
+            let mut sums = Sums::default();
             let (mx, my) = (m.x as f32, m.y as f32);
-            let (rad, per, off) = (radius as f32, PER_PX, self.reach * PER_PX);
+            let (outer2f, inner2f) = (outer2 as f32, inner2 as f32);
+            let (rad, off) = (radius as f32, self.reach * PER_PX);
             for j in j0..=j1 {
                 let dy = j as f32 - my;
                 let dy2 = dy * dy;
                 let row = &view.data[j * view.stride..j * view.stride + view.width];
-                let (inv0, dinv) = bg.row(i0, j);
+                let inv_row = row_inv(i0, j);
                 // Only the row's span of the annulus (a pixel of slack each side; the test
                 // below is exact): the square around it is half as large again.
                 let (a, b) = {
@@ -114,8 +153,8 @@ impl EdgeModel {
                     }
                     let span = reach2.sqrt() + 1.0;
                     (
-                        ((m.x - span).floor().max(i0 as f64)) as usize,
-                        ((m.x + span).ceil().min(i1 as f64)) as usize,
+                        (floor(m.x - span).max(i0 as f64)) as usize,
+                        (ceil(m.x + span).min(i1 as f64)) as usize,
                     )
                 };
                 let hole = {
@@ -123,8 +162,8 @@ impl EdgeModel {
                     (in2 > 1.0).then(|| {
                         let span = in2.sqrt() - 1.0;
                         (
-                            ((m.x - span).ceil().max(a as f64)) as usize,
-                            ((m.x + span).floor().min(b as f64)) as usize,
+                            (ceil(m.x - span).max(a as f64)) as usize,
+                            (floor(m.x + span).min(b as f64)) as usize,
                         )
                     })
                 };
@@ -132,48 +171,52 @@ impl EdgeModel {
                     Some((h0, h1)) if h1 > h0 => (a..h0, h1 + 1..b + 1),
                     _ => (a..b + 1, b + 1..b + 1),
                 };
-                for i in left.chain(right) {
-                    let n = i - i0;
-                    let dx = i as f32 - mx;
-                    let q2 = dx * dx + dy2;
-                    if q2 >= outer2 as f32 || q2 <= inner2 as f32 {
-                        continue;
+                for range in [left, right] {
+                    for i in range {
+                        let dx = i as f32 - mx;
+                        let q2 = dx * dx + dy2;
+                        // Also q² > 0 below: inner² ≥ 0.
+                        if q2 >= outer2f || q2 <= inner2f {
+                            continue;
+                        }
+                        // A neighbour's pixel: its light is no evidence of this rim.
+                        if others && foreign.nearer(Point2::new(i as f64, j as f64), f64::from(q2))
+                        {
+                            continue;
+                        }
+                        let q = q2.sqrt();
+                        // Positive (q > radius − reach), and a cheaper conversion than to usize.
+                        let k = ((q - rad) * PER_PX + off) as i32 as usize;
+                        if k >= last {
+                            continue;
+                        }
+                        let c = f32::from(row[i]) * inv_at(&inv_row, i, i - i0) - 1.0;
+                        let [t, slope] = self.table[k];
+                        // The slope along the unit vector (dx, dy) / q.
+                        let gq = slope * contrast / q;
+                        let (jx, jy) = (gq * dx, gq * dy);
+                        let r = c - contrast * t;
+                        sums.ct += c * t;
+                        sums.tt += t * t;
+                        sums.hxx += jx * jx;
+                        sums.hxy += jx * jy;
+                        sums.hyy += jy * jy;
+                        sums.bx += jx * r;
+                        sums.by += jy * r;
+                        sums.pixels += 1;
                     }
-                    // A neighbour's pixel: its light is no evidence of this rim.
-                    if others && foreign.nearer(Point2::new(i as f64, j as f64), f64::from(q2)) {
-                        continue;
-                    }
-                    let q = q2.sqrt();
-                    let k = ((q - rad) * per + off) as usize;
-                    if k >= last {
-                        continue;
-                    }
-                    // Against the reference's own pixel where there is one: its texture and
-                    // gain divide out; else the planar model of the background.
-                    let inv = match flat {
-                        Some(f) => f.inv[j * f.width + i] * f.scale,
-                        None => inv0 + dinv * n as f32,
-                    };
-                    let c = f32::from(row[i]) * inv - 1.0;
-                    let t = self.cover[k];
-                    let g = self.slope[k] * contrast;
-                    let (ux, uy) = if q > 0.0 {
-                        (dx / q, dy / q)
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    let (jx, jy) = (g * ux, g * uy);
-                    let r = c - contrast * t;
-                    ct += c * t;
-                    tt += t * t;
-                    hxx += jx * jx;
-                    hxy += jx * jy;
-                    hyy += jy * jy;
-                    bx += jx * r;
-                    by += jy * r;
-                    pixels += 1;
                 }
             }
+            let Sums {
+                ct,
+                tt,
+                hxx,
+                hxy,
+                hyy,
+                bx,
+                by,
+                pixels,
+            } = sums;
             if pixels < 8 || tt <= 0.0 {
                 return None;
             }
@@ -197,6 +240,19 @@ impl EdgeModel {
         }
         Some(m)
     }
+}
+
+/// One Gauss–Newton pass's sums over the rim.
+#[derive(Default)]
+struct Sums {
+    ct: f32,
+    tt: f32,
+    hxx: f32,
+    hxy: f32,
+    hyy: f32,
+    bx: f32,
+    by: f32,
+    pixels: u32,
 }
 
 /// The standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5·10⁻⁷).

@@ -112,7 +112,9 @@ pub struct Tracker {
     background: Background,
     reference: Option<Reference>,
     edge: EdgeModel,
+    /// Detection image, and the half-size step towards it at scale 4.
     small: Mat,
+    half: Mat,
     grid: Mat,
     map: Mat,
     mask: Mat,
@@ -158,6 +160,7 @@ impl Tracker {
             reference: None,
             edge: EdgeModel::new(cfg.blur_px),
             small: Mat::default(),
+            half: Mat::default(),
             grid: Mat::default(),
             map: Mat::default(),
             mask: Mat::default(),
@@ -331,25 +334,26 @@ impl Tracker {
             self.balls.clear();
             return Ok(());
         }
-        let mut small = std::mem::take(&mut self.small);
         if scale > 1 {
             let src = full.roi(Rect::new(0, 0, dw * scale as i32, dh * scale as i32))?;
             // Halving by 2 × 2 area averages has OpenCV's fast SIMD path; a direct 4 × 4 does
             // not (tracking a 1280 × 1024 frame took 1.5 ms with it, 0.68 ms with two halvings).
             let half = Size::new(dw * scale as i32 / 2, dh * scale as i32 / 2);
-            imgproc::resize(&src, &mut small, half, 0.0, 0.0, imgproc::INTER_AREA)?;
             if scale == 4 {
-                let first = small.try_clone()?;
+                imgproc::resize(&src, &mut self.half, half, 0.0, 0.0, imgproc::INTER_AREA)?;
                 imgproc::resize(
-                    &first,
-                    &mut small,
+                    &self.half,
+                    &mut self.small,
                     Size::new(dw, dh),
                     0.0,
                     0.0,
                     imgproc::INTER_AREA,
                 )?;
+            } else {
+                imgproc::resize(&src, &mut self.small, half, 0.0, 0.0, imgproc::INTER_AREA)?;
             }
         }
+        let small = std::mem::take(&mut self.small);
         let result = self.find_both(
             if scale == 1 { full } else { &small },
             scale,
