@@ -968,6 +968,106 @@ mod tests {
         assert!(ramp >= 3, "edge ramp {ramp} px");
     }
 
+    /// Mean of the centre patch of a frame and its pixels' relative deviations from `base`.
+    fn centre_patch(f: &[u8], base: &[u8]) -> (f64, Vec<f64>) {
+        let (mut sum, mut rel) = (0.0, Vec::new());
+        for j in H / 2 - 40..H / 2 + 40 {
+            for i in W / 2 - 40..W / 2 + 40 {
+                sum += f64::from(f[j * W + i]);
+                rel.push(f64::from(f[j * W + i]) / f64::from(base[j * W + i]).max(1.0) - 1.0);
+            }
+        }
+        (sum / rel.len() as f64, rel)
+    }
+
+    fn sd(v: &[f64]) -> f64 {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn drift_and_flicker_change_the_exposure_and_the_static_patterns_stay() {
+        let layout = FrameLayout::packed(W, H);
+        let scene = Scene {
+            tool: None,
+            balls: &[],
+            ball_radius: Millimetres(1.85),
+        };
+        let quiet = render(&scene, realistic_quiet_gamma1(), layout);
+        let frames = |cfg: RenderConfig, n: usize| {
+            let mut r = Renderer::new(cfg);
+            (0..n)
+                .map(|_| {
+                    let mut f = vec![0u8; layout.min_len()];
+                    r.render(&model(), &scene, &mut f, layout).unwrap();
+                    f
+                })
+                .collect::<Vec<_>>()
+        };
+        let level = centre_patch(&quiet, &quiet).0;
+        // Drift: a sinusoid of ±5 % over 40 frames.
+        let drift = frames(
+            RenderConfig {
+                drift: 0.05,
+                drift_frames: 40.0,
+                ..realistic_quiet_gamma1()
+            },
+            40,
+        );
+        let means: Vec<f64> = drift
+            .iter()
+            .map(|f| centre_patch(f, &quiet).0 / level)
+            .collect();
+        let (lo, hi) = means
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &m| (a.min(m), b.max(m)));
+        assert!(
+            lo < 0.96 && lo > 0.94 && hi > 1.04 && hi < 1.06,
+            "drift {lo}–{hi}"
+        );
+        // Flicker: each frame off by up to ±2 %, at random.
+        let flicker = frames(
+            RenderConfig {
+                flicker: 0.02,
+                ..realistic_quiet_gamma1()
+            },
+            40,
+        );
+        let means: Vec<f64> = flicker
+            .iter()
+            .map(|f| centre_patch(f, &quiet).0 / level)
+            .collect();
+        assert!(means.iter().all(|m| (m - 1.0).abs() <= 0.021), "{means:?}");
+        assert!(sd(&means) > 0.005, "flicker σ {}", sd(&means));
+        // Fixed-pattern noise and slide texture: the same in every frame, of the configured
+        // spread; the texture smooth (neighbouring pixels alike), the pixel gains not.
+        for (fixed_pattern, texture) in [(0.02, 0.0), (0.0, 0.02)] {
+            let f = frames(
+                RenderConfig {
+                    fixed_pattern,
+                    texture,
+                    ..realistic_quiet_gamma1()
+                },
+                2,
+            );
+            assert_eq!(f[0], f[1], "static pattern changed between frames");
+            let rel = centre_patch(&f[0], &quiet).1;
+            let spread = sd(&rel);
+            // The centre patch holds a part of the texture's longest waves only.
+            let lowest = if texture > 0.0 { 0.005 } else { 0.015 };
+            assert!(spread > lowest && spread < 0.025, "spread {spread}");
+            let pairs: Vec<(f64, f64)> = rel.windows(2).map(|w| (w[0], w[1])).collect();
+            let m = rel.iter().sum::<f64>() / rel.len() as f64;
+            let corr = pairs.iter().map(|(a, b)| (a - m) * (b - m)).sum::<f64>()
+                / (pairs.len() as f64 * spread * spread);
+            if texture > 0.0 {
+                assert!(corr > 0.8, "texture neighbour correlation {corr}");
+            } else {
+                assert!(corr.abs() < 0.2, "pixel gain neighbour correlation {corr}");
+            }
+        }
+    }
+
     #[test]
     fn camera_tables_start_from_a_profile_and_refuse_bad_values() {
         let c = RenderConfig::from_toml("profile = \"realistic\"\nblur_px = 2.0\n").unwrap();
