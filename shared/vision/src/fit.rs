@@ -9,12 +9,15 @@ use nalgebra::{Matrix2, Point2, Vector2};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
 const ITERATIONS: usize = 4;
-/// A step shorter than this ends the fit. Gauss–Newton converges quadratically here: after a
-/// step δ the error left is of order δ² / radius, 5·10⁻⁵ px for δ = 0.02 px on an 8 px ball,
-/// far below the lowest error floor the tests draw (0.02 px). At 2·10⁻³ most balls took one
-/// more pass over the rim only to confirm: 768 × 576, 10 balls went 0.587 → 0.418 ms a frame
-/// (`cargo bench -p pushq-vision --bench track`, quiet machine), the condition tests' errors
-/// within ±0.0004 px of before.
+/// A step shorter than this ends the fit. When the configured blur is the camera's, Gauss–
+/// Newton converges quadratically (the error after a step δ is of order δ² / radius); when it
+/// is not, the step over- or undershoots in proportion: on the realistic camera (blur 1 px,
+/// `blur_px` 1.5) each second step was 10–25 % of the first and opposite to it (the trackpy
+/// bench's frames, 258 two-pass fits: mean 0.005 px, at most 0.012 px), so the error left
+/// after a step under 0.02 px is about 0.004 px at most, below the lowest error floor the
+/// tests draw (0.02 px). At 2·10⁻³ most balls took one more pass over the rim only to
+/// confirm: 768 × 576, 10 balls went 0.587 → 0.418 ms a frame (`cargo bench -p pushq-vision
+/// --bench track`, quiet machine), the condition tests' errors within ±0.0004 px of before.
 const STEP_DONE_PX: f64 = 2e-2;
 /// Table entries per pixel of signed distance to the rim.
 const PER_PX: f32 = 32.0;
