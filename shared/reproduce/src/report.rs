@@ -593,7 +593,16 @@ fn report_text(
 ) -> String {
     let mut r = String::new();
     let w = &plan.base.world;
-    let _ = writeln!(r, "# pushq reproduction of Laurent & Piat, Figs. 8–11\n");
+    let figures: Vec<&str> = Figure::ALL
+        .iter()
+        .filter(|&&f| plan.runs(f))
+        .map(|f| f.name())
+        .collect();
+    let _ = writeln!(
+        r,
+        "# pushq reproduction of Laurent & Piat: {}\n",
+        figures.join(", ")
+    );
     let _ = writeln!(
         r,
         "{} runs, {:.2}·10⁹ steps in {:.0} s on {} threads; seeds {:?}; step reward = 1 when at least one ball earned its reward ({:?}).",
