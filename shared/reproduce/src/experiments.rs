@@ -34,9 +34,9 @@ pub struct Plan {
 }
 
 /// The methods figure's steps at N objects are `METHODS_BUDGET / N`, at least
-/// `METHODS_MIN_STEPS`: several times `dyna`'s convergence step at every N
-/// (docs/reproduction.md), and at N = 10 long enough for a plateau.
-pub const METHODS_BUDGET: u64 = 6_000_000;
+/// `METHODS_MIN_STEPS`: 2.4× `dyna`'s and `ps`'s convergence step at N = 1 and 6.6× at
+/// N = 10 (docs/reproduction.md), so that every N converges before its plateau tail.
+pub const METHODS_BUDGET: u64 = 10_000_000;
 pub const METHODS_MIN_STEPS: u64 = 1_000_000;
 
 /// `dyna` and `ps` as the methods figure runs them: h = 10 outcomes, K = 100.
