@@ -7,6 +7,8 @@ use crate::blob::GreyView;
 
 /// Samples per block side (the block is sampled on a `SAMPLES × SAMPLES` lattice).
 const SAMPLES: usize = 8;
+// A block's histogram counts its samples in bytes.
+const _: () = assert!(SAMPLES * SAMPLES <= u8::MAX as usize);
 /// A block whose level is this far (relative) from what its neighbours predict (see `repair`)
 /// is mostly covered by objects (a cluster of balls, the tool) and takes the prediction
 /// instead. Smooth light departs from a straight line over three blocks by about 1 % (35 %
