@@ -4,7 +4,9 @@
 //! by `trackpy.locate` in the project's Python venv; prints ms/frame for both, the ratio
 //! (goal ≥ 100×) and an accuracy table against the rendered truth.
 //! `cargo bench -p pushq-e2e --bench trackpy` (trackpy: `target/pyenv/bin/pip install
-//! trackpy==0.7`; `PUSHQ_PYTHON` names another interpreter).
+//! trackpy==0.7`; `PUSHQ_PYTHON` names another interpreter). `-- --pushq-only [REPEATS]`
+//! tracks the same frames with pushq alone (no Python), for profiling and before/after runs:
+//! the median and p90 of REPEATS passes (default 5).
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -141,11 +143,20 @@ fn main() {
     }
     let r_px = world_cfg.ball_radius() / model.mm_per_px_at(Point2::new(70.0, 53.0)).x;
 
+    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
+    let pushq_only = args.next().is_some_and(|a| a == "--pushq-only");
+    let repeats = match args.next() {
+        Some(n) if pushq_only => n
+            .parse()
+            .unwrap_or_else(|_| panic!("--pushq-only {n}: expected a number of passes")),
+        _ => REPEATS,
+    };
+
     // pushq: one OpenCV thread, as the tracker process runs; the median frame over repeats.
     opencv::core::set_num_threads(1).unwrap();
     let mut times = Vec::new();
     let mut ours = Accuracy::default();
-    for repeat in 0..REPEATS {
+    for repeat in 0..repeats {
         let mut tracker = Tracker::new(TrackerConfig::for_world(&world_cfg), model);
         for k in 0..FRAMES {
             let t0 = Instant::now();
@@ -161,6 +172,15 @@ fn main() {
     }
     times.sort_by(f64::total_cmp);
     let ours_ms = times[times.len() / 2];
+    if pushq_only {
+        println!(
+            "{} calls: median {ours_ms:.4} ms, p90 {:.4} ms\n{}",
+            times.len(),
+            times[times.len() * 9 / 10],
+            ours.row("pushq (1 OpenCV thread)", ours_ms)
+        );
+        return;
+    }
 
     // trackpy on the same bytes.
     let dir = std::env::temp_dir().join(format!("pushq-trackpy-{}", std::process::id()));
