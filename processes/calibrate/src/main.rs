@@ -1,13 +1,12 @@
 //! `pushq-calibrate`: writes the `[camera]` table the tracker reads with `--calibration`,
 //! either fitted to reference points clicked in a camera image or the sim's exact geometry.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use pushq_camera::{CameraModel, fit_homography, read_reference_points, write_calibration};
-use pushq_vision::{TrackResult, Tracker, TrackerConfig};
 use pushq_world::WorldConfig;
 use tracing::{info, warn};
 
@@ -122,14 +121,15 @@ fn real_main() -> anyhow::Result<()> {
             anyhow::ensure!(frames > 0, "--frames: expected at least 1");
             let (calibration, tracker) =
                 pushq_tracking::calibration_from_args(calibration, plane_mm)?;
-            let s = capture_empty_slide(
-                &input,
-                frames,
-                &out,
-                &calibration,
-                tracker.unwrap_or_default(),
+            let check = pushq_tracking::EmptySlideCheck {
+                calibration,
+                tracker: tracker.unwrap_or_default(),
                 allow_objects,
-            )?;
+            };
+            let s = pushq_tracking::capture_reference(&input, frames, &out, &check)?;
+            if let Some(objects) = &s.objects {
+                warn!("{input}: {objects}; writing it anyway (--allow-objects)");
+            }
             if s.frames < frames {
                 warn!(
                     "{input}: ended after {} of {frames} frames; the reference averages those",
@@ -173,112 +173,4 @@ fn real_main() -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// Most object positions one refusal lists.
-const LISTED_SPOTS: usize = 5;
-
-/// Removes a file when dropped, unless `keep` was called.
-struct Scratch<'a>(Option<&'a Path>);
-
-impl Scratch<'_> {
-    fn keep(mut self) {
-        self.0 = None;
-    }
-}
-
-impl Drop for Scratch<'_> {
-    fn drop(&mut self) {
-        if let Some(path) = self.0 {
-            let _ = std::fs::remove_file(path);
-        }
-    }
-}
-
-/// Captures the reference beside `out`, looks in the average for what should not be there
-/// (balls and the tool, found by the tracker itself against the average's own smoothed
-/// background, at the sizes the calibration predicts), and only then renames it onto `out`:
-/// a refused capture leaves `out` as it was.
-fn capture_empty_slide(
-    input: &str,
-    frames: u64,
-    out: &Path,
-    calibration: &pushq_tracking::Calibration,
-    config: TrackerConfig,
-    allow_objects: bool,
-) -> anyhow::Result<pushq_tracking::ReferenceSummary> {
-    let name = out
-        .file_name()
-        .with_context(|| format!("--out {}: expected a file name", out.display()))?;
-    let aside = out.with_file_name(format!(
-        ".{}.{}.checking.png",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let scratch = Scratch(Some(&aside));
-    let summary = pushq_tracking::capture_reference(input, frames, &aside)?;
-    let reference = pushq_tracking::load_reference(&aside)?;
-    let (w, h) = reference.size();
-    let mut average = Vec::with_capacity(w * h);
-    for j in 0..h {
-        average.extend((0..w).map(|i| reference.level(i, j).round().clamp(0.0, 255.0) as u8));
-    }
-    let mut tracker = Tracker::new(config, calibration.model(w, h));
-    let seen = tracker
-        .track(&average, w, h, w)
-        .with_context(|| format!("{input}: looking for objects in the average"))?;
-    if let Some(spots) = objects_seen(seen) {
-        if !allow_objects {
-            anyhow::bail!(
-                "{input}: {spots} in {}, expected an empty slide; clear the slide and move \
-                 the tool out of view, or pass --allow-objects ({} not written)",
-                averaged(summary.frames),
-                out.display()
-            );
-        }
-        warn!(
-            "{input}: {spots} in {}; writing it anyway (--allow-objects)",
-            averaged(summary.frames)
-        );
-    }
-    std::fs::rename(&aside, out).with_context(|| format!("{}: cannot write", out.display()))?;
-    scratch.keep();
-    Ok(summary)
-}
-
-/// "the frame" or "the average of N frames".
-fn averaged(frames: u64) -> String {
-    if frames == 1 {
-        "the frame".into()
-    } else {
-        format!("the average of {frames} frames")
-    }
-}
-
-/// What the tracker found, as "2 ball-sized bright spots at (x, y), (x, y) px and a tool-sized
-/// dark spot at (x, y) px"; `None` when it found nothing.
-fn objects_seen(result: &TrackResult) -> Option<String> {
-    let at = |p: nalgebra::Point2<f64>| format!("({:.0}, {:.0})", p.x, p.y);
-    let mut parts = Vec::new();
-    if !result.balls.is_empty() {
-        let n = result.balls.len();
-        let mut list: Vec<String> = result
-            .balls
-            .iter()
-            .take(LISTED_SPOTS)
-            .map(|b| at(b.px))
-            .collect();
-        if n > LISTED_SPOTS {
-            list.push("…".into());
-        }
-        parts.push(format!(
-            "{n} ball-sized bright spot{} at {} px",
-            if n == 1 { "" } else { "s" },
-            list.join(", ")
-        ));
-    }
-    if let Some(tool) = &result.tool {
-        parts.push(format!("a tool-sized dark spot at {} px", at(tool.px)));
-    }
-    (!parts.is_empty()).then(|| parts.join(" and "))
 }

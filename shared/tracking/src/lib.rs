@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use frames::{Frames, Next};
-pub use reference::{ReferenceSummary, capture_reference, load_reference};
+pub use reference::{EmptySlideCheck, ReferenceSummary, capture_reference, load_reference};
 
 use pushq_camera::CameraModel;
 use pushq_messages::{
@@ -46,6 +46,17 @@ pub enum TrackingError {
     LiveInput(String),
     #[error("reference frame {path}: {message}")]
     Reference { path: PathBuf, message: String },
+    /// An empty-slide capture in which the tracker saw a ball or the tool.
+    #[error(
+        "{input}: {spots}, expected an empty slide; clear the slide and move the tool out of \
+         view, or pass --allow-objects ({} not written)",
+        out.display()
+    )]
+    NotEmpty {
+        input: String,
+        spots: String,
+        out: PathBuf,
+    },
     /// A frame or gap that `--strict` makes fatal; the text names the file.
     #[error("{0}")]
     BadFrame(String),

@@ -1,6 +1,7 @@
 //! The empty-slide reference frame: captured by averaging frames of a slide without tool or
-//! balls (`pushq-calibrate reference`), stored as a 16-bit grey PNG of level × 256, and read
-//! back for the tracker, which then measures every contrast against it.
+//! balls (`pushq-calibrate reference`), refused when the tracker sees either in the average,
+//! stored as a 16-bit grey PNG of level × 256, and read back for the tracker, which then
+//! measures every contrast against it.
 
 use std::path::Path;
 
@@ -9,15 +10,15 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 use pushq_messages::PixelFormat;
 use pushq_video::{SourceSpec, VideoSource};
-use pushq_vision::Reference;
+use pushq_vision::{Reference, TrackResult, Tracker, TrackerConfig};
 
-use crate::TrackingError;
+use crate::{Calibration, TrackingError};
 
 /// 16-bit levels per grey level in the stored PNG.
 const LEVEL_ONE: f64 = 256.0;
 
 /// What a capture measured.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ReferenceSummary {
     pub frames: u64,
     pub width: u32,
@@ -26,14 +27,32 @@ pub struct ReferenceSummary {
     pub min: f64,
     pub max: f64,
     pub mean: f64,
+    /// What the empty-slide check saw and `allow_objects` let through, as
+    /// [`TrackingError::NotEmpty`] words it.
+    pub objects: Option<String>,
 }
 
+/// How a capture makes sure the slide was empty: the tracker itself runs on the average,
+/// against the average's own smoothed background, at the sizes the calibration predicts.
+#[derive(Clone, Debug)]
+pub struct EmptySlideCheck {
+    pub calibration: Calibration,
+    pub tracker: TrackerConfig,
+    /// Write the reference even when a ball or the tool is seen (the summary says what).
+    pub allow_objects: bool,
+}
+
+/// Most object positions one refusal lists.
+const LISTED_SPOTS: usize = 5;
+
 /// Averages `frames` frames of `input` (a camera, file or sequence, as `pushq-capture
-/// --source`) into a reference frame and writes it to `out` (written aside, then renamed).
+/// --source`) into a reference frame, checks it with `check`, and writes it to `out`
+/// (written aside, then renamed): a refused capture leaves `out` as it was.
 pub fn capture_reference(
     input: &str,
     frames: u64,
     out: &Path,
+    check: &EmptySlideCheck,
 ) -> Result<ReferenceSummary, TrackingError> {
     let spec = SourceSpec::parse(input);
     let mut source = VideoSource::open(&spec)?;
@@ -51,6 +70,27 @@ pub fn capture_reference(
         .iter()
         .map(|&s| (f64::from(s) / n as f64 * LEVEL_ONE).round().min(65535.0) as u16)
         .collect();
+    let average: Vec<u8> = levels
+        .iter()
+        .map(|&v| (f64::from(v) / LEVEL_ONE).round().min(255.0) as u8)
+        .collect();
+    let mut tracker = Tracker::new(check.tracker, check.calibration.model(w, h));
+    let seen = tracker
+        .track(&average, w, h, w)
+        .map_err(|e| TrackingError::Reference {
+            path: out.to_owned(),
+            message: format!("looking for objects in the average of {input}: {e}"),
+        })?;
+    let objects = objects_seen(seen).map(|spots| format!("{spots} in {}", averaged(n)));
+    if let Some(spots) = &objects
+        && !check.allow_objects
+    {
+        return Err(TrackingError::NotEmpty {
+            input: input.to_owned(),
+            spots: spots.clone(),
+            out: out.to_owned(),
+        });
+    }
     let mat = Mat::new_rows_cols_with_data(h as i32, w as i32, &levels)
         .and_then(|m| m.try_clone())
         .map_err(|e| cv(out, e))?;
@@ -81,7 +121,45 @@ pub fn capture_reference(
         min,
         max,
         mean: total / (w * h).max(1) as f64,
+        objects,
     })
+}
+
+/// "the frame" or "the average of N frames".
+fn averaged(frames: u64) -> String {
+    if frames == 1 {
+        "the frame".into()
+    } else {
+        format!("the average of {frames} frames")
+    }
+}
+
+/// What the tracker found, as "2 ball-sized bright spots at (x, y), (x, y) px and a tool-sized
+/// dark spot at (x, y) px"; `None` when it found nothing.
+fn objects_seen(result: &TrackResult) -> Option<String> {
+    let at = |p: nalgebra::Point2<f64>| format!("({:.0}, {:.0})", p.x, p.y);
+    let mut parts = Vec::new();
+    if !result.balls.is_empty() {
+        let n = result.balls.len();
+        let mut list: Vec<String> = result
+            .balls
+            .iter()
+            .take(LISTED_SPOTS)
+            .map(|b| at(b.px))
+            .collect();
+        if n > LISTED_SPOTS {
+            list.push("…".into());
+        }
+        parts.push(format!(
+            "{n} ball-sized bright spot{} at {} px",
+            if n == 1 { "" } else { "s" },
+            list.join(", ")
+        ));
+    }
+    if let Some(tool) = &result.tool {
+        parts.push(format!("a tool-sized dark spot at {} px", at(tool.px)));
+    }
+    (!parts.is_empty()).then(|| parts.join(" and "))
 }
 
 /// Reads a reference frame: a grey PNG (or any image OpenCV reads) of 16 bits (level × 256,
