@@ -153,6 +153,59 @@ pub fn points(path: &Path, p: &PointPlot) -> Result<(), ReproduceError> {
     }
 }
 
+/// A chart drawn into a PNG.
+type Chart<'a, 'b, X, Y> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>;
+
+/// The white canvas, caption, axes and mesh of a points or lines chart.
+fn framed<'a, 'b, X, Y>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    path: &Path,
+    [title, x_label, y_label]: [&str; 3],
+    x: X,
+    y: Y,
+) -> Result<Chart<'a, 'b, X::CoordDescType, Y::CoordDescType>, ReproduceError>
+where
+    X: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
+    Y: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
+    X::CoordDescType: plotters::coord::ranged1d::ValueFormatter<f64>,
+    Y::CoordDescType: plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    let e = |e| plot_err(path, e);
+    root.fill(&WHITE).map_err(e)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x, y)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(e)?;
+    Ok(chart)
+}
+
+/// The series' legend, boxed, at `position`.
+fn legend<'a, 'b: 'a, X, Y>(
+    mut chart: Chart<'a, 'b, X, Y>,
+    position: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<<BitMapBackend<'b> as DrawingBackend>::ErrorType>>
+where
+    X: plotters::coord::ranged1d::Ranged<ValueType = f64>,
+    Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()
+}
+
 fn draw_points<X, Y>(path: &Path, p: &PointPlot, x: X, y: Y) -> Result<(), ReproduceError>
 where
     X: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
@@ -162,20 +215,7 @@ where
 {
     let e = |e| plot_err(path, e);
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(p.title, ("sans-serif", 24))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
-        .build_cartesian_2d(x, y)
-        .map_err(e)?;
-    chart
-        .configure_mesh()
-        .x_desc(p.x_label)
-        .y_desc(p.y_label)
-        .draw()
-        .map_err(e)?;
+    let mut chart = framed(&root, path, [p.title, p.x_label, p.y_label], x, y)?;
     chart
         .draw_series(
             p.ours.iter().map(|&(x, _, lo, hi)| {
@@ -213,14 +253,7 @@ where
         .map_err(e)?
         .label("Laurent & Piat")
         .legend(|(x, y)| Cross::new((x + 12, y), 7, PAPER.stroke_width(3)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(e)?;
+    legend(chart, SeriesLabelPosition::LowerRight).map_err(e)?;
     root.present().map_err(e)
 }
 
@@ -275,20 +308,7 @@ where
 {
     let e = |e| plot_err(path, e);
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(p.title, ("sans-serif", 24))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
-        .build_cartesian_2d(x, y)
-        .map_err(e)?;
-    chart
-        .configure_mesh()
-        .x_desc(p.x_label)
-        .y_desc(p.y_label)
-        .draw()
-        .map_err(e)?;
+    let mut chart = framed(&root, path, [p.title, p.x_label, p.y_label], x, y)?;
     for s in p.series {
         let colour = s.color;
         if p.bars {
@@ -329,13 +349,6 @@ where
                 PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(e)?;
+    legend(chart, SeriesLabelPosition::UpperRight).map_err(e)?;
     root.present().map_err(e)
 }

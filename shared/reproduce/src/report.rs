@@ -94,39 +94,44 @@ pub fn write_all(plan: &Plan, results: &Results, out: &Path) -> Result<(), Repro
     }
     let p9 = results.points(Figure::Fig9);
     let p10 = results.points(Figure::Fig10);
-    if plan.runs(Figure::Fig9) {
+    for (figure, points, x_name, title, x_label, log_x, reference) in [
+        (
+            Figure::Fig9,
+            &p9,
+            "alpha",
+            "Fig. 9: plateau average reward vs α (N = 10, γ = 0.5)",
+            "α (log scale)",
+            true,
+            &paper::FIG9[..],
+        ),
+        (
+            Figure::Fig10,
+            &p10,
+            "gamma",
+            "Fig. 10: plateau average reward vs γ (N = 10, α = 0.1)",
+            "γ",
+            false,
+            &paper::FIG10[..],
+        ),
+    ] {
+        if !plan.runs(figure) {
+            continue;
+        }
+        let name = figure.name();
         write(
-            &out.join("fig9.csv"),
-            &seeds_csv(results, Figure::Fig9, "alpha"),
+            &out.join(format!("{name}.csv")),
+            &seeds_csv(results, figure, x_name),
         )?;
         plot::points(
-            &out.join("fig9.png"),
+            &out.join(format!("{name}.png")),
             &PointPlot {
-                title: "Fig. 9: plateau average reward vs α (N = 10, γ = 0.5)",
-                x_label: "α (log scale)",
+                title,
+                x_label,
                 y_label: "plateau average reward",
-                log_x: true,
+                log_x,
                 log_y: false,
-                ours: &plateau_series(&p9),
-                paper: &paper::FIG9,
-            },
-        )?;
-    }
-    if plan.runs(Figure::Fig10) {
-        write(
-            &out.join("fig10.csv"),
-            &seeds_csv(results, Figure::Fig10, "gamma"),
-        )?;
-        plot::points(
-            &out.join("fig10.png"),
-            &PointPlot {
-                title: "Fig. 10: plateau average reward vs γ (N = 10, α = 0.1)",
-                x_label: "γ",
-                y_label: "plateau average reward",
-                log_x: false,
-                log_y: false,
-                ours: &plateau_series(&p10),
-                paper: &paper::FIG10,
+                ours: &plateau_series(points),
+                paper: reference,
             },
         )?;
     }
