@@ -100,7 +100,7 @@ class MotorReport(ctypes.Structure):
                 ("action", ctypes.c_uint8), ("reserved", ctypes.c_uint8),
                 ("code", ctypes.c_uint32),
                 ("stop_distance_mm", ctypes.c_double), ("stop_ns", ctypes.c_uint64)]
-    OUTCOMES = ("Moved", "Stopped", "DryRun", "Rejected", "Alarm", "Skipped")
+    OUTCOMES = ("Moved", "Stopped", "DryRun", "Rejected", "Alarm", "Skipped", "Completed")
 
     @staticmethod
     def type_name():
@@ -112,7 +112,8 @@ class LearningStats(ctypes.Structure):
                 ("window", ctypes.c_uint64), ("epsilon", ctypes.c_double),
                 ("last_checkpoint_step", ctypes.c_uint64),
                 ("last_checkpoint_ns", ctypes.c_uint64),
-                ("frozen", ctypes.c_uint8), ("reserved", ctypes.c_uint8 * 7)]
+                ("frozen", ctypes.c_uint8), ("reserved", ctypes.c_uint8 * 7),
+                ("not_executed", ctypes.c_uint64), ("unanswered", ctypes.c_uint64)]
 
     @staticmethod
     def type_name():
@@ -134,7 +135,7 @@ class GroundTruth(ctypes.Structure):
 
 
 SIZES = {Timestamps: 64, FrameHeader: 88, TrackedPoint: 32, TrackedBall: 40,
-         TrackedState: 2672, MotorCommand: 88, MotorReport: 120, LearningStats: 56,
+         TrackedState: 2672, MotorCommand: 88, MotorReport: 120, LearningStats: 72,
          GroundTruth: 2184}
 for _cls, _size in SIZES.items():
     assert ctypes.sizeof(_cls) == _size, (_cls.__name__, ctypes.sizeof(_cls), _size)

@@ -454,5 +454,7 @@ fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStat
         last_checkpoint_ns: c.at_ns,
         frozen: u8::from(!l.is_learning()),
         reserved: [0; 7],
+        not_executed: 0,
+        unanswered: 0,
     }
 }

@@ -336,6 +336,10 @@ impl Collector {
     /// A report: the command's trail up to `learner_published` plus the motor stamps;
     /// the last message of its frame's chain, so it closes it.
     pub fn on_report(&mut self, r: &MotorReport, now_ns: u64) {
+        // A command's second report (its motion ended) closes no chain of its own.
+        if r.is_completion() {
+            return;
+        }
         self.received.motor_reports += 1;
         self.stops.see(r);
         if is_watchdog_stop(r) {

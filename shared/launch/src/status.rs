@@ -123,6 +123,10 @@ impl StatusWindow {
     }
 
     pub fn on_report(&mut self, report: &MotorReport) {
+        // A command's second report (its motion ended): counted and timed by its first.
+        if report.is_completion() {
+            return;
+        }
         self.reports += 1;
         let s = &report.stamps;
         // A watchdog stop has no command behind it (no motor_received): no command latency.

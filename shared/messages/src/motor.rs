@@ -25,18 +25,24 @@ pub enum MotorOutcome {
     /// The command was skipped: an invalid action byte (`code` 0), or a busy stage
     /// (`code` = jogs still in the controller).
     Skipped = 5,
+    /// The second report of a `Moved` command: the stage finished its motion and was
+    /// seen at rest. `stamps.acknowledged` is when it was seen at rest, `position_*`
+    /// where. A `Moved` command that never completes (stopped, alarm) gets none; the
+    /// learner takes a step's outcome only from the frames after this report.
+    Completed = 6,
 }
 
 impl MotorOutcome {
     pub fn from_u8(b: u8) -> Option<MotorOutcome> {
         use MotorOutcome::*;
-        [Moved, Stopped, DryRun, Rejected, Alarm, Skipped]
+        [Moved, Stopped, DryRun, Rejected, Alarm, Skipped, Completed]
             .into_iter()
             .find(|o| *o as u8 == b)
     }
 }
 
-/// Published on `pushq/motor`, one per command handled.
+/// Published on `pushq/motor`, one per command handled, and a second one
+/// ([`MotorOutcome::Completed`]) when a moved command's motion has ended.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[type_name("pushq::MotorReport")]
@@ -112,6 +118,12 @@ impl MotorReport {
     pub fn outcome(&self) -> Option<MotorOutcome> {
         MotorOutcome::from_u8(self.outcome)
     }
+
+    /// The end-of-motion report of a command already reported `Moved`: monitors that
+    /// count one report per command skip it.
+    pub fn is_completion(&self) -> bool {
+        self.outcome() == Some(MotorOutcome::Completed)
+    }
 }
 
 #[cfg(test)]
@@ -155,9 +167,10 @@ mod tests {
             MotorOutcome::Rejected,
             MotorOutcome::Alarm,
             MotorOutcome::Skipped,
+            MotorOutcome::Completed,
         ] {
             assert_eq!(MotorOutcome::from_u8(o as u8), Some(o));
         }
-        assert_eq!(MotorOutcome::from_u8(6), None);
+        assert_eq!(MotorOutcome::from_u8(7), None);
     }
 }

@@ -7,7 +7,8 @@ use iceoryx2::prelude::ZeroCopySend;
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("pushq::LearningStats")]
 pub struct LearningStats {
-    /// Learning steps (state, action, reward updates) since the learner started.
+    /// Steps (an action the stage executed, and the state after its motion ended)
+    /// since the learner started.
     pub steps: u64,
     /// Mean step reward over the last closed window of `window` steps; NaN until one has.
     pub avg_reward: f64,
@@ -20,8 +21,13 @@ pub struct LearningStats {
     pub last_checkpoint_ns: u64,
     /// 1 = table frozen (acting greedily without updates), 0 = learning.
     pub frozen: u8,
-    /// Zero; makes the trailing padding explicit for foreign clients.
+    /// Zero; makes the padding explicit for foreign clients.
     pub reserved: [u8; 7],
+    /// Commands the motor (or sim) reported not executed (skipped, refused, stopped,
+    /// alarm): never backed up as steps.
+    pub not_executed: u64,
+    /// Commands that got no report, or no end of motion, within the step timeout.
+    pub unanswered: u64,
 }
 
 impl LearningStats {
@@ -44,6 +50,8 @@ mod tests {
         assert_eq!(offset_of!(LearningStats, last_checkpoint_step), 32);
         assert_eq!(offset_of!(LearningStats, last_checkpoint_ns), 40);
         assert_eq!(offset_of!(LearningStats, frozen), 48);
-        assert_eq!(size_of::<LearningStats>(), 56);
+        assert_eq!(offset_of!(LearningStats, not_executed), 56);
+        assert_eq!(offset_of!(LearningStats, unanswered), 64);
+        assert_eq!(size_of::<LearningStats>(), 72);
     }
 }

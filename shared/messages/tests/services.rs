@@ -307,6 +307,8 @@ fn stats_round_trip_with_history_for_late_subscribers() {
             last_checkpoint_ns: 12345,
             frozen: 1,
             reserved: [0; 7],
+            not_executed: 0,
+            unanswered: 0,
         };
         tx.send(stats).unwrap();
         // Subscribes after the send: history 1 delivers the last stats on the next send.

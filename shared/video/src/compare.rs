@@ -252,9 +252,10 @@ impl Replayed {
 }
 
 /// A report the learner's command caused; not the watchdog's own stop, which is no
-/// decision of the learner (it carries only the motor's stamps).
+/// decision of the learner (it carries only the motor's stamps), nor the second report
+/// of a command whose motion ended.
 pub(crate) fn answers_command(r: &MotorReport) -> bool {
-    r.stamps.learner_published != 0
+    r.stamps.learner_published != 0 && !r.is_completion()
 }
 
 /// Mean and largest of some errors, pixels.
