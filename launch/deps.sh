@@ -1,6 +1,7 @@
 # Sourced by launch/pushq and launch/test: makes sure the system packages and the Rust
 # toolchain that pushq builds with are present. Installs with apt-get when run as root;
-# otherwise prints the exact command and stops.
+# otherwise prints the exact command and stops. Each install step prints one line; its
+# full output goes to $PUSHQ_INSTALL_LOG, named only when the step fails.
 
 # clang + the slim OpenCV set: the opencv crate's bindings (see .cargo/config.toml).
 # fonts-dejavu-core: the font the reproduction's plots are drawn with.
@@ -19,13 +20,44 @@ PUSHQ_APT_PACKAGES=(
 PUSHQ_PYTHON_VENV=target/pyenv
 PUSHQ_PYTHON_PACKAGES=(iceoryx2==0.10.0 rerun-sdk==0.36.3)
 
+# Where the install steps' full output (apt, dpkg, pip) is appended.
+PUSHQ_INSTALL_LOG=${PUSHQ_INSTALL_LOG:-target/install.log}
+
+# Runs "$@" as one install step named $1: `pushq: WHAT ... done (N s)` on stderr, the
+# command's output appended to $PUSHQ_INSTALL_LOG. A failure ends that line with
+# `failed` and adds one naming the exit status, the output's last line and the log.
+pushq_step() {
+  local what=$1 start=$SECONDS status=0 last
+  shift
+  mkdir -p "$(dirname "$PUSHQ_INSTALL_LOG")"
+  printf '\n== %s: %s\n' "$(date '+%F %T')" "$*" >>"$PUSHQ_INSTALL_LOG"
+  printf 'pushq: %s ... ' "$what" >&2
+  "$@" </dev/null >>"$PUSHQ_INSTALL_LOG" 2>&1 || status=$?
+  if ((status == 0)); then
+    echo "done ($((SECONDS - start)) s)" >&2
+    return 0
+  fi
+  echo "failed" >&2
+  last=$(grep -v '^[[:space:]]*$' "$PUSHQ_INSTALL_LOG" | tail -n 1)
+  echo "pushq: $what: exit status $status (${last}); full output in $PUSHQ_INSTALL_LOG" >&2
+  return "$status"
+}
+
+# The `pushq-*` programs a launch file runs (bare names of its `program` lines), sorted:
+# what ./launch/pushq builds besides the supervisor.
+pushq_launch_programs() {
+  sed -n 's/^[[:space:]]*program[[:space:]]*=[[:space:]]*"\(pushq-[A-Za-z0-9_-]*\)".*/\1/p' "$1" | sort -u
+}
+
 pushq_ensure_python_client() {
   if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2, rerun' 2>/dev/null; then
     return
   fi
-  echo "pushq: creating $PUSHQ_PYTHON_VENV with ${PUSHQ_PYTHON_PACKAGES[*]} (Python client and view tests)" >&2
-  /usr/bin/python3 -m venv "$PUSHQ_PYTHON_VENV"
-  "$PUSHQ_PYTHON_VENV/bin/pip" install -q --disable-pip-version-check "${PUSHQ_PYTHON_PACKAGES[@]}"
+  pushq_step "python3 -m venv $PUSHQ_PYTHON_VENV (Python client and view tests)" \
+    /usr/bin/python3 -m venv "$PUSHQ_PYTHON_VENV"
+  pushq_step "pip install ${PUSHQ_PYTHON_PACKAGES[*]}" \
+    "$PUSHQ_PYTHON_VENV/bin/pip" install --disable-pip-version-check --progress-bar off \
+    "${PUSHQ_PYTHON_PACKAGES[@]}"
 }
 
 pushq_ensure_deps() {
@@ -39,9 +71,9 @@ pushq_ensure_deps() {
   if ((${#missing[@]})); then
     local cmd="apt-get update && apt-get install -y --no-install-recommends ${missing[*]}"
     if [[ $(id -u) -eq 0 ]]; then
-      echo "pushq: installing system packages: ${missing[*]}" >&2
-      DEBIAN_FRONTEND=noninteractive apt-get update -qq >&2
-      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+      pushq_step "apt-get update" env DEBIAN_FRONTEND=noninteractive apt-get update
+      pushq_step "apt-get install ${missing[*]} (${#missing[@]} package(s) and their dependencies)" \
+        env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends "${missing[@]}"
     else
       echo "pushq: missing system packages; run as root:  sudo sh -c '$cmd'" >&2
       exit 1
