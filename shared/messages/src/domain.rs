@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use iceoryx2::config::Config;
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeView, NodeWaitFailure};
 use iceoryx2::prelude::*;
 
 /// Environment variable naming the domain of every pushq process.
@@ -94,7 +94,7 @@ impl Domain {
     pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, DomainError> {
         let node_name =
             NodeName::new(name).map_err(|_| DomainError::InvalidNodeName(name.to_string()))?;
-        NodeBuilder::new()
+        let node = NodeBuilder::new()
             .config(&self.config)
             .name(&node_name)
             // pushq processes handle SIGINT/SIGTERM through the WaitSet / Node::wait.
@@ -104,7 +104,9 @@ impl Domain {
                 domain: self.name.clone(),
                 node: name.to_string(),
                 detail: format!("{e:?}"),
-            })
+            })?;
+        restore_job_control(&node);
+        Ok(node)
     }
 
     /// Removes the resources of every dead node of this domain (a process killed
@@ -278,6 +280,22 @@ pub fn domains_on_host() -> Vec<String> {
     names.sort();
     names.dedup();
     names
+}
+
+/// iceoryx2 installs its signal handlers on its first signal check, and they catch
+/// SIGTSTP, SIGTTIN, SIGTTOU and SIGCONT too: Ctrl-Z would not stop the process, and a
+/// SIGCONT could overwrite a pending termination request in iceoryx2's one-signal slot.
+/// This makes that first check happen now, then puts the default dispositions back.
+fn restore_job_control(node: &Node<ipc::Service>) {
+    // The check consumes a termination request caught by an earlier node: raise it again.
+    if let Err(NodeWaitFailure::TerminationRequest) = node.wait(core::time::Duration::ZERO) {
+        // SAFETY: plain syscall; iceoryx2's handler records the signal.
+        unsafe { libc::raise(libc::SIGTERM) };
+    }
+    for signal in [libc::SIGTSTP, libc::SIGTTIN, libc::SIGTTOU, libc::SIGCONT] {
+        // SAFETY: plain syscall restoring a default disposition.
+        unsafe { libc::signal(signal, libc::SIG_DFL) };
+    }
 }
 
 /// Alive / dead / other nodes of a domain.
