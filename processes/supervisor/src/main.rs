@@ -9,8 +9,9 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 use pushq_launch::{
-    DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SignalWaiter, Stale, StartError,
-    StatusMonitor, Wake, clean_stale_domains, finish_domain, list_domains, print_sink,
+    DOMAIN_ENV, DomainChoice, LaunchFile, Pipeline, ProgramLookup, SUPERVISOR_ENV, SignalWaiter,
+    Stale, StartError, StatusMonitor, Wake, clean_stale_domains, finish_domain, list_domains,
+    print_sink,
 };
 use pushq_messages::Domain;
 use pushq_messages::iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
@@ -88,6 +89,12 @@ fn main() -> ExitCode {
         info!("{} stale domain(s) removed", removed.len());
         return ExitCode::SUCCESS;
     }
+    if let Some(parent) = supervising_parent() {
+        eprintln!(
+            "pushq-supervisor: {SUPERVISOR_ENV}={parent}: started under pushq-supervisor (pid {parent}); a supervisor does not run under another (does a process of its launch file start one?)"
+        );
+        return ExitCode::from(2);
+    }
     let launch = match LaunchFile::load(&args.launch_file, &ProgramLookup::beside_current_exe()) {
         Ok(launch) => launch,
         Err(e) => {
@@ -120,6 +127,7 @@ fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
         launch.path.display()
     );
     let mut pipeline = Pipeline::new(launch, &name, print_sink());
+    pipeline.set_env(SUPERVISOR_ENV, &std::process::id().to_string());
     if !std::io::stderr().is_terminal() {
         // Children log through pipes; escape codes only belong on a terminal.
         pipeline.set_env("NO_COLOR", "1");
@@ -159,6 +167,15 @@ fn run(launch: &LaunchFile, signals: &SignalWaiter) -> anyhow::Result<Outcome> {
     Ok(outcome)
 }
 
+/// The pid in `$PUSHQ_SUPERVISOR_PID` when it is a running pushq-supervisor: this
+/// supervisor was started, directly or by a script, by a process of that one's pipeline.
+fn supervising_parent() -> Option<u32> {
+    let pid: u32 = std::env::var(SUPERVISOR_ENV).ok()?.parse().ok()?;
+    let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).ok()?;
+    // The kernel keeps 15 characters of the name.
+    (pid != std::process::id() && "pushq-supervisor".starts_with(comm.trim())).then_some(pid)
+}
+
 /// The one loop: sleeps until a child exits, a motor report arrives, a restart or status line
 /// is due, or a termination signal arrives.
 fn supervise(
@@ -194,7 +211,9 @@ fn supervise(
         let now = Instant::now();
         if now >= next_status {
             if let Some(monitor) = monitor.as_mut() {
-                info!("status: {}", monitor.finish());
+                let mut status = monitor.finish();
+                status.down = pipeline.down(now);
+                info!("status: {status}");
             }
             next_status = now + launch.status_interval;
         }
@@ -211,9 +230,17 @@ fn supervise(
             .as_ref()
             .map(StatusMonitor::wake_fds)
             .unwrap_or_default();
-        if let Wake::Termination(t) = signals.wait_or_readable(&fds, timeout) {
-            info!("{t} received: stopping the pipeline");
-            break Outcome::Terminated;
+        match signals.wait_or_readable(&fds, timeout) {
+            Wake::Termination(t) => {
+                info!("{t} received: stopping the pipeline");
+                break Outcome::Terminated;
+            }
+            Wake::Suspend => {
+                let paused = pipeline.suspend(signals);
+                next_status += paused;
+            }
+            Wake::Continued => pipeline.resume(Duration::ZERO),
+            _ => {}
         }
         if let Some(monitor) = monitor.as_mut() {
             monitor.drain();

@@ -1,6 +1,8 @@
 //! The supervisor binary with real children (`/bin/sh` scripts): rejections exit 2 with one
-//! line and start nothing, output is prefixed, restarts happen and are counted, a failure
-//! stops the pipeline with a non-zero exit, and no child outlives SIGINT, SIGTERM or SIGKILL.
+//! line and start nothing, output is prefixed, restarts happen and are counted, their delay
+//! is capped and a crash loop ends the run, a failure stops the pipeline with a non-zero
+//! exit, Ctrl-Z pauses everything and SIGCONT resumes it, one Ctrl-C delivered twice is
+//! one, and no child outlives SIGINT, SIGTERM or SIGKILL.
 
 mod common;
 
@@ -150,6 +152,8 @@ fn a_second_sigint_kills_at_once() {
     let pid = sup.child_pid("stubborn");
     sup.signal(libc::SIGINT);
     sup.wait_for_err("[supervisor] stopping stubborn");
+    // Later than a duplicate of the first could come.
+    std::thread::sleep(pushq_launch::SAME_REQUEST + std::time::Duration::from_millis(100));
     let status = sup.terminate(libc::SIGINT);
     assert_eq!(status.code(), Some(0));
     assert!(!alive(pid));
@@ -157,6 +161,66 @@ fn a_second_sigint_kills_at_once() {
         sup.stderr()
             .contains("second termination signal (SIGINT): SIGKILL to every child")
     );
+}
+
+/// A child that takes 0.5 s to stop after SIGINT: a second SIGINT taken for a second
+/// Ctrl-C would SIGKILL it before.
+fn slow_to_stop() -> String {
+    format!(
+        "grace_period_s = 30\n{}",
+        sh_process(
+            "slow",
+            "trap 'sleep 0.5; echo stopped politely; exit 0' INT; echo trapped; while :; do sleep 0.05; done",
+            "",
+        )
+    )
+}
+
+#[test]
+fn two_sigints_within_a_moment_are_one_ctrl_c() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_launch(dir.path(), "twice.toml", &slow_to_stop());
+    let sup = Supervisor::start(&path);
+    sup.wait_for_out("[slow] trapped");
+    sup.wait_for_err("[supervisor] status every ");
+    // The second once the first was read (two pending at once would merge into one).
+    let first = std::time::Instant::now();
+    sup.signal(libc::SIGINT);
+    sup.wait_for_err("[supervisor] SIGINT received");
+    let gap = first.elapsed();
+    sup.signal(libc::SIGINT);
+    assert!(gap < pushq_launch::SAME_REQUEST, "{gap:?} between the two");
+    assert_eq!(sup.wait().code(), Some(0), "{}", sup.stderr());
+    let err = sup.stderr();
+    assert!(
+        err.contains("SIGINT again within 200 ms: the same request, not a second one"),
+        "{err}"
+    );
+    assert!(!err.contains("second termination signal"), "{err}");
+    assert!(sup.stdout().contains("[slow] stopped politely"), "{err}");
+}
+
+/// GNU timeout signals the supervisor and then its own process group, the supervisor in it.
+#[test]
+fn timeout_s_int_stops_the_pipeline_gracefully() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_launch(dir.path(), "timed.toml", &slow_to_stop());
+    let mut cmd = std::process::Command::new("timeout");
+    cmd.args(["-s", "INT", "1.5"])
+        .arg(common::SUPERVISOR)
+        .arg(&path);
+    let sup = Supervisor::start_command(cmd);
+    // timeout exits with 124 when it had to signal; the supervisor stopped cleanly.
+    assert_eq!(sup.wait().code(), Some(124), "{}", sup.stderr());
+    let err = sup.stderr();
+    assert!(
+        err.contains("[supervisor] SIGINT received: stopping the pipeline"),
+        "{err}"
+    );
+    assert!(!err.contains("second termination signal"), "{err}");
+    assert!(!err.contains("SIGKILL"), "{err}");
+    assert!(sup.stdout().contains("[slow] stopped politely"), "{err}");
+    assert!(err.contains("[supervisor] slow stopped: status 0"), "{err}");
 }
 
 #[test]
@@ -405,4 +469,111 @@ fn a_refused_priority_warns_once_and_the_child_runs_normally() {
         "{err}"
     );
     assert_eq!(sup.terminate(libc::SIGINT).code(), Some(0));
+}
+
+/// The state letter of `/proc/PID/stat` (R, S, T, Z, …).
+fn state(pid: u32) -> char {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit_once(") ")
+        .and_then(|(_, rest)| rest.chars().next())
+        .unwrap_or('?')
+}
+
+#[test]
+fn sigtstp_pauses_the_supervisor_and_its_children_and_sigcont_resumes_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "{}\n{}",
+        sh_process("ticker", "while :; do echo tick; sleep 0.05; done", ""),
+        sh_process("quiet", "exec sleep 300", "")
+    );
+    let path = write_launch(dir.path(), "pause.toml", &launch);
+    // A process group of its own under this test: a job as a shell starts it, in a group
+    // that is not orphaned, so the kernel lets SIGTSTP stop it.
+    let mut cmd = std::process::Command::new(common::SUPERVISOR);
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    cmd.arg(&path);
+    let sup = Supervisor::start_command(cmd);
+    sup.wait_for_err("[supervisor] status every ");
+    sup.wait_for_out("[ticker] tick");
+    let pids = [sup.pid(), sup.child_pid("ticker"), sup.child_pid("quiet")];
+    for round in 1..=2 {
+        sup.signal(libc::SIGTSTP);
+        until(&format!("every process stopped (round {round})"), || {
+            pids.iter().all(|&p| state(p) == 'T')
+        });
+        // Paused: no tick comes while stopped.
+        let ticks = sup.stdout().matches("tick").count();
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        assert_eq!(sup.stdout().matches("tick").count(), ticks);
+        assert!(pids.iter().all(|&p| state(p) == 'T'));
+
+        sup.signal(libc::SIGCONT);
+        let resumed = std::time::Instant::now();
+        until("the ticks to come again", || {
+            sup.stdout().matches("tick").count() > ticks + 2
+        });
+        assert!(
+            resumed.elapsed() < std::time::Duration::from_secs(1),
+            "flowing again {:?} after SIGCONT",
+            resumed.elapsed()
+        );
+        assert!(pids.iter().all(|&p| state(p) != 'T'));
+    }
+    let err = sup.stderr();
+    assert_eq!(err.matches("SIGTSTP: pipeline paused").count(), 2, "{err}");
+    assert!(err.contains("pipeline resumed after "), "{err}");
+    assert_eq!(sup.terminate(libc::SIGINT).code(), Some(0), "{err}");
+}
+
+/// Milliseconds of every `restarting in N ms` line.
+fn restart_delays(err: &str) -> Vec<u64> {
+    err.lines()
+        .filter_map(|l| l.split("restarting in ").nth(1))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect()
+}
+
+/// The tracker settings of launch/sim.toml, and a process dying 1.5 s after each start,
+/// before healthy_after_s: the delays stop doubling at the 5 s cap and the 10 restarts run
+/// out within about a minute, with the documented line (they used to double to minutes).
+#[test]
+fn a_crash_loop_is_retried_within_the_cap_and_ends_by_its_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = format!(
+        "status_interval_s = 2.0\n{}\n{}",
+        sh_process("steady", "exec sleep 300", ""),
+        sh_process(
+            "tracker",
+            "sleep 1.5; exit 1",
+            "restart = \"on-failure\"\nmax_restarts = 10\nrestart_window_s = 60\nbackoff_ms = 500\nhealthy_after_s = 2\n",
+        )
+    );
+    let path = write_launch(dir.path(), "loop.toml", &launch);
+    let start = std::time::Instant::now();
+    let sup = Supervisor::start(&path);
+    let status = sup.wait();
+    let took = start.elapsed();
+    let err = sup.stderr();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("[supervisor] tracker exited with status 1; restart = on-failure, 10 of 10 restarts used"),
+        "{err}"
+    );
+    let delays = restart_delays(&err);
+    assert_eq!(
+        delays,
+        [500, 1000, 2000, 4000, 5000, 5000, 5000, 5000, 5000, 5000],
+        "{err}"
+    );
+    assert!(
+        took < std::time::Duration::from_secs(70),
+        "ended after {took:?}"
+    );
+    // While it is down, the status line says so, and for how long.
+    assert!(
+        err.contains("[supervisor] status: tracker down for "),
+        "{err}"
+    );
+    println!("crash loop of 10 restarts ended after {took:?}");
 }

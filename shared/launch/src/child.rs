@@ -1,6 +1,6 @@
 //! One supervised child: spawned in its own process group with a parent-death signal, its
 //! output forwarded line by line prefixed with its name, its exit described, and the
-//! bookkeeping of its restart policy (count, exponential backoff).
+//! bookkeeping of its restart policy (budget, exponential backoff up to a cap).
 
 use std::collections::VecDeque;
 use std::ffi::OsString;
@@ -122,6 +122,8 @@ pub struct SupervisedChild {
     restart_at: Option<Instant>,
     /// When the current (or last) run started.
     started_at: Option<Instant>,
+    /// When the last run ended, while the process is down.
+    pub(crate) exited_at: Option<Instant>,
     /// Restarts within the last `restart_window`, oldest first.
     recent_restarts: VecDeque<Instant>,
     /// Restarts in a row without a healthy run between them: the backoff's exponent.
@@ -145,6 +147,7 @@ impl SupervisedChild {
             restarts: 0,
             restart_at: None,
             started_at: None,
+            exited_at: None,
             recent_restarts: VecDeque::new(),
             in_a_row: 0,
             ready_by: None,
@@ -187,6 +190,29 @@ impl SupervisedChild {
     /// When a scheduled restart is due.
     pub fn restart_at(&self) -> Option<Instant> {
         self.restart_at
+    }
+
+    /// Since when the process is down: from its exit until it runs again and, if it has
+    /// `ready` services, until they are open again.
+    pub fn down_since(&self) -> Option<Instant> {
+        self.exited_at
+    }
+
+    /// Restarts counted against the budget now: those within the restart window, or
+    /// those in a row without a healthy run, whichever is more.
+    pub fn budget_used(&self) -> u32 {
+        (self.recent_restarts.len() as u32).max(self.in_a_row)
+    }
+
+    /// Moves the deadlines of a pending restart and readiness wait `by` later: the time
+    /// the pipeline was paused (Ctrl-Z) does not count.
+    pub(crate) fn postpone(&mut self, by: Duration) {
+        for t in [&mut self.restart_at, &mut self.ready_by]
+            .into_iter()
+            .flatten()
+        {
+            *t += by;
+        }
     }
 
     pub fn cancel_restart(&mut self) {
@@ -276,6 +302,9 @@ impl SupervisedChild {
         self.running = Some(Running { child, readers });
         self.restart_at = None;
         self.started_at = Some(Instant::now());
+        if self.spec.ready.is_empty() {
+            self.exited_at = None;
+        }
         Ok(pid)
     }
 
@@ -381,6 +410,7 @@ impl SupervisedChild {
         };
         let Running { readers, .. } = self.running.take()?;
         join_readers(readers);
+        self.exited_at.get_or_insert_with(Instant::now);
         Some(ExitReport(status))
     }
 
@@ -397,8 +427,9 @@ impl SupervisedChild {
 
     /// Applies the restart policy to an exit and schedules the restart, if any. The budget
     /// is `max_restarts` within `restart_window` (like systemd's `StartLimitBurst` within
-    /// `StartLimitIntervalSec`), and the backoff doubles only over restarts in a row: a
-    /// run of `healthy_after` or longer starts it over.
+    /// `StartLimitIntervalSec`), and also `max_restarts` in a row without a run of
+    /// `healthy_after`: a crash loop ends however slowly it loops. The delay doubles over
+    /// restarts in a row up to `max_backoff`; a healthy run starts both over.
     pub fn on_exit(&mut self, exit: ExitReport, now: Instant) -> Decision {
         let spec = &self.spec;
         let wants_restart = match spec.restart {
@@ -441,13 +472,27 @@ impl SupervisedChild {
                 ),
             };
         }
-        let after = spec.backoff.saturating_mul(1u32 << self.in_a_row.min(20));
+        if self.in_a_row >= spec.max_restarts {
+            return Decision::Stop {
+                reason: format!(
+                    "restart = {}, {} of {} restarts used in a row, none running {} s (healthy_after_s): stopping the pipeline",
+                    spec.restart,
+                    self.in_a_row,
+                    spec.max_restarts,
+                    spec.healthy_after.as_secs_f64()
+                ),
+            };
+        }
+        let after = spec
+            .backoff
+            .saturating_mul(1u32 << self.in_a_row.min(20))
+            .min(spec.max_backoff);
         self.in_a_row += 1;
         self.restarts += 1;
         self.recent_restarts.push_back(now);
         self.restart_at = Some(now + after);
         Decision::Restart {
-            attempt: self.recent_restarts.len() as u32,
+            attempt: self.budget_used(),
             max: spec.max_restarts,
             after,
         }
@@ -516,6 +561,7 @@ mod tests {
                 max_restarts,
                 restart_window: Duration::from_secs(window_s),
                 backoff: Duration::from_millis(500),
+                max_backoff: Duration::from_secs(5),
                 healthy_after: Duration::from_secs(10),
                 cpus: vec![],
                 priority: None,
@@ -594,5 +640,45 @@ mod tests {
             ),
             "{d:?}"
         );
+    }
+    #[test]
+    fn the_backoff_stops_doubling_at_its_cap() {
+        let mut c = child(20, 60);
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut at = t0;
+        let mut delays = Vec::new();
+        for _ in 0..8 {
+            c.started_at = Some(at);
+            let d = delay(&c.on_exit(killed(), at + ms(100))).unwrap();
+            delays.push(d.as_millis());
+            at += ms(100) + d;
+        }
+        assert_eq!(delays, [500, 1000, 2000, 4000, 5000, 5000, 5000, 5000]);
+    }
+
+    #[test]
+    fn unhealthy_runs_use_the_budget_however_slowly_they_loop() {
+        // A restart every 70 s never has 3 within one minute, but none of the runs was
+        // healthy (10 s): the 4th failure in a row ends the pipeline.
+        let mut c = child(3, 60);
+        let t0 = Instant::now();
+        let s = Duration::from_secs;
+        for k in 0..3 {
+            c.started_at = Some(t0 + s(k * 70));
+            let d = c.on_exit(killed(), t0 + s(k * 70 + 2));
+            assert!(
+                matches!(d, Decision::Restart { attempt, .. } if attempt == k as u32 + 1),
+                "{d:?}"
+            );
+        }
+        c.started_at = Some(t0 + s(210));
+        match c.on_exit(killed(), t0 + s(212)) {
+            Decision::Stop { reason } => assert_eq!(
+                reason,
+                "restart = on-failure, 3 of 3 restarts used in a row, none running 10 s (healthy_after_s): stopping the pipeline"
+            ),
+            d => panic!("expected a stop, got {d:?}"),
+        }
     }
 }

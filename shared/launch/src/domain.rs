@@ -50,6 +50,14 @@ impl DomainHooks for Domain {
             Err(e) => warn!("{e}"),
         }
     }
+
+    fn cleanup_in_background(&self) -> Option<std::thread::JoinHandle<()>> {
+        let domain = self.clone();
+        std::thread::Builder::new()
+            .name("dead-node-cleanup".into())
+            .spawn(move || DomainHooks::cleanup_dead_nodes(&domain))
+            .ok()
+    }
 }
 
 /// After every process of the domain is gone: cleans up dead nodes and returns what is
@@ -111,11 +119,14 @@ pub fn clean_stale_domains(scope: Stale, except: &str) -> Vec<Removed> {
         if scope == Stale::Idle && touched_within(&domain, SETTLE) {
             continue;
         }
+        // Counted before and after: the purge's own count misses what its dead-node
+        // cleanup (iceoryx2's) removed first, most of a domain's files.
+        let before = domain_files(&domain);
         match domain.purge_if_idle() {
             Ok(0) => {}
-            Ok(files) => removed.push(Removed {
+            Ok(_) => removed.push(Removed {
                 domain: name,
-                files,
+                files: before.saturating_sub(domain_files(&domain)),
             }),
             Err(e) => warn!("{e}"),
         }
@@ -133,6 +144,11 @@ fn supervisor_gone(name: &str) -> Option<bool> {
         Ok(comm) => comm.trim().is_empty() || !"pushq-supervisor".starts_with(comm.trim()),
         Err(_) => true,
     })
+}
+
+/// Every file `domain` has on the host, its marker included.
+fn domain_files(domain: &Domain) -> usize {
+    domain.leftovers().len() + usize::from(domain.marker().is_some())
 }
 
 /// Whether any file of `domain` changed within `age`.
@@ -181,11 +197,18 @@ pub struct DomainEntry {
     pub name: String,
     pub nodes: Vec<NodeEntry>,
     pub services: Vec<ServiceEntry>,
+    /// Files besides iceoryx2's marker: none once a pipeline stopped cleanly.
+    pub files: usize,
 }
 
 impl DomainEntry {
     pub fn alive(&self) -> usize {
         self.nodes.iter().filter(|n| n.alive).count()
+    }
+
+    /// No live process, and files of dead ones (or half-made services) left behind.
+    pub fn is_stale(&self) -> bool {
+        self.alive() == 0 && self.files > 0
     }
 }
 
@@ -193,11 +216,20 @@ impl std::fmt::Display for DomainEntry {
     /// `domain NAME: N live process(es), M dead`, then one indented line per node and service.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let dead = self.nodes.len() - self.alive();
+        if self.alive() == 0 && self.files == 0 {
+            // A fixed-name domain after a clean stop: iceoryx2's 16-byte marker, kept for
+            // the domain's next run.
+            return write!(
+                f,
+                "domain {}: stopped cleanly (only iceoryx2's marker is kept, for its next run)",
+                self.name
+            );
+        }
         write!(f, "domain {}: {} live process(es)", self.name, self.alive())?;
         if dead > 0 {
             write!(f, ", {dead} dead")?;
         }
-        if self.alive() == 0 {
+        if self.is_stale() {
             write!(f, " (stale: `pushq-supervisor clean` removes it)")?;
         }
         for n in &self.nodes {
@@ -260,6 +292,7 @@ pub fn list_domains() -> Vec<DomainEntry> {
         });
         services.sort_by(|a, b| (&a.name, &a.pattern).cmp(&(&b.name, &b.pattern)));
         entries.push(DomainEntry {
+            files: domain.leftovers().len(),
             name,
             nodes,
             services,

@@ -21,11 +21,30 @@ pub const DEFAULT_MAX_RESTARTS: u32 = 3;
 pub const DEFAULT_RESTART_WINDOW: Duration = Duration::from_secs(60);
 /// Default first restart delay (doubled after each restart in a row).
 pub const DEFAULT_BACKOFF: Duration = Duration::from_millis(500);
+/// Default longest restart delay: the doubling stops there, so a crash loop keeps being
+/// retried at a steady pace and uses up its budget instead of waiting minutes.
+pub const DEFAULT_MAX_BACKOFF: Duration = Duration::from_secs(5);
 /// Default run time after which a process counts as healthy: its next restart waits only
 /// the first backoff again.
 pub const DEFAULT_HEALTHY_AFTER: Duration = Duration::from_secs(10);
 const DEFAULT_STATUS_INTERVAL: Duration = Duration::from_secs(2);
 const DEFAULT_GRACE_PERIOD: Duration = Duration::from_secs(3);
+
+/// Accepted ranges, so that no value is silently absurd: a status line at most ten times a
+/// second, delays and windows from a millisecond-ish to a day, at most 1,000 restarts.
+const STATUS_INTERVAL_S: (f64, f64) = (0.1, 3600.0);
+const GRACE_PERIOD_S: (f64, f64) = (0.0, 600.0);
+const READY_TIMEOUT_S: (f64, f64) = (0.1, 3600.0);
+const RESTART_WINDOW_S: (f64, f64) = (1.0, 86_400.0);
+const HEALTHY_AFTER_S: (f64, f64) = (0.01, 86_400.0);
+const BACKOFF_MS: (i64, i64) = (0, 60_000);
+const MAX_BACKOFF_MS: i64 = 600_000;
+const MAX_RESTARTS: (i64, i64) = (0, 1000);
+/// The supervisor's own program: a launch file that starts it would nest supervisors
+/// without end.
+pub const SUPERVISOR_PROGRAM: &str = "pushq-supervisor";
+/// Longest iceoryx2 service name (bytes), as `ServiceName::new` accepts it.
+const MAX_SERVICE_NAME_LEN: usize = pushq_messages::iceoryx2::constants::MAX_SERVICE_NAME_LENGTH;
 /// Longest domain name accepted: it becomes a file-name prefix in `/dev/shm` and `/tmp`.
 pub use pushq_messages::MAX_DOMAIN_LEN as MAX_DOMAIN_NAME_LEN;
 
@@ -77,6 +96,8 @@ pub struct ProcessSpec {
     pub restart_window: Duration,
     /// Delay before the first restart, doubled after each restart in a row.
     pub backoff: Duration,
+    /// The longest delay the doubling reaches.
+    pub max_backoff: Duration,
     /// A process that ran this long before it exited was healthy: the backoff starts over.
     pub healthy_after: Duration,
     /// CPUs the process (and every thread it starts) may run on; empty = any.
@@ -290,9 +311,10 @@ struct RawProcess {
     ready_timeout_s: Option<Spanned<f64>>,
     #[serde(default)]
     restart: RestartPolicy,
-    max_restarts: Option<u32>,
+    max_restarts: Option<Spanned<i64>>,
     restart_window_s: Option<Spanned<f64>>,
-    backoff_ms: Option<u64>,
+    backoff_ms: Option<Spanned<i64>>,
+    max_backoff_ms: Option<Spanned<i64>>,
     healthy_after_s: Option<Spanned<f64>>,
     cpus: Option<Spanned<Vec<i64>>>,
     priority: Option<Spanned<i64>>,
@@ -420,13 +442,13 @@ impl Source<'_> {
         let status_interval = self.seconds(
             raw.status_interval_s,
             "status_interval_s",
-            false,
+            STATUS_INTERVAL_S,
             DEFAULT_STATUS_INTERVAL,
         )?;
         let grace_period = self.seconds(
             raw.grace_period_s,
             "grace_period_s",
-            true,
+            GRACE_PERIOD_S,
             DEFAULT_GRACE_PERIOD,
         )?;
         if raw.process.is_empty() {
@@ -461,33 +483,49 @@ impl Source<'_> {
             let program = self.program(&p.program, &field("program"), lookup)?;
             let mut ready = Vec::with_capacity(p.ready.len());
             for service in &p.ready {
-                if service.get_ref().trim().is_empty() {
-                    return Err(self.error(
-                        Some(service.span()),
-                        field("ready"),
-                        "expected a service name, found an empty string".into(),
-                    ));
-                }
-                ready.push(service.get_ref().clone());
+                ready.push(self.service_name(service, &field("ready"))?);
             }
             let ready_timeout = self.seconds(
                 p.ready_timeout_s,
                 &field("ready_timeout_s"),
-                false,
+                READY_TIMEOUT_S,
                 DEFAULT_READY_TIMEOUT,
             )?;
             let restart_window = self.seconds(
                 p.restart_window_s,
                 &field("restart_window_s"),
-                false,
+                RESTART_WINDOW_S,
                 DEFAULT_RESTART_WINDOW,
             )?;
             let healthy_after = self.seconds(
                 p.healthy_after_s,
                 &field("healthy_after_s"),
-                false,
+                HEALTHY_AFTER_S,
                 DEFAULT_HEALTHY_AFTER,
             )?;
+            let max_restarts = self.integer(
+                p.max_restarts.as_ref(),
+                &field("max_restarts"),
+                MAX_RESTARTS,
+                "restarts",
+            )?;
+            let backoff_ms = self.integer(
+                p.backoff_ms.as_ref(),
+                &field("backoff_ms"),
+                BACKOFF_MS,
+                "ms",
+            )?;
+            let backoff = backoff_ms.map_or(DEFAULT_BACKOFF, |ms| Duration::from_millis(ms as u64));
+            // At least the first delay: an unset cap never undercuts a long backoff_ms.
+            let max_backoff = match self.integer(
+                p.max_backoff_ms.as_ref(),
+                &field("max_backoff_ms"),
+                (backoff.as_millis() as i64, MAX_BACKOFF_MS),
+                "ms (from backoff_ms)",
+            )? {
+                Some(ms) => Duration::from_millis(ms as u64),
+                None => DEFAULT_MAX_BACKOFF.max(backoff),
+            };
             let cpus = self.cpus(p.cpus, &field("cpus"))?;
             let priority = match p.priority {
                 None => None,
@@ -512,9 +550,10 @@ impl Source<'_> {
                 ready,
                 ready_timeout,
                 restart: p.restart,
-                max_restarts: p.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
+                max_restarts: max_restarts.map_or(DEFAULT_MAX_RESTARTS, |n| n as u32),
                 restart_window,
-                backoff: p.backoff_ms.map_or(DEFAULT_BACKOFF, Duration::from_millis),
+                backoff,
+                max_backoff,
                 healthy_after,
                 cpus,
                 priority,
@@ -562,31 +601,75 @@ impl Source<'_> {
         Ok(cpus)
     }
 
+    /// Seconds within `(min, max)`, checked before any `Duration` is made of them.
     fn seconds(
         &self,
         value: Option<Spanned<f64>>,
         field: &str,
-        zero_ok: bool,
+        (min, max): (f64, f64),
         default: Duration,
     ) -> Result<Duration, LaunchFileError> {
         let Some(value) = value else {
             return Ok(default);
         };
         let s = *value.get_ref();
-        let in_range = s.is_finite() && s < 1e9 && if zero_ok { s >= 0.0 } else { s > 0.0 };
-        if !in_range {
-            let expected = if zero_ok {
-                "zero or more"
-            } else {
-                "more than zero"
-            };
+        // NaN fails both comparisons.
+        if !(s >= min && s <= max) {
             return Err(self.error(
                 Some(value.span()),
                 field.into(),
-                format!("expected a number of seconds, {expected}, found {s}"),
+                format!("expected a number of seconds from {min} to {max}, found {s:?}"),
             ));
         }
         Ok(Duration::from_secs_f64(s))
+    }
+
+    /// An integer within `(min, max)`; `unit` ends the message.
+    fn integer(
+        &self,
+        value: Option<&Spanned<i64>>,
+        field: &str,
+        (min, max): (i64, i64),
+        unit: &str,
+    ) -> Result<Option<i64>, LaunchFileError> {
+        let Some(value) = value else {
+            return Ok(None);
+        };
+        let v = *value.get_ref();
+        if !(min..=max).contains(&v) {
+            return Err(self.error(
+                Some(value.span()),
+                field.into(),
+                format!("expected {min} to {max} {unit}, found {v}"),
+            ));
+        }
+        Ok(Some(v))
+    }
+
+    /// A non-empty name iceoryx2 accepts as a service name, so that the readiness check
+    /// cannot fail at run time.
+    fn service_name(
+        &self,
+        service: &Spanned<String>,
+        field: &str,
+    ) -> Result<String, LaunchFileError> {
+        let name = service.get_ref();
+        let fail = |message: String| Err(self.error(Some(service.span()), field.into(), message));
+        if name.trim().is_empty() {
+            return fail("expected a service name, found an empty string".into());
+        }
+        if name.len() > MAX_SERVICE_NAME_LEN {
+            return fail(format!(
+                "expected a service name of at most {MAX_SERVICE_NAME_LEN} bytes (iceoryx2's limit), found one of {}",
+                name.len()
+            ));
+        }
+        if pushq_messages::iceoryx2::prelude::ServiceName::new(name).is_err() {
+            return fail(format!(
+                "{name:?} is not a valid iceoryx2 service name (e.g. \"pushq/state\")"
+            ));
+        }
+        Ok(name.clone())
     }
 
     /// A program with a `/` is a path (relative to the launch file's folder); a bare
@@ -617,11 +700,28 @@ impl Source<'_> {
                     path.display()
                 ));
             }
-            return Ok(path.canonicalize().unwrap_or(path));
+            return Self::not_the_supervisor(&path.canonicalize().unwrap_or(path)).or_else(fail);
         }
-        match lookup.find(text) {
-            Some(path) => Ok(path),
-            None => fail(format!("program {text:?} not found {}", lookup.describe())),
+        let path = match lookup.find(text) {
+            Some(path) => path,
+            None => return fail(format!("program {text:?} not found {}", lookup.describe())),
+        };
+        Self::not_the_supervisor(&path).or_else(fail)
+    }
+
+    /// Refuses `pushq-supervisor` as a process: it would start this launch file again,
+    /// and again, without end.
+    fn not_the_supervisor(path: &Path) -> Result<PathBuf, String> {
+        let real = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        let is_supervisor = [path, real.as_path()]
+            .iter()
+            .any(|p| p.file_name().is_some_and(|n| n == SUPERVISOR_PROGRAM));
+        if is_supervisor {
+            return Err(format!(
+                "{} is {SUPERVISOR_PROGRAM}: a launch file may not start a supervisor (it would start its launch file again, without end)",
+                path.display()
+            ));
         }
+        Ok(path.to_path_buf())
     }
 }

@@ -17,6 +17,8 @@ pub use domain::{
 pub use file::{
     DomainChoice, LaunchFile, LaunchFileError, Location, ProcessSpec, ProgramLookup, RestartPolicy,
 };
-pub use pipeline::{DOMAIN_ENV, DomainHooks, Ended, NoDomain, Pipeline, StartError, StopReport};
-pub use signals::{SignalWaiter, Termination, Wake};
-pub use status::{SUPERVISOR_NODE, Status, StatusMonitor, StatusWindow};
+pub use pipeline::{
+    DOMAIN_ENV, DomainHooks, Ended, NoDomain, Pipeline, SUPERVISOR_ENV, StartError, StopReport,
+};
+pub use signals::{SAME_REQUEST, SignalWaiter, Termination, Wake};
+pub use status::{DownProcess, SUPERVISOR_NODE, Status, StatusMonitor, StatusWindow};

@@ -1,9 +1,11 @@
 //! The pipeline: children started in launch-file order, each waited for until its `ready`
-//! services exist, watched and restarted per policy, and stopped in reverse order
-//! (SIGINT, then SIGKILL after the grace period, or at once on a second termination signal).
+//! services exist, watched and restarted per policy, paused and resumed together (Ctrl-Z,
+//! `fg`), and stopped in reverse order (SIGINT, then SIGKILL after the grace period, or at
+//! once on a second termination signal).
 
 use std::ffi::OsString;
 use std::fmt;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tracing::{error, info, warn};
@@ -11,9 +13,13 @@ use tracing::{error, info, warn};
 use crate::child::{Decision, ExitReport, LogSink, SpawnError, SupervisedChild};
 use crate::file::LaunchFile;
 use crate::signals::{SignalWaiter, Termination, Wake};
+use crate::status::DownProcess;
 
 /// Environment variable that tells every child its iceoryx2 domain.
 pub use pushq_messages::DOMAIN_ENV;
+/// Environment variable that tells every child the supervisor's pid: a supervisor that
+/// finds it set to a running supervisor refuses to start (no nesting without end).
+pub const SUPERVISOR_ENV: &str = "PUSHQ_SUPERVISOR_PID";
 
 /// Longest sleep between two polls of the children when no SIGCHLD wakes the waiter
 /// (a test thread) and between two readiness checks.
@@ -27,6 +33,12 @@ pub trait DomainHooks {
     fn service_opened_by(&self, service: &str, group: u32) -> Result<bool, String>;
     /// Removes what dead nodes of the domain left behind (before a (re)start, after a stop).
     fn cleanup_dead_nodes(&self);
+    /// The same cleanup on a thread of its own, started when a child exits: its wait for
+    /// another process's cleanup (up to a second) then overlaps the restart's backoff
+    /// instead of blocking the supervisor's loop. `None`: the restart cleans up itself.
+    fn cleanup_in_background(&self) -> Option<JoinHandle<()>> {
+        None
+    }
 }
 
 /// For pipelines that need no domain: no cleanup, and any readiness check fails.
@@ -137,7 +149,8 @@ fn check_ready_again(hooks: &dyn DomainHooks, child: &mut SupervisedChild, now: 
     };
     let spec = child.spec();
     if missing.is_empty() {
-        let took = child.running_for(now).unwrap_or_default();
+        // Now, not the loop's `now`: the restart may have happened after it was taken.
+        let took = child.running_for(Instant::now()).unwrap_or_default();
         info!(
             "{} ready again after restart {} ({} ms): {}",
             spec.name,
@@ -146,6 +159,7 @@ fn check_ready_again(hooks: &dyn DomainHooks, child: &mut SupervisedChild, now: 
             spec.ready.join(", ")
         );
         child.ready_by = None;
+        child.exited_at = None;
     } else if now >= deadline {
         warn!(
             "{} did not create {} within {:.1} s of its restart: SIGKILL",
@@ -162,6 +176,12 @@ fn check_ready_again(hooks: &dyn DomainHooks, child: &mut SupervisedChild, now: 
 pub struct Pipeline {
     children: Vec<SupervisedChild>,
     grace: Duration,
+    /// The dead-node cleanup started at an exit, while it runs: restarts wait for it.
+    cleanup: Option<JoinHandle<()>>,
+    /// Another exit came while it ran: one more cleanup once it is done.
+    cleanup_again: bool,
+    /// The hooks clean up in the background: a restart need not clean up itself.
+    background_cleanup: bool,
 }
 
 impl Pipeline {
@@ -175,6 +195,9 @@ impl Pipeline {
                 .map(|spec| SupervisedChild::new(spec.clone(), env.clone(), sink.clone()))
                 .collect(),
             grace: launch.grace_period,
+            cleanup: None,
+            cleanup_again: false,
+            background_cleanup: false,
         }
     }
 
@@ -197,15 +220,16 @@ impl Pipeline {
         hooks: &dyn DomainHooks,
         signals: &SignalWaiter,
     ) -> Result<(), StartError> {
-        for child in &mut self.children {
+        for i in 0..self.children.len() {
             hooks.cleanup_dead_nodes();
-            child.spawn()?;
-            let spec = child.spec().clone();
+            self.children[i].spawn()?;
+            let spec = self.children[i].spec().clone();
             if spec.ready.is_empty() {
                 continue;
             }
-            let deadline = Instant::now() + spec.ready_timeout;
+            let mut deadline = Instant::now() + spec.ready_timeout;
             loop {
+                let child = &mut self.children[i];
                 let missing = missing_services(hooks, child).map_err(|message| {
                     StartError::ReadinessCheck {
                         name: spec.name.clone(),
@@ -232,18 +256,69 @@ impl Pipeline {
                         timeout: spec.ready_timeout,
                     });
                 }
-                if let Wake::Termination(t) = signals.wait((deadline - now).min(POLL)) {
-                    return Err(StartError::Interrupted(t));
+                match signals.wait((deadline - now).min(POLL)) {
+                    Wake::Termination(t) => return Err(StartError::Interrupted(t)),
+                    Wake::Suspend => deadline += self.suspend(signals),
+                    Wake::Continued => self.resume(Duration::ZERO),
+                    _ => {}
                 }
             }
         }
         Ok(())
     }
 
+    /// Ctrl-Z: SIGTSTP to every child's process group, then the supervisor stops itself
+    /// as a shell expects of a job; once continued (`fg`), SIGCONT to every child, and
+    /// pending restart and readiness deadlines move by the pause. Returns the pause.
+    pub fn suspend(&mut self, signals: &SignalWaiter) -> Duration {
+        for child in &self.children {
+            child.signal(libc::SIGTSTP);
+        }
+        info!("SIGTSTP: pipeline paused (`fg` or SIGCONT resumes it)");
+        let paused = signals.stop_this_process();
+        info!("pipeline resumed after {:.1} s", paused.as_secs_f64());
+        self.resume(paused);
+        paused
+    }
+
+    /// SIGCONT to every child (the supervisor was continued), and pending deadlines moved
+    /// by `paused`, the time the pipeline stood still.
+    pub fn resume(&mut self, paused: Duration) {
+        for child in &mut self.children {
+            child.signal(libc::SIGCONT);
+            child.postpone(paused);
+        }
+    }
+
+    /// The processes that are down now, with how long and what their restart is at.
+    pub fn down(&self, now: Instant) -> Vec<DownProcess> {
+        self.children
+            .iter()
+            .filter_map(|c| {
+                let since = c.down_since()?;
+                Some(DownProcess {
+                    name: c.name().to_string(),
+                    down_for: now.saturating_duration_since(since),
+                    restart_in: c.restart_at().map(|at| at.saturating_duration_since(now)),
+                    restart: c.budget_used(),
+                    max_restarts: c.spec().max_restarts,
+                })
+            })
+            .collect()
+    }
+
     /// Reaps exited children, applies their restart policy and performs due restarts.
     /// Returns the exit that ends the pipeline, if any.
     pub fn poll(&mut self, hooks: &dyn DomainHooks) -> Result<(), Ended> {
         let now = Instant::now();
+        if self.cleanup.as_ref().is_some_and(JoinHandle::is_finished)
+            && let Some(done) = self.cleanup.take()
+        {
+            let _ = done.join();
+            if std::mem::take(&mut self.cleanup_again) {
+                self.cleanup = hooks.cleanup_in_background();
+            }
+        }
         for child in &mut self.children {
             if let Some(exit) = child.try_reap() {
                 match child.on_exit(exit, now) {
@@ -251,11 +326,19 @@ impl Pipeline {
                         attempt,
                         max,
                         after,
-                    } => warn!(
-                        "{} exited with {exit}; restarting in {} ms (restart {attempt} of {max})",
-                        child.name(),
-                        after.as_millis()
-                    ),
+                    } => {
+                        warn!(
+                            "{} exited with {exit}; restarting in {} ms (restart {attempt} of {max})",
+                            child.name(),
+                            after.as_millis()
+                        );
+                        if self.cleanup.is_some() {
+                            self.cleanup_again = true;
+                        } else {
+                            self.cleanup = hooks.cleanup_in_background();
+                            self.background_cleanup |= self.cleanup.is_some();
+                        }
+                    }
                     Decision::Stop { reason } => {
                         return Err(Ended {
                             name: child.name().to_string(),
@@ -266,7 +349,13 @@ impl Pipeline {
                 }
             }
             if !child.is_running() && child.restart_at().is_some_and(|at| at <= now) {
-                hooks.cleanup_dead_nodes();
+                if self.cleanup.is_some() {
+                    // Still removing what the dead process left: the restart waits for it.
+                    continue;
+                }
+                if !self.background_cleanup {
+                    hooks.cleanup_dead_nodes();
+                }
                 if let Err(e) = child.spawn() {
                     child.cancel_restart();
                     return Err(Ended {
@@ -287,7 +376,7 @@ impl Pipeline {
     /// Whether a restarted child is still to create its `ready` services: the main loop
     /// then polls at [`POLL`] to notice it soon.
     pub fn awaiting_readiness(&self) -> bool {
-        self.children.iter().any(|c| c.ready_by.is_some())
+        self.cleanup.is_some() || self.children.iter().any(|c| c.ready_by.is_some())
     }
 
     /// The earliest scheduled restart, so the main loop can sleep until then.
@@ -334,6 +423,7 @@ impl Pipeline {
                     );
                     break;
                 }
+                // Ctrl-Z while stopping is ignored: the stop goes on.
                 if let Wake::Termination(t) = signals.wait((deadline - now).min(POLL)) {
                     warn!("second termination signal ({t}): SIGKILL to every child");
                     report.hurried = true;
@@ -360,6 +450,10 @@ impl Pipeline {
                     None => error!("{} could not be reaped", child.name()),
                 }
             }
+        }
+        // Done before the caller's own final cleanup of the domain, not beside it.
+        if let Some(cleanup) = self.cleanup.take() {
+            let _ = cleanup.join();
         }
         report
     }

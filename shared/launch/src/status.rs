@@ -1,6 +1,7 @@
-//! The supervisor's status line: frames/s, balls tracked, the learner's windowed average
-//! reward and end-to-end latency percentiles (capture -> command published, and capture ->
-//! motor acknowledged), read from the pipeline's own services (`pushq/state`,
+//! The supervisor's status line: which processes are down, frames/s, balls tracked, the
+//! learner's windowed average reward and unexecuted commands, and end-to-end latency
+//! percentiles (capture -> command published, and capture -> motor acknowledged), read
+//! from the pipeline's own services (`pushq/state`,
 //! `pushq/stats`, `pushq/motor`) through pushq-messages' receivers. It never reads
 //! `pushq/command`: that queue never overwrites, so a slow supervisor would make the
 //! learner's sends fail; every motor report carries its command's stamps instead.
@@ -19,15 +20,52 @@ use tracing::warn;
 /// iceoryx2 node name of the supervisor (`iox2 node list` shows it).
 pub const SUPERVISOR_NODE: &str = "pushq-supervisor";
 
+/// A process of the pipeline that is down (exited, not yet running and ready again).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DownProcess {
+    pub name: String,
+    pub down_for: Duration,
+    /// Until its scheduled restart; `None` once restarted (waiting for readiness).
+    pub restart_in: Option<Duration>,
+    /// Restarts counted against its budget, this one included.
+    pub restart: u32,
+    pub max_restarts: u32,
+}
+
+impl fmt::Display for DownProcess {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} down for {:.1} s (restart {} of {} ",
+            self.name,
+            self.down_for.as_secs_f64(),
+            self.restart,
+            self.max_restarts
+        )?;
+        match self.restart_in {
+            Some(d) => write!(f, "in {:.1} s)", d.as_secs_f64()),
+            None => write!(f, "starting)"),
+        }
+    }
+}
+
 /// One status interval's figures.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Status {
+    /// Processes down at the end of the interval (the supervisor fills this in).
+    pub down: Vec<DownProcess>,
     /// Frames produced per second (from the tracker's `frame_seq`), if two states were seen.
     pub frames_per_s: Option<f64>,
-    /// Balls in the newest state.
+    /// Balls in the interval's newest state; `None` when no state came in the interval
+    /// (with no tracker, no count is known).
     pub balls: Option<u32>,
+    /// Since when no state came, if none came in the interval (`None`: never any).
+    pub no_state_for: Option<Duration>,
     /// The newest learning stats: `(avg_reward, window)`.
     pub reward: Option<(f64, u64)>,
+    /// The newest stats' commands not executed and unanswered (since the learner started).
+    pub not_executed: u64,
+    pub unanswered: u64,
     /// Captured -> learner published (the command is out), over the interval's commands
     /// (as their motor reports tell).
     pub latency_p50: Option<Duration>,
@@ -44,19 +82,32 @@ pub struct Status {
 
 impl fmt::Display for Status {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.frames_per_s {
-            Some(fps) => write!(f, "{fps:.1} frames/s")?,
-            None => write!(f, "- frames/s")?,
+        for down in &self.down {
+            write!(f, "{down}, ")?;
         }
-        match self.balls {
-            Some(n) => write!(f, ", {n} balls tracked")?,
-            None => write!(f, ", no state")?,
+        match (self.balls, self.no_state_for) {
+            (Some(n), _) => {
+                match self.frames_per_s {
+                    Some(fps) => write!(f, "{fps:.1} frames/s")?,
+                    None => write!(f, "- frames/s")?,
+                }
+                write!(f, ", {n} balls tracked")?
+            }
+            (None, Some(d)) => write!(f, "no state for {:.1} s", d.as_secs_f64())?,
+            (None, None) => write!(f, "no state")?,
         }
         match self.reward {
             // The learner reports NaN until its first window of steps has closed.
             Some((r, w)) if r.is_nan() => write!(f, ", avg reward - (first {w}-step window)")?,
             Some((r, w)) => write!(f, ", avg reward {r:.3} (window {w})")?,
             None => write!(f, ", no stats")?,
+        }
+        // Only when non-zero: a healthy run keeps its short line.
+        if self.not_executed > 0 {
+            write!(f, ", {} not executed", self.not_executed)?;
+        }
+        if self.unanswered > 0 {
+            write!(f, ", {} unanswered", self.unanswered)?;
         }
         match (self.latency_p50, self.latency_p99) {
             (Some(p50), Some(p99)) => write!(
@@ -99,8 +150,11 @@ pub struct StatusWindow {
     /// `(frame_seq, when)` the frame rate is measured from.
     baseline: Option<(u64, Instant)>,
     newest: Option<(u64, Instant)>,
+    /// Balls in the newest state of the current interval.
     balls: Option<u32>,
     reward: Option<(f64, u64)>,
+    not_executed: u64,
+    unanswered: u64,
     latencies: Vec<Duration>,
     commands: usize,
     ack_latencies: Vec<Duration>,
@@ -120,6 +174,8 @@ impl StatusWindow {
 
     pub fn on_stats(&mut self, stats: &LearningStats) {
         self.reward = Some((stats.avg_reward, stats.window));
+        self.not_executed = stats.not_executed;
+        self.unanswered = stats.unanswered;
     }
 
     pub fn on_report(&mut self, report: &MotorReport) {
@@ -142,9 +198,9 @@ impl StatusWindow {
         }
     }
 
-    /// The interval's figures; the next interval measures frames from the newest state
-    /// and keeps the last known balls and reward.
-    pub fn finish(&mut self) -> Status {
+    /// The interval's figures at `now`; the next interval measures frames from the newest
+    /// state and keeps the last known reward (balls are counted anew).
+    pub fn finish(&mut self, now: Instant) -> Status {
         let frames_per_s = match (self.baseline, self.newest) {
             (Some((seq0, t0)), Some((seq1, t1))) if t1 > t0 && seq1 >= seq0 => {
                 Some((seq1 - seq0) as f64 / (t1 - t0).as_secs_f64())
@@ -154,9 +210,16 @@ impl StatusWindow {
         self.latencies.sort_unstable();
         self.ack_latencies.sort_unstable();
         let status = Status {
+            down: Vec::new(),
             frames_per_s,
             balls: self.balls,
+            no_state_for: match self.balls {
+                Some(_) => None,
+                None => self.newest.map(|(_, t)| now.saturating_duration_since(t)),
+            },
             reward: self.reward,
+            not_executed: self.not_executed,
+            unanswered: self.unanswered,
             latency_p50: percentile(&self.latencies, 0.50),
             latency_p99: percentile(&self.latencies, 0.99),
             commands: self.commands,
@@ -165,6 +228,7 @@ impl StatusWindow {
             reports: self.reports,
         };
         self.baseline = self.newest;
+        self.balls = None;
         self.latencies.clear();
         self.commands = 0;
         self.ack_latencies.clear();
@@ -230,7 +294,7 @@ impl StatusMonitor {
     /// Ends the interval and returns its figures.
     pub fn finish(&mut self) -> Status {
         self.drain();
-        self.window.finish()
+        self.window.finish(Instant::now())
     }
 }
 
@@ -269,7 +333,7 @@ mod tests {
             ..trail(1, 1)
         };
         w.on_report(&MotorReport::new(0, 101, watchdog, MotorOutcome::Stopped));
-        let s = w.finish();
+        let s = w.finish(Instant::now());
         assert_eq!(s.latency_p50, Some(Duration::from_millis(50)));
         assert_eq!(s.commands, 101);
         assert_eq!(s.ack_p50, Some(Duration::from_millis(60)));
@@ -283,7 +347,7 @@ mod tests {
             "{s}"
         );
         // The next interval starts empty; without reports the line is as before.
-        let s = w.finish();
+        let s = w.finish(Instant::now());
         assert_eq!((s.ack_p50, s.reports), (None, 0));
         assert!(
             s.to_string()
@@ -300,7 +364,7 @@ mod tests {
             Timestamps::captured_at(T0),
             MotorOutcome::Rejected,
         ));
-        let line = w.finish().to_string();
+        let line = w.finish(Instant::now()).to_string();
         assert!(
             line.ends_with(", no frame->ack latency (1 motor reports)"),
             "{line}"

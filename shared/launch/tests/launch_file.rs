@@ -214,7 +214,7 @@ fn bad_durations_are_rejected() {
     let (err, path) =
         reject("status_interval_s = 0\n[[process]]\nname = \"a\"\nprogram = \"sh\"\n");
     assert_at(&err, &path, 1, "status_interval_s");
-    assert!(err.contains("more than zero"), "{err}");
+    assert!(err.contains("from 0.1 to 3600, found 0"), "{err}");
     let (err, path) =
         reject("[[process]]\nname = \"a\"\nprogram = \"sh\"\nready_timeout_s = -2.0\n");
     assert_at(&err, &path, 4, "process[0].ready_timeout_s");
@@ -335,4 +335,126 @@ fn bad_cpus_and_priorities_are_rejected_with_their_field() {
         assert_at(&err, &path, 4, field);
         assert!(err.contains(expected), "{line}: {err}");
     }
+}
+
+#[test]
+fn intervals_backoffs_and_budgets_out_of_their_range_are_rejected_by_name() {
+    let head = "[[process]]\nname = \"a\"\nprogram = \"sh\"\n";
+    let cases = [
+        (
+            "backoff_ms = 9223372036854775807",
+            "process[0].backoff_ms",
+            "expected 0 to 60000 ms, found 9223372036854775807",
+        ),
+        (
+            "backoff_ms = -1",
+            "process[0].backoff_ms",
+            "expected 0 to 60000 ms, found -1",
+        ),
+        (
+            "max_backoff_ms = 100",
+            "process[0].max_backoff_ms",
+            "expected 500 to 600000 ms (from backoff_ms), found 100",
+        ),
+        (
+            "max_restarts = 1001",
+            "process[0].max_restarts",
+            "expected 0 to 1000 restarts, found 1001",
+        ),
+        (
+            "restart_window_s = 1e300",
+            "process[0].restart_window_s",
+            "seconds from 1 to 86400, found 1e300",
+        ),
+        (
+            "healthy_after_s = nan",
+            "process[0].healthy_after_s",
+            "seconds from 0.01 to 86400, found NaN",
+        ),
+        (
+            "ready_timeout_s = inf",
+            "process[0].ready_timeout_s",
+            "seconds from 0.1 to 3600, found inf",
+        ),
+        (
+            "ready_timeout_s = 1e-300",
+            "process[0].ready_timeout_s",
+            "found 1e-300",
+        ),
+    ];
+    for (line, field, expected) in cases {
+        let (err, path) = reject(&format!("{head}{line}\n"));
+        assert_at(&err, &path, 4, field);
+        assert!(err.contains(expected), "{line}: {err}");
+    }
+    for (line, expected) in [
+        (
+            "status_interval_s = 1e-6",
+            "seconds from 0.1 to 3600, found 1e-6",
+        ),
+        ("grace_period_s = -1", "seconds from 0 to 600, found -1.0"),
+        (
+            "grace_period_s = 1e300",
+            "seconds from 0 to 600, found 1e300",
+        ),
+    ] {
+        let (err, path) = reject(&format!("{line}\n{head}"));
+        assert_at(&err, &path, 1, line.split(' ').next().unwrap());
+        assert!(err.contains(expected), "{line}: {err}");
+    }
+}
+
+#[test]
+fn the_backoff_cap_defaults_to_five_seconds_or_the_first_delay() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "[[process]]\nname = \"a\"\nprogram = \"sh\"\n\n[[process]]\nname = \"b\"\nprogram = \"sh\"\nbackoff_ms = 8000\n\n[[process]]\nname = \"c\"\nprogram = \"sh\"\nmax_backoff_ms = 2000\n";
+    let path = write(dir.path(), "cap.toml", text);
+    let launch = LaunchFile::load(&path, &lookup()).unwrap();
+    let caps: Vec<u128> = launch
+        .processes
+        .iter()
+        .map(|p| p.max_backoff.as_millis())
+        .collect();
+    assert_eq!(caps, [5000, 8000, 2000]);
+}
+
+#[test]
+fn a_launch_file_may_not_start_the_supervisor() {
+    let dir = tempfile::tempdir().unwrap();
+    let fake = write(dir.path(), "pushq-supervisor", "#!/bin/sh\n");
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // By name, by path, and through a symbolic link of another name.
+    std::os::unix::fs::symlink(&fake, dir.path().join("helper")).unwrap();
+    let lookup = ProgramLookup::new(vec![dir.path().to_path_buf()], None);
+    for program in ["pushq-supervisor", "./pushq-supervisor", "./helper"] {
+        let path = write(
+            dir.path(),
+            "self.toml",
+            &format!("[[process]]\nname = \"again\"\nprogram = \"{program}\"\n"),
+        );
+        let err = LaunchFile::load(&path, &lookup).unwrap_err().to_string();
+        assert_at(&err, &path, 3, "process[0].program");
+        assert!(
+            err.contains("a launch file may not start a supervisor"),
+            "{program}: {err}"
+        );
+    }
+}
+
+#[test]
+fn ready_names_iceoryx2_would_refuse_are_rejected_at_the_file_check() {
+    let head = "[[process]]\nname = \"a\"\nprogram = \"sh\"\n";
+    let long = "s".repeat(300);
+    let (err, path) = reject(&format!("{head}ready = [\"pushq/state\", \"{long}\"]\n"));
+    assert_at(&err, &path, 4, "process[0].ready");
+    assert!(
+        err.contains("at most 255 bytes (iceoryx2's limit), found one of 300"),
+        "{err}"
+    );
+    let (err, path) = reject(&format!("{head}ready = [\"iox2://pushq/state\"]\n"));
+    assert_at(&err, &path, 4, "process[0].ready");
+    assert!(err.contains("not a valid iceoryx2 service name"), "{err}");
+    let (err, path) = reject(&format!("{head}ready = [\" \"]\n"));
+    assert_at(&err, &path, 4, "process[0].ready");
+    assert!(err.contains("empty"), "{err}");
 }

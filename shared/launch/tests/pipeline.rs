@@ -36,6 +36,7 @@ fn sh(name: &str, script: &str, restart: RestartPolicy, max_restarts: u32) -> Pr
         max_restarts,
         restart_window: Duration::from_secs(60),
         backoff: Duration::from_millis(1),
+        max_backoff: Duration::from_secs(5),
         healthy_after: Duration::from_secs(10),
         cpus: vec![],
         priority: None,
