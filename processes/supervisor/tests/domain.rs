@@ -223,8 +223,20 @@ fn a_fixed_domain_keeps_its_marker_and_ends_clean() {
     assert_eq!(status.code(), Some(0), "{}", sup.stderr());
     let domain = Domain::from_name(&name).unwrap();
     assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
-    // A fixed domain may be shared by later runs: the supervisor leaves its marker alone.
+    // A fixed domain may be shared by later runs: the supervisor leaves its marker alone,
+    // and `list` does not call the domain stale for it.
     assert!(domain.marker().is_some());
+    let out = std::process::Command::new(common::SUPERVISOR)
+        .arg("list")
+        .output()
+        .unwrap();
+    let listing = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        listing.contains(&format!(
+            "domain {name}: stopped cleanly (only iceoryx2's marker is kept, for its next run)"
+        )),
+        "{listing}"
+    );
     assert!(domain.remove_marker().unwrap());
 }
 

@@ -295,14 +295,17 @@ fn clean_removes_dead_domains_only() {
     assert!(!before.is_empty());
     // `clean` leaves files that changed within the last 2 s alone (a pipeline starting).
     std::thread::sleep(std::time::Duration::from_millis(2500));
+    let dead_files = dead_domain.leftovers().len() + usize::from(dead_domain.marker().is_some());
+    assert!(dead_files > 1, "{:?}", dead_domain.leftovers());
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_pushq-supervisor"))
         .arg("clean")
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
+    // Every file counted, also those iceoryx2's dead-node cleanup removed first.
     assert!(
-        err.contains(&format!("removed domain {dead_name}")),
+        err.contains(&format!("removed domain {dead_name}: {dead_files} file(s)")),
         "{err}"
     );
     assert!(!err.contains(&format!("live-{}", live_sup.pid())), "{err}");
