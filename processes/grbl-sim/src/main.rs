@@ -32,6 +32,12 @@ struct Args {
     /// Test mode: every Nth jog runs in GRBL's `Run` state (the Jog/Run race).
     #[arg(long, value_name = "N")]
     run_race_every: Option<u64>,
+    /// Serial speed the simulated line keeps: every byte in and out takes 10 bit times.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Play a GRBL 0.9 controller (its greeting, status reports and `$I`).
+    #[arg(long, conflicts_with_all = ["silent", "garbage", "error_every_jog", "delay_ok_ms"])]
+    grbl_0_9: bool,
 }
 
 /// `N=V` of `--set`.
@@ -49,6 +55,9 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.baud == 0 {
+        bail!("--baud 0: expected a serial speed such as 115200");
+    }
     let behaviour = if args.silent {
         Behaviour::Silent
     } else if args.garbage {
@@ -57,6 +66,8 @@ fn real_main() -> anyhow::Result<()> {
         Behaviour::ErrorEveryJog(n)
     } else if let Some(ms) = args.delay_ok_ms {
         Behaviour::DelayOk(Duration::from_millis(ms))
+    } else if args.grbl_0_9 {
+        Behaviour::Grbl09
     } else {
         Behaviour::Normal
     };
@@ -77,12 +88,14 @@ fn real_main() -> anyhow::Result<()> {
         behaviour,
         settings,
         run_race_every: args.run_race_every,
+        baud: args.baud,
         ..SimOptions::default()
     })?;
     // The one line on stdout: scripts read the path from it.
     println!("{}", sim.path().display());
     tracing::info!(
-        "pushq-grbl-sim: GRBL 1.1h ({behaviour:?}) on {}",
+        "pushq-grbl-sim: GRBL 1.1h ({behaviour:?}, {} baud) on {}",
+        args.baud,
         sim.path().display()
     );
     rx.recv()?;

@@ -1,5 +1,6 @@
-//! The jog line grammar of GRBL 1.1 (`$J=` followed by G-code words), with the error
-//! codes GRBL gives for each way a jog line can be wrong.
+//! The jog line grammar of GRBL 1.1 (`$J=` followed by G-code words) and the few G-code
+//! words the simulator runs (G0/G1 moves in `Run`), with the error codes GRBL gives for
+//! each way a line can be wrong.
 
 /// GRBL 1.1 status codes the parser produces (`error:N`).
 pub mod code {
@@ -44,17 +45,11 @@ impl Jog {
     }
 }
 
-/// Parses the words after `$J=` (already upper-cased, whitespace removed, as GRBL's
-/// line reader does). `Err(n)` is GRBL's `error:n`.
-pub fn parse(words: &str) -> Result<Jog, u32> {
-    let bytes = words.as_bytes();
+/// The words of one line as (letter, value), split as GRBL's parser reads them.
+fn words(line: &str) -> Result<Vec<(u8, f64)>, u32> {
+    let bytes = line.as_bytes();
     let mut i = 0;
-    let mut axes = [None; 3];
-    let mut feed = None;
-    let mut relative = false;
-    let mut inches = false;
-    let mut machine_coordinates = false;
-    let (mut distance_set, mut units_set) = (false, false);
+    let mut out = Vec::new();
     while i < bytes.len() {
         let letter = bytes[i];
         if !letter.is_ascii_uppercase() {
@@ -67,7 +62,22 @@ pub fn parse(words: &str) -> Result<Jog, u32> {
         {
             i += 1;
         }
-        let value: f64 = words[start..i].parse().map_err(|_| code::BAD_NUMBER)?;
+        let value: f64 = line[start..i].parse().map_err(|_| code::BAD_NUMBER)?;
+        out.push((letter, value));
+    }
+    Ok(out)
+}
+
+/// Parses the words after `$J=` (already upper-cased, whitespace removed, as GRBL's
+/// line reader does). `Err(n)` is GRBL's `error:n`.
+pub fn parse(line: &str) -> Result<Jog, u32> {
+    let mut axes = [None; 3];
+    let mut feed = None;
+    let mut relative = false;
+    let mut inches = false;
+    let mut machine_coordinates = false;
+    let (mut distance_set, mut units_set) = (false, false);
+    for (letter, value) in words(line)? {
         match letter {
             b'G' => {
                 if value == 90.0 || value == 91.0 {
@@ -127,6 +137,109 @@ pub fn parse(words: &str) -> Result<Jog, u32> {
     })
 }
 
+/// The G-code parser's modal state (GRBL's `gc_state`) as far as the simulator keeps
+/// it: distance mode, units, motion mode and feed. A soft reset restores the default.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Modal {
+    pub relative: bool,
+    pub inches: bool,
+    /// G0 (rapid, at the axes' max rates) rather than G1 (at F).
+    pub rapid: bool,
+    /// mm/min; 0 = never set (a G1 then is `error:22`).
+    pub feed_mm_min: f64,
+}
+
+impl Default for Modal {
+    /// GRBL's power-up state: G0 G90 G21, no feed.
+    fn default() -> Self {
+        Modal {
+            relative: false,
+            inches: false,
+            rapid: true,
+            feed_mm_min: 0.0,
+        }
+    }
+}
+
+/// A motion a G-code line asks for: its target (mm, machine) and feed (mm/min,
+/// infinite for G0: the planner caps it at the max rates).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Motion {
+    pub target: [f64; 3],
+    pub feed_mm_min: f64,
+}
+
+/// One G-code line from `from` (G0, G1, G20/G21, G90/G91, G53, F, X/Y/Z, N; anything
+/// else is `error:20`, unsupported here). The modal state changes only when the line is
+/// accepted, as GRBL commits it. `Ok(None)`: a line without axis words (modal only).
+pub fn parse_gcode(line: &str, modal: &mut Modal, from: [f64; 3]) -> Result<Option<Motion>, u32> {
+    const UNSUPPORTED: u32 = 20;
+    let mut next = *modal;
+    let mut axes: [Option<f64>; 3] = [None; 3];
+    let mut feed = None;
+    for (letter, value) in words(line)? {
+        match letter {
+            b'G' => match value {
+                0.0 => next.rapid = true,
+                1.0 => next.rapid = false,
+                20.0 => next.inches = true,
+                21.0 => next.inches = false,
+                90.0 => next.relative = false,
+                91.0 => next.relative = true,
+                53.0 => {}
+                _ => return Err(UNSUPPORTED),
+            },
+            b'X' | b'Y' | b'Z' => {
+                let axis = (letter - b'X') as usize;
+                if axes[axis].replace(value).is_some() {
+                    return Err(code::REPEATED_WORD);
+                }
+            }
+            b'F' => {
+                if feed.replace(value).is_some() {
+                    return Err(code::REPEATED_WORD);
+                }
+                if value < 0.0 {
+                    return Err(code::NEGATIVE_VALUE);
+                }
+            }
+            b'N' => {}
+            _ => return Err(UNSUPPORTED),
+        }
+    }
+    let scale = if next.inches { 25.4 } else { 1.0 };
+    if let Some(f) = feed {
+        next.feed_mm_min = f * scale;
+    }
+    let motion = if axes.iter().all(Option::is_none) {
+        None
+    } else {
+        if !next.rapid && next.feed_mm_min <= 0.0 {
+            return Err(code::UNDEFINED_FEED);
+        }
+        let mut target = from;
+        for (i, v) in axes.iter().enumerate() {
+            if let Some(v) = v {
+                target[i] = if next.relative {
+                    from[i] + v * scale
+                } else {
+                    v * scale
+                };
+            }
+        }
+        Some(Motion {
+            target,
+            feed_mm_min: if next.rapid {
+                f64::INFINITY
+            } else {
+                next.feed_mm_min
+            },
+        })
+    };
+    *modal = next;
+    Ok(motion)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,5 +271,31 @@ mod tests {
         assert_eq!(parse("X1.2.3F100"), Err(code::BAD_NUMBER));
         assert_eq!(parse("1X1F100"), Err(code::EXPECTED_LETTER));
         assert_eq!(parse("X1F-5"), Err(code::NEGATIVE_VALUE));
+    }
+
+    #[test]
+    fn gcode_is_modal_and_committed_only_when_accepted() {
+        let mut m = Modal::default();
+        assert_eq!(
+            parse_gcode("G1X1", &mut m, [0.0; 3]),
+            Err(code::UNDEFINED_FEED)
+        );
+        assert_eq!(m, Modal::default(), "a refused line changes nothing");
+        let g = parse_gcode("G91G1X1F600", &mut m, [1.0, 0.0, 0.0]).unwrap();
+        assert_eq!(
+            g.map(|g| (g.target, g.feed_mm_min)),
+            Some(([2.0, 0.0, 0.0], 600.0))
+        );
+        let g = parse_gcode("Y-2", &mut m, [2.0, 0.0, 0.0])
+            .unwrap()
+            .unwrap();
+        assert_eq!((g.target, g.feed_mm_min), ([2.0, -2.0, 0.0], 600.0));
+        assert_eq!(parse_gcode("G90", &mut m, [0.0; 3]), Ok(None));
+        let g = parse_gcode("G0X5", &mut m, [2.0, -2.0, 0.0])
+            .unwrap()
+            .unwrap();
+        assert_eq!(g.target, [5.0, -2.0, 0.0]);
+        assert!(g.feed_mm_min.is_infinite());
+        assert_eq!(parse_gcode("M3S100", &mut m, [0.0; 3]), Err(20));
     }
 }

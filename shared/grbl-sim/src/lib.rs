@@ -16,33 +16,51 @@
 //! - `$J=` jog lines ([`jog::parse`]) only in Idle or Jog (else `error:8`), checked
 //!   against `$130..$132` with soft limits `$20=1` (`error:15`), planned in a planner of
 //!   15 blocks ([`motion`]): F silently capped by `$110..$112`, trapezoidal motion at
-//!   `$120..$122` with junction-deviation corners. A jog line meeting a full planner is
-//!   held (no `ok`, no further reading) with the target it was parsed with; a jog
-//!   cancel meanwhile flushes the planner and that line is then planned to its old
-//!   target (the end of all cancelled jogs plus its own move), as `mc_line` does;
+//!   `$120..$122` with junction-deviation corners, prepared in 10 ms step segments at
+//!   most 5 ahead of the steps (a block leaves the planner, and `Bf:` frees it, when its
+//!   last segment is prepared; a hold or jog cancel decelerates only after the prepared
+//!   segments have run). A jog line meeting a full planner is held (no `ok`, no further
+//!   reading) with the target it was parsed with; a jog cancel meanwhile flushes the
+//!   planner and that line is then planned to its old target (the end of all cancelled
+//!   jogs plus its own move), as `mc_line` does;
+//! - G-code lines `G0`/`G1` with `G20/G21`, `G90/G91`, `G53`, `F`, `X/Y/Z`, `N`
+//!   ([`jog::parse_gcode`], modal as GRBL's parser): their motion runs in `Run`; other
+//!   G-code words answer `error:20`, any G-code `error:9` in Alarm or Jog;
+//! - `$1`, the stepper idle delay: when a motion's steps end (`st_go_idle`, in the
+//!   stepper interrupt) the main loop stalls `$1` ms (none at `$1=255`): no line is read
+//!   or answered and a `?` meanwhile is answered afterwards, still in `Jog` with `FS:0`,
+//!   before the state turns Idle;
+//! - the serial line at byte time ([`SimOptions::baud`], 10 bits a byte both ways: a
+//!   status report takes ~4 ms at 115200 baud);
 //! - real-time bytes on arrival: `?` status `<Idle|MPos:x,y,z|FS:f,0>` (`WPos` and
-//!   `Bf:blocks,bytes` per `$10`; `WCO` every 10th report, `Ov` on the next), `0x85`
-//!   jog cancel (a deceleration along the path, then the planner flushed, Idle; ignored
-//!   outside Jog), `!` feed hold (in Jog a jog cancel; in Run a deceleration into
-//!   `Hold:1`, then `Hold:0` until `~`; no line is read while holding), `0x18` soft reset
-//!   (moving: `ALARM:3`, motion stopped at once);
+//!   `Bf:blocks,bytes` per `$10`; `WCO` every 10th report, `Ov` on the next; `FS` is the
+//!   prepared speed, as `st_get_realtime_rate`, so it reads 0 while the last prepared
+//!   segments still move), `0x85` jog cancel (a deceleration along the path after the
+//!   prepared segments, then the planner flushed, Idle; ignored outside Jog), `!` feed
+//!   hold (in Jog a jog cancel; in Run a deceleration into `Hold:1`, then `Hold:0` until
+//!   `~`; no line is read while holding), `0x18` soft reset (moving: `ALARM:3`, motion
+//!   stopped at once);
 //! - the Jog/Run race ([`SimOptions::run_race_every`], a test mode): some jogs run in
 //!   `Run`, where 0x85 is ignored and `$J` is `error:8`;
-//! - alarms: `ALARM:N`, then 500 ms in which nothing is processed (the firmware's
-//!   `delay_ms(500)` after the alarm message). Hard limits (`$21=1`: the carriage leaves
-//!   `[-$13x, 0]` of its physical travel, motion killed at once) and soft limits are
-//!   critical: then `[MSG:Reset to continue]` and no answer to anything, `?` included,
-//!   until a 0x18 (one sent during the 500 ms is forgotten, as the firmware clears it);
-//!   after the reset `[MSG:'$H'|'$X' to unlock]` and Alarm until `$X`. A switch still
-//!   pressed at a reset or power-up (the carriage at an end of its travel, `$21=1`)
-//!   adds `[MSG:Check Limits]` and locks without `ALARM:N`; leaving a pressed switch is
-//!   `ALARM:1` again (the stock firmware alarms on any limit pin change);
+//! - alarms: `ALARM:N`, then 524-552 ms ([`ALARM_DELAY_RANGE`]: the firmware's
+//!   `delay_ms(500)` as slow as measured) in which nothing is processed. Hard limits
+//!   (`$21=1`: the carriage leaves `[-$13x, 0]` of its physical travel, motion killed at
+//!   once) and soft limits are critical: then `[MSG:Reset to continue]` and no answer to
+//!   anything, `?` included, until a 0x18 (one sent during the delay is forgotten, as
+//!   the firmware clears it); after the reset `[MSG:'$H'|'$X' to unlock]` and Alarm
+//!   until `$X`. A switch still pressed at a reset or power-up (the carriage at an end
+//!   of its travel, `$21=1`) adds `[MSG:Check Limits]` and locks without `ALARM:N`;
+//!   leaving a pressed switch is `ALARM:1` again (the stock firmware alarms on any limit
+//!   pin change);
 //! - homing `$H` with `$22=1` (else `error:5`; and an Alarm at power-up): `Home` for the
 //!   seek time, then the machine position is GRBL's (`-$27` on each axis); `$` commands
-//!   other than `$$`/`$G`/`$X`/`$J` need Idle or Alarm (`error:8`).
+//!   other than `$$`/`$G`/`$X`/`$J` need Idle or Alarm (`error:8`);
+//! - [`Behaviour::Grbl09`]: a GRBL 0.9 controller's greeting, status and `$I`.
 //!
-//! Not simulated: G-code programs (a G-code line answers `error:20`, or `error:9` when
-//! locked), overrides, work offsets (WPos = MPos), probing, the safety door.
+//! Not simulated: arcs, spindle and coolant words, overrides, work offsets (WPos =
+//! MPos), probing, the safety door, GRBL's 100-byte transmit buffer (a long answer such
+//! as `$$` does not stall the main loop here), segments longer than 10 ms at very low
+//! speeds.
 
 pub mod jog;
 pub mod motion;
@@ -67,8 +85,15 @@ pub const GREETING: &str = "Grbl 1.1h ['$' for help]";
 pub const RX_BUFFER_BYTES: usize = 127;
 /// GRBL's LINE_BUFFER_SIZE: a line may store at most 79 characters.
 pub const LINE_BUFFER_SIZE: usize = 80;
-/// `report_alarm_message` waits this long after printing `ALARM:N`.
+/// `report_alarm_message` asks for this delay after printing `ALARM:N`...
 pub const ALARM_DELAY: Duration = Duration::from_millis(500);
+/// ...and the firmware's `delay_ms` loop, slowed by its interrupts, takes this long: the
+/// next line came 524-552 ms after `ALARM:1` on GRBL 1.1h (the simulator spreads its
+/// alarms over that range).
+pub const ALARM_DELAY_RANGE: (Duration, Duration) =
+    (Duration::from_millis(524), Duration::from_millis(552));
+/// GRBL 0.9's greeting, for [`Behaviour::Grbl09`].
+pub const GREETING_09: &str = "Grbl 0.9j ['$' for help]";
 /// Real-time bytes.
 pub const STATUS_QUERY: u8 = b'?';
 pub const JOG_CANCEL: u8 = 0x85;
@@ -90,6 +115,9 @@ pub enum Behaviour {
     /// Like `Normal`, but each line's answer comes this much later (and the next line
     /// is not read before it), like a controller busy with something else.
     DelayOk(Duration),
+    /// A GRBL 0.9 controller: its greeting, `<Idle,MPos:…,WPos:…>` status reports and
+    /// `$I` (`[0.9j.20160726:]`); a host written for 1.1 must refuse it.
+    Grbl09,
 }
 
 /// Options of a simulator.
@@ -108,6 +136,8 @@ pub struct SimOptions {
     /// Test mode for GRBL's Jog/Run race: every Nth jog accepted runs in `Run` (the
     /// firmware does this now and then when a motion ends as the next jog is planned).
     pub run_race_every: Option<u64>,
+    /// Serial speed: every byte in and out takes 10 bit times (8N1), as on the wire.
+    pub baud: u32,
 }
 
 impl Default for SimOptions {
@@ -119,6 +149,7 @@ impl Default for SimOptions {
             settings: Settings::stock(),
             start: [-100.0, -100.0, -100.0],
             run_race_every: None,
+            baud: 115_200,
         }
     }
 }
@@ -184,6 +215,10 @@ pub struct Counters {
     pub overflowed_bytes: u64,
     /// Most bytes ever waiting in the receive buffer.
     pub max_rx_fill: usize,
+    /// When the steps of the last motion ended (the segment buffer ran dry).
+    pub motion_end: Option<Instant>,
+    /// Stepper idle delays (`$1` ms after each motion) that stalled the main loop.
+    pub idle_stalls: u64,
 }
 
 /// Failures to set up the pseudo-terminal. (No `thiserror`: the crate depends on
@@ -233,8 +268,9 @@ impl GrblSim {
     pub fn start(options: SimOptions) -> Result<GrblSim, SimError> {
         let (mut master, slave) = TTYPort::pair()?;
         let path = PathBuf::from(slave.name().ok_or(SimError::NoSlavePath)?);
-        master.set_timeout(Duration::from_millis(2))?;
+        master.set_timeout(Duration::from_millis(1))?;
         let greet = options.greeting_on_start;
+        let byte_time = Duration::from_secs_f64(10.0 / f64::from(options.baud.max(1)));
         let mut machine = Machine::new(options, Instant::now());
         if greet {
             machine.greet();
@@ -247,7 +283,7 @@ impl GrblSim {
             let shared = Arc::clone(&shared);
             std::thread::Builder::new()
                 .name("grbl-sim".into())
-                .spawn(move || serve(master, &shared))
+                .spawn(move || serve(master, &shared, byte_time))
                 .map_err(SimError::Thread)?
         };
         Ok(GrblSim {
@@ -297,6 +333,12 @@ impl GrblSim {
         self.lock().options.run_race_every = every;
     }
 
+    /// Changes a setting on a running simulator (no checks, as [`Settings::with`]).
+    pub fn set_setting(&self, number: u32, value: f64) {
+        let mut m = self.lock();
+        m.options.settings = std::mem::take(&mut m.options.settings).with(number, value);
+    }
+
     /// Polls every 5 ms until `cond` holds for the machine or `limit` passes.
     pub fn wait_for(&self, limit: Duration, cond: impl Fn(&Snapshot) -> bool) -> Option<Snapshot> {
         let start = Instant::now();
@@ -330,43 +372,74 @@ impl Drop for GrblSim {
     }
 }
 
-fn serve(mut master: TTYPort, shared: &Shared) {
+/// The serial line at byte time: a byte written by the host reaches the firmware 10 bit
+/// times after the previous one, and the firmware's answers leave one byte per bit
+/// times × 10 (a status report takes ~4 ms at 115200 baud).
+fn serve(mut master: TTYPort, shared: &Shared, byte_time: Duration) {
     let mut buf = [0u8; 512];
+    let mut inbound: VecDeque<(Instant, u8)> = VecDeque::new();
+    let mut last_in = Instant::now();
+    let mut outbound: VecDeque<u8> = VecDeque::new();
+    let mut line_free = Instant::now();
     while !shared.stop.load(Ordering::SeqCst) {
         let got = match master.read(&mut buf) {
             Ok(n) => n,
             Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
             Err(_) => {
-                std::thread::sleep(Duration::from_millis(2));
+                std::thread::sleep(Duration::from_millis(1));
                 0
             }
         };
+        let now = Instant::now();
+        for &b in &buf[..got] {
+            last_in = last_in.max(now) + byte_time;
+            inbound.push_back((last_in, b));
+        }
         let out = {
             let mut m = shared
                 .machine
                 .lock()
                 .unwrap_or_else(|poisoned| poisoned.into_inner());
-            let now = Instant::now();
-            m.advance(now);
-            for &b in &buf[..got] {
-                m.receive_byte(b, now);
+            while let Some(&(at, b)) = inbound.front() {
+                if at > now {
+                    break;
+                }
+                inbound.pop_front();
+                m.advance(at);
+                m.receive_byte(b, at);
+                m.process_lines(at);
             }
+            m.advance(now);
             m.process_lines(now);
             std::mem::take(&mut m.out)
         };
-        if !out.is_empty() {
+        if outbound.is_empty() {
+            line_free = line_free.max(now);
+        }
+        outbound.extend(out);
+        let mut due = 0;
+        while due < outbound.len() && line_free + byte_time <= now {
+            line_free += byte_time;
+            due += 1;
+        }
+        if due > 0 {
+            let bytes: Vec<u8> = outbound.drain(..due).collect();
             // A host that stopped reading fills the tty; the answer is then lost, as a
             // real controller's would be.
-            let _ = master.write_all(&out);
+            let _ = master.write_all(&bytes);
         }
     }
 }
 
 #[derive(Debug)]
 enum Pending {
-    /// A jog line waiting for a free planner block, with the target it was parsed
-    /// with; answered `ok` once planned.
-    Planner { jog: jog::Jog, target: [f64; 3] },
+    /// A jog or G-code line waiting for a free planner block, with the target it was
+    /// parsed with; answered `ok` once planned.
+    Planner {
+        target: [f64; 3],
+        feed_mm_min: f64,
+        jog: bool,
+    },
     /// An answer to send at a later time.
     Delayed { text: String, at: Instant },
     /// `$H` running; `ok` at the end.
@@ -406,6 +479,12 @@ struct Machine {
     alarm_delay: Option<AlarmDelay>,
     /// After a critical alarm: nothing but 0x18 until a reset.
     critical: bool,
+    /// `$1`'s stepper idle delay: `st_go_idle` waits in the stepper interrupt when a
+    /// motion ends, so the main loop (lines, status reports, the end of the cycle) stalls.
+    stall_until: Option<Instant>,
+    /// Real-time bytes received during a stall, acted on after it (GRBL's flags).
+    deferred: Vec<u8>,
+    gcode: jog::Modal,
 }
 
 impl Machine {
@@ -435,6 +514,9 @@ impl Machine {
             reports: 0,
             alarm_delay: None,
             critical: false,
+            stall_until: None,
+            deferred: Vec::new(),
+            gcode: jog::Modal::default(),
         };
         // CHECK_LIMITS_AT_INIT: a switch pressed at power-up locks too; the greeting
         // says so (without greeting, nothing is said).
@@ -481,6 +563,10 @@ impl Machine {
     fn greet(&mut self) {
         // GRBL prints an empty line first.
         self.emit("");
+        if self.options.behaviour == Behaviour::Grbl09 {
+            self.emit(GREETING_09);
+            return;
+        }
         self.emit(GREETING);
         // protocol_main_loop (CHECK_LIMITS_AT_INIT): a switch still pressed after a
         // reset, with hard limits on, locks the machine with this message, no ALARM:N.
@@ -503,15 +589,50 @@ impl Machine {
     fn advance(&mut self, now: Instant) {
         let dt = Duration::from_secs_f64(motion::DT);
         while self.clock + dt <= now {
-            if self.planner.is_empty() && !self.jog_cancel {
+            if self.stall_until.is_some_and(|t| self.clock >= t) {
+                self.end_stall();
+            }
+            if self.planner.is_idle() && !self.jog_cancel && self.stall_until.is_none() {
                 self.clock = now;
                 break;
             }
             self.clock += dt;
             let pressed = self.limit_pressed();
+            let was_moving = self.planner.is_moving();
             self.planner.step();
             self.check_hard_limits(pressed);
+            if was_moving && !self.planner.is_moving() && self.state != MachineState::Alarm {
+                self.stepper_idle();
+            }
+            if self.stall_until.is_none() {
+                self.settle();
+            }
+        }
+        if self.stall_until.is_some_and(|t| now >= t) {
+            self.end_stall();
+        }
+        if self.stall_until.is_none() {
             self.settle();
+        }
+    }
+
+    /// The segment buffer ran dry (`st_go_idle`): the steps ended now, and unless
+    /// `$1=255` the stepper interrupt waits `$1` ms, stalling everything else.
+    fn stepper_idle(&mut self) {
+        self.counters.motion_end = Some(self.clock);
+        let lock = self.options.settings.get(1);
+        if lock < 255.0 && lock > 0.0 {
+            self.counters.idle_stalls += 1;
+            self.stall_until = Some(self.clock + Duration::from_secs_f64(lock / 1000.0));
+        }
+    }
+
+    /// The main loop runs again: the real-time requests of the stall are acted on in
+    /// GRBL's order (a status report before the cycle stop makes the state Idle).
+    fn end_stall(&mut self) {
+        let at = self.stall_until.take().unwrap_or(self.clock);
+        for b in std::mem::take(&mut self.deferred) {
+            self.realtime(b, at);
         }
         self.settle();
     }
@@ -526,7 +647,7 @@ impl Machine {
             self.planned_end = self.planner.pos;
             self.state = MachineState::Idle;
         }
-        if matches!(self.state, MachineState::Jog | MachineState::Run) && self.planner.is_empty() {
+        if matches!(self.state, MachineState::Jog | MachineState::Run) && self.planner.is_idle() {
             self.state = MachineState::Idle;
         }
     }
@@ -576,10 +697,16 @@ impl Machine {
             self.pending = None;
         }
         self.state = MachineState::Alarm;
+        self.stall_until = None;
+        self.deferred.clear();
         self.counters.alarms.push(code);
         self.emit(&format!("ALARM:{code}"));
+        // Spread over the range the firmware showed, the same for every run.
+        let (lo, hi) = ALARM_DELAY_RANGE;
+        let spread = (hi - lo).as_millis() as u64 + 1;
+        let extra = (self.counters.alarms.len() as u64 * 13) % spread;
         self.alarm_delay = Some(AlarmDelay {
-            until: now + ALARM_DELAY,
+            until: now + lo + Duration::from_millis(extra),
             critical: matches!(code, 1 | 2),
             status_requested: false,
             reset_requested: false,
@@ -635,6 +762,9 @@ impl Machine {
         self.line_overflow = false;
         self.critical = false;
         self.alarm_delay = None;
+        self.stall_until = None;
+        self.deferred.clear();
+        self.gcode = jog::Modal::default();
         if self.state != MachineState::Alarm {
             self.state = MachineState::Idle;
         }
@@ -676,6 +806,21 @@ impl Machine {
             }
             return;
         }
+        if self.stall_until.is_some() {
+            match b {
+                STATUS_QUERY | JOG_CANCEL | FEED_HOLD | CYCLE_START | SOFT_RESET => {
+                    self.deferred.push(b);
+                }
+                0x80..=0xff => {}
+                _ => self.buffer(b),
+            }
+            return;
+        }
+        self.realtime(b, now);
+    }
+
+    /// A byte outside an alarm delay or stall: real-time commands act at once.
+    fn realtime(&mut self, b: u8, now: Instant) {
         match b {
             STATUS_QUERY => {
                 self.counters.status_queries += 1;
@@ -710,7 +855,7 @@ impl Machine {
             CYCLE_START => {
                 if self.state == MachineState::Hold && self.planner.hold_complete() {
                     self.planner.resume();
-                    self.state = if self.planner.is_empty() {
+                    self.state = if self.planner.is_idle() {
                         MachineState::Idle
                     } else {
                         MachineState::Run
@@ -729,6 +874,19 @@ impl Machine {
             Behaviour::Silent => return,
             Behaviour::Garbage => return self.garbage(),
             _ => {}
+        }
+        if self.options.behaviour == Behaviour::Grbl09 {
+            let p = self.planner.pos;
+            let state = if self.state == MachineState::Idle {
+                "Idle"
+            } else {
+                "Run"
+            };
+            let r = format!(
+                "<{state},MPos:{:.3},{:.3},{:.3},WPos:{:.3},{:.3},{:.3}>",
+                p[0], p[1], p[2], p[0], p[1], p[2]
+            );
+            return self.emit(&r);
         }
         let name = match self.state {
             MachineState::Idle => "Idle",
@@ -759,7 +917,12 @@ impl Machine {
                 RX_BUFFER_BYTES + 1 - self.rx.len()
             ));
         }
-        r.push_str(&format!("|FS:{:.0},0", self.planner.feed_mm_min()));
+        // st_get_realtime_rate: the prepared speed in a cycle, hold, jog or homing.
+        let rate = match self.state {
+            MachineState::Idle | MachineState::Alarm => 0.0,
+            _ => self.planner.prepared_feed_mm_min(),
+        };
+        r.push_str(&format!("|FS:{rate:.0},0"));
         if self.reports.is_multiple_of(10) {
             r.push_str("|WCO:0.000,0.000,0.000");
         } else if self.reports % 10 == 1 {
@@ -774,16 +937,24 @@ impl Machine {
     fn process_lines(&mut self, now: Instant) {
         self.end_alarm_delay(now);
         loop {
-            if self.critical || self.alarm_delay.is_some() {
+            if self.critical || self.alarm_delay.is_some() || self.stall_until.is_some() {
                 return;
             }
             match self.pending.take() {
-                Some(Pending::Planner { jog, target }) => {
+                Some(Pending::Planner {
+                    target,
+                    feed_mm_min,
+                    jog,
+                }) => {
                     if self.planner.is_full() || self.jog_cancel {
-                        self.pending = Some(Pending::Planner { jog, target });
+                        self.pending = Some(Pending::Planner {
+                            target,
+                            feed_mm_min,
+                            jog,
+                        });
                         return;
                     }
-                    self.plan(jog, target);
+                    self.plan(target, feed_mm_min, jog);
                     self.respond("ok".into(), now);
                 }
                 Some(Pending::Delayed { text, at }) => {
@@ -875,7 +1046,11 @@ impl Machine {
         } else if matches!(self.state, MachineState::Alarm | MachineState::Jog) {
             Err(9)
         } else {
-            Err(20)
+            match self.gcode_line(line) {
+                Ok(None) => return,
+                Ok(Some(())) => Ok(()),
+                Err(n) => Err(n),
+            }
         };
         let text = match result {
             Ok(()) => "ok".to_string(),
@@ -900,23 +1075,55 @@ impl Machine {
                 }
             }
         }
+        self.plan_or_hold(target, j.feed_mm_min, true)
+    }
+
+    /// A G-code line (G0/G1 and modal words): its motion runs in `Run`.
+    fn gcode_line(&mut self, line: &str) -> Result<Option<()>, u32> {
+        let from = self.planned_end;
+        match jog::parse_gcode(line, &mut self.gcode, from)? {
+            None => Ok(Some(())),
+            Some(m) => self.plan_or_hold(m.target, m.feed_mm_min, false),
+        }
+    }
+
+    /// Plans now, or holds the line (no `ok`, nothing more read) until a block is free.
+    fn plan_or_hold(
+        &mut self,
+        target: [f64; 3],
+        feed_mm_min: f64,
+        jog: bool,
+    ) -> Result<Option<()>, u32> {
         if self.planner.is_full() {
             self.counters.held_lines += 1;
-            self.pending = Some(Pending::Planner { jog: j, target });
+            self.pending = Some(Pending::Planner {
+                target,
+                feed_mm_min,
+                jog,
+            });
             return Ok(None);
         }
-        self.plan(j, target);
+        self.plan(target, feed_mm_min, jog);
         Ok(Some(()))
     }
 
-    fn plan(&mut self, j: jog::Jog, target: [f64; 3]) {
+    fn plan(&mut self, target: [f64; 3], feed_mm_min: f64, jog: bool) {
         let from = self.planned_end;
         self.planner
-            .push(from, target, j.feed_mm_min, &self.options.settings);
+            .push(from, target, feed_mm_min, &self.options.settings);
         self.planned_end = target;
-        self.counters.jogs_accepted += 1;
+        if jog {
+            self.counters.jogs_accepted += 1;
+        }
         self.counters.max_planned = self.counters.max_planned.max(self.planner.len());
         if self.planner.is_empty() {
+            return;
+        }
+        if !jog {
+            // protocol_auto_cycle_start: a planned G-code motion runs in a cycle.
+            if self.state == MachineState::Idle {
+                self.state = MachineState::Run;
+            }
             return;
         }
         let race = self
@@ -996,6 +1203,9 @@ impl Machine {
                 }
                 self.start_homing(now);
                 return Ok(None);
+            }
+            "I" if self.options.behaviour == Behaviour::Grbl09 => {
+                self.emit("[0.9j.20160726:]");
             }
             "I" => {
                 self.emit("[VER:1.1h.20190830:]");
@@ -1132,9 +1342,10 @@ mod tests {
         let mut b = Bench::stock();
         b.send(b"$J=G91X20F3000\n");
         b.wait(100);
-        // 0.1 s at 10 mm/s²: 1 mm/s = 60 mm/min, 0.05 mm.
+        // 0.1 s at 10 mm/s²: 1 mm/s = 60 mm/min (the running 10 ms segment's average),
+        // 0.05 mm.
         let s = b.m.snapshot();
-        assert!((s.feed_mm_min - 60.0).abs() < 1.0, "{s:?}");
+        assert!((s.feed_mm_min - 60.0).abs() < 4.0, "{s:?}");
         assert!((s.mpos[0] - 0.05).abs() < 0.002, "{s:?}");
         b.wait(2000);
         assert!((b.m.snapshot().feed_mm_min - 500.0).abs() < 1e-6);
@@ -1204,8 +1415,13 @@ mod tests {
         b.wait(1000);
         let s = b.m.snapshot();
         assert_eq!((s.state, s.planned_jogs), (MachineState::Idle, 0));
-        // From 8.33 mm/s at 10 mm/s²: 3.47 mm to stop.
-        assert!((s.mpos[0] - at - 3.47).abs() < 0.05, "{s:?} from {at}");
+        // The prepared segments (40-50 ms at 8.33 mm/s) first, then from 8.33 mm/s at
+        // 10 mm/s²: 3.47 mm.
+        let d = s.mpos[0] - at;
+        assert!(
+            d > 3.47 + 0.33 - 0.02 && d < 3.47 + 0.42 + 0.02,
+            "{s:?} from {at}"
+        );
         b.wait(500);
         assert_eq!(b.m.snapshot().mpos, s.mpos);
     }
@@ -1223,7 +1439,9 @@ mod tests {
         );
         b.wait(100);
         b.send(&[JOG_CANCEL]);
-        // The waiting line was parsed to X3 and is planned there after the flush.
+        // The waiting line was parsed to X3 and is planned there after the flush, once
+        // the prepared segments (50 ms) and the `$1` idle delay (25 ms) have passed.
+        assert_eq!(b.wait(50), "");
         assert_eq!(b.wait(50), "ok\r\n");
         assert_eq!(b.m.state, MachineState::Jog);
         b.wait(4000);
