@@ -32,6 +32,25 @@ pub enum EdgeRule {
 /// nothing), and the no-parked-ball test runs at this bound.
 pub const MAX_DEAD_ZONE_STEPS: f64 = 4.0;
 
+/// The shortest length [`WorldConfig::validate`] accepts, in mm: finer than the stage
+/// can move or the camera can see, a world is no model of the rig.
+pub const MIN_LENGTH_MM: f64 = 0.01;
+/// The longest side of the plane [`WorldConfig::validate`] accepts, in mm (the rig's
+/// slide is 141 × 106 mm).
+pub const MAX_SIDE_MM: f64 = 1000.0;
+/// A step is at most this fraction of the plane's shorter side: with fewer steps across,
+/// the tool jumps over balls instead of pushing them.
+pub const MIN_STEPS_PER_SIDE: f64 = 10.0;
+
+/// A length as a message shows it: `1e308`, not 309 digits.
+fn show(v: f64) -> String {
+    if v != 0.0 && !(1e-3..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
 /// Geometry and dynamics of the simulated slide.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -96,7 +115,7 @@ impl WorldConfig {
                 Err(ConfigError {
                     field,
                     expected: "a positive length in mm".into(),
-                    got: v.0.to_string(),
+                    got: show(v.0),
                 })
             }
         };
@@ -105,6 +124,41 @@ impl WorldConfig {
         positive("tool_diameter", self.tool_diameter)?;
         positive("ball_diameter", self.ball_diameter)?;
         positive("step", self.step)?;
+        for (field, v) in [("width", self.width), ("height", self.height)] {
+            if !(MIN_LENGTH_MM..=MAX_SIDE_MM).contains(&v.0) {
+                return Err(ConfigError {
+                    field,
+                    expected: format!(
+                        "a side from {MIN_LENGTH_MM} to {MAX_SIDE_MM} mm (a slide under a camera)"
+                    ),
+                    got: show(v.0),
+                });
+            }
+        }
+        let side = self.width.0.min(self.height.0);
+        let max_step = side / MIN_STEPS_PER_SIDE;
+        if !(MIN_LENGTH_MM..=max_step).contains(&self.step.0) {
+            return Err(ConfigError {
+                field: "step",
+                expected: format!(
+                    "a step from {MIN_LENGTH_MM} mm to 1/{MIN_STEPS_PER_SIDE} of the plane's \
+                     shorter side ({max_step} mm)"
+                ),
+                got: show(self.step.0),
+            });
+        }
+        for (field, v) in [
+            ("tool_diameter", self.tool_diameter),
+            ("ball_diameter", self.ball_diameter),
+        ] {
+            if v.0 < MIN_LENGTH_MM {
+                return Err(ConfigError {
+                    field,
+                    expected: format!("a diameter of at least {MIN_LENGTH_MM} mm"),
+                    got: show(v.0),
+                });
+            }
+        }
         let max_dead_zone = MAX_DEAD_ZONE_STEPS * self.step.0;
         if !(self.dead_zone.0.is_finite()
             && self.dead_zone.0 >= 0.0
@@ -115,17 +169,16 @@ impl WorldConfig {
                 expected: format!(
                     "a length from 0 to {MAX_DEAD_ZONE_STEPS} steps ({max_dead_zone} mm)"
                 ),
-                got: self.dead_zone.0.to_string(),
+                got: show(self.dead_zone.0),
             });
         }
-        let side = self.width.0.min(self.height.0);
         if self.tool_diameter.0 >= side {
             return Err(ConfigError {
                 field: "tool_diameter",
                 expected: format!(
                     "expected a tool smaller than the plane's shorter side ({side} mm)"
                 ),
-                got: self.tool_diameter.0.to_string(),
+                got: show(self.tool_diameter.0),
             });
         }
         // Checked before the coverage below, which would blame `objects` for one big ball.
@@ -135,7 +188,7 @@ impl WorldConfig {
                 expected: format!(
                     "expected a ball smaller than the plane's shorter side ({side} mm)"
                 ),
-                got: self.ball_diameter.0.to_string(),
+                got: show(self.ball_diameter.0),
             });
         }
         if self.objects == 0 {
