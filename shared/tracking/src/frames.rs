@@ -1,7 +1,10 @@
 //! Frames for the offline modes: a numbered image sequence read file by file (so that a gap is
-//! reported, not taken for the end, and one unreadable or odd-sized file is skipped with a
-//! warning naming it), or a video file through `pushq_video`.
+//! reported, not taken for the end, and an unreadable file is skipped with a warning naming
+//! it; the sequence's size is the one most of its files have, the others are skipped under
+//! one warning), or a video file through `pushq_video`.
 
+use std::collections::BTreeMap;
+use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
 use opencv::core::{CV_8U, Mat};
@@ -20,10 +23,19 @@ pub enum Next {
     /// A frame, now in the caller's buffer, with its seq.
     Frame { seq: u64 },
     /// A frame that could not be used; the warning naming it is already logged.
-    Skipped,
+    Skipped(Skip),
 }
 
-/// Recorded frames, one at a time into a grey buffer of the first frame's size.
+/// Why a frame was skipped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Skip {
+    /// Not the sequence's frame size.
+    OtherSize,
+    /// Unreadable, or pixels the tracker cannot use.
+    Unusable,
+}
+
+/// Recorded frames, one at a time into a grey buffer of the sequence's frame size.
 pub enum Frames {
     Video(Box<VideoSource>),
     Sequence(Sequence),
@@ -64,11 +76,13 @@ impl Frames {
             Frames::Video(v) => match v.next_into(PixelFormat::GREY8, pixels) {
                 Ok(Some(g)) => Ok(Some(Next::Frame { seq: g.seq })),
                 Ok(None) => Ok(None),
-                Err(e @ (SourceError::SizeChanged { .. } | SourceError::BadPixels { .. }))
-                    if !strict =>
-                {
+                Err(e @ SourceError::SizeChanged { .. }) if !strict => {
                     warn!("{e}; skipped (--strict makes this fatal)");
-                    Ok(Some(Next::Skipped))
+                    Ok(Some(Next::Skipped(Skip::OtherSize)))
+                }
+                Err(e @ SourceError::BadPixels { .. }) if !strict => {
+                    warn!("{e}; skipped (--strict makes this fatal)");
+                    Ok(Some(Next::Skipped(Skip::Unusable)))
                 }
                 Err(e) => Err(e.into()),
             },
@@ -81,6 +95,8 @@ impl Frames {
 pub struct Sequence {
     /// (number, path), sorted by number.
     files: Vec<(u64, PathBuf)>,
+    /// Per file: its header gave another size than the sequence's (skipped, warned once).
+    other_size: Vec<bool>,
     next: usize,
     width: u32,
     height: u32,
@@ -127,6 +143,7 @@ impl Sequence {
         }
         let seqs = SeqMap::load_if_present(&dir.join(pushq_video::FRAMES_CSV))?;
         let mut s = Sequence {
+            other_size: vec![false; files.len()],
             files,
             next: 0,
             width: 0,
@@ -135,24 +152,71 @@ impl Sequence {
             seqs,
             decoded: Mat::default(),
         };
-        // The first readable frame sets the size.
-        for k in 0..s.files.len() {
-            match s.read(k) {
-                Ok(()) => {
-                    s.width = s.decoded.cols() as u32;
-                    s.height = s.decoded.rows() as u32;
-                    // Files before it were skipped (and said so) here already.
-                    s.next = k;
-                    return Ok(s);
-                }
-                Err(reason) if !strict => warn!("{reason}; skipped"),
-                Err(reason) => return Err(TrackingError::BadFrame(reason)),
+        // Every file's size (from its header where the format has one we read, else by
+        // decoding it): the sequence's is the one most files have, so that one odd frame,
+        // first or anywhere, costs that frame and not the others.
+        let sizes: Vec<Option<(u32, u32)>> = (0..s.files.len())
+            .map(|k| {
+                header_size(&s.files[k].1).or_else(|| {
+                    s.read(k)
+                        .ok()
+                        .map(|()| (s.decoded.cols() as u32, s.decoded.rows() as u32))
+                })
+            })
+            .collect();
+        let mut counts: BTreeMap<(u32, u32), usize> = BTreeMap::new();
+        for size in sizes.iter().flatten() {
+            *counts.entry(*size).or_default() += 1;
+        }
+        let known: usize = counts.values().sum();
+        let Some((&(w, h), &most)) = counts.iter().max_by_key(|(_, n)| **n) else {
+            return Err(TrackingError::Source(SourceError::NoFirstFrame {
+                spec,
+                expected: "at least one image OpenCV can read",
+            }));
+        };
+        if 2 * most <= known {
+            let mut by_count: Vec<_> = counts.iter().collect();
+            by_count.sort_by(|a, b| b.1.cmp(a.1));
+            let sizes = by_count
+                .iter()
+                .map(|((w, h), n)| format!("{n} of {w}×{h}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            return Err(TrackingError::MixedSizes {
+                input: spec.to_string(),
+                sizes,
+                known,
+            });
+        }
+        (s.width, s.height) = (w, h);
+        let mut odd = Vec::new();
+        for (k, size) in sizes.iter().enumerate() {
+            if let Some((ow, oh)) = *size
+                && (ow, oh) != (w, h)
+            {
+                s.other_size[k] = true;
+                odd.push((k, ow, oh));
             }
         }
-        Err(TrackingError::Source(SourceError::NoFirstFrame {
-            spec,
-            expected: "at least one image OpenCV can read",
-        }))
+        // One line for all of them: per file they would bury everything else. Under
+        // --strict the first one reached ends the run, naming it.
+        if !odd.is_empty() && !strict {
+            let mut named: Vec<String> = odd
+                .iter()
+                .take(3)
+                .map(|&(k, ow, oh)| format!("{} ({ow}×{oh})", file_name(&s.files[k].1)))
+                .collect();
+            if odd.len() > 3 {
+                named.push(format!("and {} more", odd.len() - 3));
+            }
+            warn!(
+                "{spec}: {} of {known} frames are not {w}×{h}, the size of the other {most}: {}; skipped (--strict makes this fatal)",
+                odd.len(),
+                named.join(", ")
+            );
+        }
+        Ok(s)
     }
 
     /// Decodes file `k` into `self.decoded` as 8-bit grey, or says why it cannot.
@@ -206,6 +270,18 @@ impl Sequence {
             }
             warn!("{reason}; going on");
         }
+        let (w, h) = (self.width, self.height);
+        if self.other_size[self.next - 1] {
+            if self.strict {
+                let size =
+                    header_size(&path).map_or(String::new(), |(ow, oh)| format!("{ow}×{oh}, "));
+                return Err(TrackingError::BadFrame(format!(
+                    "{}: {size}the sequence's frames are {w}×{h}",
+                    path.display()
+                )));
+            }
+            return Ok(Some(Next::Skipped(Skip::OtherSize)));
+        }
         let outcome = self.read(self.next - 1).and_then(|()| {
             let (w, h) = (self.decoded.cols() as u32, self.decoded.rows() as u32);
             if (w, h) != (self.width, self.height) {
@@ -235,10 +311,66 @@ impl Sequence {
             Err(reason) if self.strict => Err(TrackingError::BadFrame(reason)),
             Err(reason) => {
                 warn!("{reason}; skipped (--strict makes this fatal)");
-                Ok(Some(Next::Skipped))
+                Ok(Some(Next::Skipped(Skip::Unusable)))
             }
         }
     }
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// Width and height from a PNG's IHDR or a PNM's (P1–P6) header, without decoding;
+/// `None` for other formats or a header that does not parse (the decoder then decides).
+fn header_size(path: &Path) -> Option<(u32, u32)> {
+    let mut head = [0u8; 512];
+    let mut file = std::fs::File::open(path).ok()?;
+    let mut len = 0;
+    while len < head.len() {
+        match file.read(&mut head[len..]) {
+            Ok(0) => break,
+            Ok(n) => len += n,
+            Err(_) => return None,
+        }
+    }
+    parse_header(&head[..len])
+}
+
+fn parse_header(head: &[u8]) -> Option<(u32, u32)> {
+    if head.len() >= 24 && head.starts_with(b"\x89PNG\r\n\x1a\n") && &head[12..16] == b"IHDR" {
+        let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+        return Some((be(&head[16..20]), be(&head[20..24])));
+    }
+    if head.len() < 3 || head[0] != b'P' || !(b'1'..=b'6').contains(&head[1]) {
+        return None;
+    }
+    // Whitespace-separated fields after the magic; `#` starts a comment to the line's end.
+    let mut fields = Vec::with_capacity(2);
+    let mut rest = &head[2..];
+    while fields.len() < 2 {
+        match rest.first()? {
+            b'#' => {
+                let end = rest.iter().position(|&b| b == b'\n')?;
+                rest = &rest[end..];
+            }
+            b if b.is_ascii_whitespace() => rest = &rest[1..],
+            b if b.is_ascii_digit() => {
+                let n = rest.iter().take_while(|b| b.is_ascii_digit()).count();
+                // A number running into the end of what was read may be cut short.
+                if n == rest.len() {
+                    return None;
+                }
+                fields.push(std::str::from_utf8(&rest[..n]).ok()?.parse().ok()?);
+                rest = &rest[n..];
+            }
+            _ => return None,
+        }
+    }
+    Some((fields[0], fields[1]))
 }
 
 /// `frames_%06d.png` → (`frames_`, `.png`); `None` unless there is exactly one `%d` / `%0Nd`.
@@ -252,7 +384,22 @@ fn split_pattern(name: &str) -> Option<(&str, &str)> {
 
 #[cfg(test)]
 mod tests {
-    use super::split_pattern;
+    use super::{parse_header, split_pattern};
+
+    #[test]
+    fn headers() {
+        assert_eq!(parse_header(b"P5\n768 576\n255\n\0\0"), Some((768, 576)));
+        assert_eq!(
+            parse_header(b"P6 # made by hand\n 1280\t1024 255 "),
+            Some((1280, 1024))
+        );
+        assert_eq!(parse_header(b"P5\n768 57"), None);
+        assert_eq!(parse_header(b"GIF89a"), None);
+        let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
+        png.extend_from_slice(&768u32.to_be_bytes());
+        png.extend_from_slice(&576u32.to_be_bytes());
+        assert_eq!(parse_header(&png), Some((768, 576)));
+    }
 
     #[test]
     fn patterns() {

@@ -8,7 +8,7 @@ mod reference;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use frames::{Frames, Next};
+use frames::{Frames, Next, Skip};
 pub use reference::{EmptySlideCheck, ReferenceSummary, capture_reference, load_reference};
 
 use pushq_camera::CameraModel;
@@ -60,6 +60,16 @@ pub enum TrackingError {
     /// A frame or gap that `--strict` makes fatal; the text names the file.
     #[error("{0}")]
     BadFrame(String),
+    /// An image sequence in which no frame size is more than half of the frames.
+    #[error(
+        "{input}: no frame size is most of the frames ({sizes}, of {known} read); expected \
+         more than half of one size: give each size its own folder or pattern"
+    )]
+    MixedSizes {
+        input: String,
+        sizes: String,
+        known: usize,
+    },
     #[error(transparent)]
     Domain(#[from] pushq_messages::DomainError),
     #[error(transparent)]
@@ -393,9 +403,13 @@ pub const OFFLINE_HEADER: &str = "frame,id,kind,x_px,y_px,x_mm,y_mm";
 /// Frames and rows of one offline run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct OfflineSummary {
+    /// Frames tracked (in the CSV).
     pub frames: u64,
     pub rows: u64,
+    /// Frames not in the CSV, for any reason (`other_size` of them for their size).
     pub skipped: u64,
+    /// Frames skipped because they are not the sequence's frame size.
+    pub other_size: u64,
     pub mean_track_ns: u64,
 }
 
@@ -453,8 +467,9 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
         while let Some(next) = source.next_into(&mut pixels, options.strict)? {
             let seq = match next {
                 Next::Frame { seq } => seq,
-                Next::Skipped => {
+                Next::Skipped(why) => {
                     summary.skipped += 1;
+                    summary.other_size += u64::from(why == Skip::OtherSize);
                     continue;
                 }
             };
@@ -511,10 +526,21 @@ pub fn offline(options: &OfflineOptions) -> Result<OfflineSummary, TrackingError
         frames = summary.frames,
         rows = summary.rows,
         skipped = summary.skipped,
+        other_size = summary.other_size,
         mean_track_us = summary.mean_track_ns / 1000,
         out = %options.out.display(),
         "offline tracking done"
     );
+    if summary.skipped > 0 {
+        warn!(
+            "{}: {} of {} frames not tracked ({} not {w}×{h}, {} unreadable or untrackable)",
+            options.out.display(),
+            summary.skipped,
+            summary.frames + summary.skipped,
+            summary.other_size,
+            summary.skipped - summary.other_size
+        );
+    }
     Ok(summary)
 }
 
@@ -581,7 +607,7 @@ pub fn check(options: &CheckOptions) -> Result<CheckReport, TrackingError> {
     while report.frames < options.frames.max(1) {
         match source.next_into(&mut pixels, false)? {
             None => break,
-            Some(Next::Skipped) => continue,
+            Some(Next::Skipped(_)) => continue,
             Some(Next::Frame { .. }) => {}
         }
         let result = match tracker.track(&pixels, w as usize, h as usize, w as usize) {
