@@ -2,6 +2,7 @@
 //! pipeline) learns and acts on tracked state.
 
 mod audit;
+mod flags;
 mod method;
 mod policy;
 mod reproduce;
@@ -9,6 +10,7 @@ mod restore;
 mod run;
 mod train;
 
+use clap::error::ErrorKind;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -44,19 +46,31 @@ fn main() -> ExitCode {
     })
 }
 
-/// The command line, with the value checks the subcommands' own argument types cannot
-/// express: `train --steps 0` would train nothing and exit 0.
+/// The command line. Negative numbers reach the flags' range checks (`--steps -1` is a
+/// bad number of steps, not an unknown flag), and a refused value is one line naming the
+/// flag, the value and the range, without clap's usage hint.
 fn parse() -> Cli {
-    let command = Cli::command().mut_subcommand("train", |train| {
-        train.mut_arg("steps", |steps| steps.value_parser(at_least_one_step))
+    let command = Cli::command().mut_subcommands(|sub| {
+        sub.mut_args(|arg| {
+            let takes_value = arg.get_action().takes_values();
+            arg.allow_negative_numbers(takes_value)
+        })
     });
-    Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit())
-}
-
-fn at_least_one_step(value: &str) -> Result<u64, String> {
-    match value.parse::<u64>() {
-        Ok(0) => Err("expected at least 1 step".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(format!("expected a whole number of steps ({e})")),
+    match command
+        .try_get_matches()
+        .and_then(|m| Cli::from_arg_matches(&m))
+    {
+        Ok(cli) => cli,
+        Err(e) if matches!(e.kind(), ErrorKind::ValueValidation | ErrorKind::InvalidValue) => {
+            let text = e.render().to_string();
+            let line: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+                .collect();
+            eprintln!("pushq-learner: {}", line.join(" "));
+            std::process::exit(2)
+        }
+        Err(e) => e.exit(),
     }
 }

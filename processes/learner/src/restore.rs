@@ -4,7 +4,7 @@
 use anyhow::{Result, bail};
 use clap::Args;
 use pushq_learning::table_file::{self, BEST_DIR, CHECKPOINTS_DIR, Checkpoints};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use tracing::info;
 
 #[derive(Args, Debug)]
@@ -19,6 +19,9 @@ pub struct RestoreArgs {
 
 pub fn run(args: RestoreArgs) -> Result<()> {
     let checkpoints = Checkpoints::open(&args.out, usize::MAX);
+    for done in checkpoints.tidy() {
+        info!("{done}");
+    }
     let from = if args.from == BEST_DIR {
         args.out.join(BEST_DIR)
     } else if let Ok(steps) = args.from.parse::<u64>() {
@@ -27,21 +30,7 @@ pub fn run(args: RestoreArgs) -> Result<()> {
         PathBuf::from(&args.from)
     };
     if !table_file::holds_table(&from) {
-        let kept: Vec<String> = checkpoints.list().iter().map(u64::to_string).collect();
-        bail!(
-            "{}: no table there (kept checkpoints: {}{})",
-            from.display(),
-            if kept.is_empty() {
-                "none".into()
-            } else {
-                kept.join(", ")
-            },
-            if table_file::holds_table(&args.out.join(BEST_DIR)) {
-                ", best"
-            } else {
-                ""
-            }
-        );
+        bail!("{}: no table there ({})", from.display(), kept(&args.out));
     }
     let grid = table_file::read_meta(&from.join(table_file::META_FILE))?.grid;
     let meta = checkpoints.restore(&from, grid)?;
@@ -54,4 +43,36 @@ pub fn run(args: RestoreArgs) -> Result<()> {
         args.out.join(CHECKPOINTS_DIR).display()
     );
     Ok(())
+}
+
+/// The tables of a learner's folder that load, for a message: `kept checkpoints: 1200,
+/// 1400, best` (a checkpoint that does not load is not offered).
+fn kept(out: &Path) -> String {
+    let mut kept: Vec<String> = Checkpoints::open(out, usize::MAX)
+        .loadable()
+        .iter()
+        .map(u64::to_string)
+        .collect();
+    if table_file::loads(&out.join(BEST_DIR)) {
+        kept.push(BEST_DIR.into());
+    }
+    format!(
+        "kept checkpoints that load: {}",
+        if kept.is_empty() {
+            "none".into()
+        } else {
+            kept.join(", ")
+        }
+    )
+}
+
+/// What to do when the current table of `out` does not load, in one clause.
+pub fn advice(out: &Path) -> String {
+    format!(
+        "the current table of {} does not load; `pushq-learner restore --out {}` makes \
+         best/ the current table, `--from STEPS` a checkpoint ({})",
+        out.display(),
+        out.display(),
+        kept(out)
+    )
 }

@@ -3,6 +3,7 @@
 //! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
 
 use crate::audit::Audit;
+use crate::flags;
 use crate::method::MethodArgs;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -40,7 +41,7 @@ pub struct RunArgs {
     #[arg(long)]
     force: bool,
     /// Checkpoints kept in --out/checkpoints/ besides the current table and best/.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = flags::count(1, 1000, "checkpoints"))]
     keep: usize,
     /// Act on the table without changing it (no checkpoints).
     #[arg(long)]
@@ -49,27 +50,28 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Exploration rate ε (overrides [agent] epsilon).
-    #[arg(long)]
+    #[arg(long, value_parser = flags::number)]
     epsilon: Option<f64>,
     #[command(flatten)]
     method: MethodArgs,
     /// Folder the table is checkpointed to; its curve.csv gets one line per window.
     #[arg(long, value_name = "DIR", default_value = "runs/learner")]
     out: PathBuf,
-    /// Seconds between checkpoints.
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds between checkpoints. A checkpoint that cannot be written (a full or
+    /// read-only disk) is a warning, retried at the next one.
+    #[arg(long, default_value_t = 5.0, value_parser = flags::seconds(0.1, 86_400.0))]
     checkpoint_s: f64,
     /// Warn when no tracked state arrives for this long.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = flags::whole(1, 3_600_000, "ms"))]
     state_timeout_ms: u64,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
     seed: u64,
     /// Steps per windowed average reward: 250 is 10 s at the camera's 25 frames/s.
-    #[arg(long, default_value_t = 250)]
+    #[arg(long, default_value_t = 250, value_parser = flags::whole(1, 1_000_000_000, "steps"))]
     window: u64,
     /// Tests only: sleep this many µs between receiving a state and publishing its
     /// command, so that a profiler must see the learner's compute stage slow down.
-    #[arg(long, hide = true, value_name = "US", default_value_t = 0)]
+    #[arg(long, hide = true, value_name = "US", default_value_t = 0, value_parser = flags::whole(0, 10_000_000, "µs"))]
     test_delay_us: u64,
     /// Sim only: also read the sim's ground truth and log, per 10,000 steps, how the
     /// online backups differ from the ones the truth gives (rewards paid but not earned,
@@ -92,9 +94,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
     config.method = args.method.resolve(config.method)?;
-    config
-        .validate()
-        .map_err(|(field, message)| anyhow::anyhow!("{field}: {message}"))?;
+    flags::validate(&config)?;
     let grid = Grid::new(config.grid, &config.world);
     // Never overwrite a table this run did not load: a fresh or another table's run
     // would checkpoint over it.
@@ -123,9 +123,20 @@ pub fn run(args: RunArgs) -> Result<()> {
         None => None,
     };
     let mut checkpoints = Checkpoints::open(&args.out, args.keep);
+    if !args.frozen {
+        for done in checkpoints.tidy() {
+            info!("{done}");
+        }
+    }
     let (table, prior_steps, start_score) = match &start_from {
         Some(path) => {
-            let (table, meta) = table_file::load(path, config.grid)?;
+            let (table, meta) = table_file::load(path, config.grid).map_err(|e| {
+                // Never a silent fall-back to an older table: say which ones there are.
+                match same_table(path, &args.out) {
+                    true => anyhow::anyhow!("{e}; {}", crate::restore::advice(&args.out)),
+                    false => e.into(),
+                }
+            })?;
             info!(table = %path.display(), steps = meta.steps, "starting from a trained table");
             (table, meta.steps, meta.score)
         }
@@ -294,8 +305,22 @@ pub fn run(args: RunArgs) -> Result<()> {
             let l = learner.borrow();
             // `checkpoint.step` is what the last save held (0 at start: the loaded table).
             if l.is_learning() && l.steps() != checkpoint.step {
-                save(&l, &mut checkpoint, score.take())?;
-                on_checkpoint(&mut zeroing, l.agent().table(), &args.out);
+                // A full or read-only disk must not stop the pipeline: keep the last
+                // good table and try again at the next tick.
+                match save(&l, &mut checkpoint, score) {
+                    Ok(()) => {
+                        score = None;
+                        on_checkpoint(&mut zeroing, l.agent().table(), &args.out);
+                    }
+                    Err(e) => warn!(
+                        "{}: checkpoint at {} steps not saved, the last good table stays \
+                         (its {} steps), retrying in {} s: {e:#}",
+                        args.out.display(),
+                        prior_steps + l.steps(),
+                        prior_steps + checkpoint.step,
+                        args.checkpoint_s
+                    ),
+                }
             }
         }
         Ok(true)

@@ -1,6 +1,7 @@
 //! `pushq-learner train`: world and agent in-process, progress on the terminal, results
 //! written atomically to `--out`. Ctrl-C stops at the next window and saves.
 
+use crate::flags;
 use crate::method::MethodArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -16,23 +17,23 @@ use std::time::Instant;
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Number of balls (overrides [world] objects).
-    #[arg(long)]
+    #[arg(long, value_parser = flags::count(1, MAX_OBJECTS, "balls"))]
     objects: Option<usize>,
     /// Steps to train.
-    #[arg(long, default_value_t = 2_000_000)]
+    #[arg(long, default_value_t = 2_000_000, value_parser = flags::whole(1, MAX_STEPS, "steps"))]
     steps: u64,
     /// Learning rate α (overrides [agent] alpha).
-    #[arg(long)]
+    #[arg(long, value_parser = flags::number)]
     alpha: Option<f64>,
     /// Discount γ (overrides [agent] gamma).
-    #[arg(long)]
+    #[arg(long, value_parser = flags::number)]
     gamma: Option<f64>,
     /// Exploration rate ε (overrides [agent] epsilon).
-    #[arg(long)]
+    #[arg(long, value_parser = flags::number)]
     epsilon: Option<f64>,
     #[command(flatten)]
     method: MethodArgs,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
     seed: u64,
     /// TOML file with [world], [grid], [agent], [reward], [training] tables.
     #[arg(long, value_name = "FILE")]
@@ -48,6 +49,12 @@ pub struct TrainArgs {
     quiet: bool,
 }
 
+/// Balls `--objects` accepts at most; the world's own check (discs covering at most 30 %
+/// of the plane) refuses far fewer on any real plane.
+const MAX_OBJECTS: usize = 100_000;
+/// Steps `--steps` accepts at most: 10¹² steps are about a week at 2 M steps/s.
+const MAX_STEPS: u64 = 1_000_000_000_000;
+
 pub fn run(args: TrainArgs) -> Result<()> {
     let mut config = match &args.config {
         Some(path) => Config::load(path)?,
@@ -60,12 +67,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     config.agent.gamma = args.gamma.unwrap_or(config.agent.gamma);
     config.agent.epsilon = args.epsilon.unwrap_or(config.agent.epsilon);
     config.method = args.method.resolve(config.method)?;
-    config.validate().map_err(|(field, message)| {
-        anyhow::anyhow!(
-            "--{}: {message}",
-            field.rsplit('.').next().unwrap_or(&field)
-        )
-    })?;
+    flags::validate(&config)?;
 
     let (table, prior_steps) = match &args.init {
         Some(path) => {
@@ -74,6 +76,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         None => (None, 0),
     };
+    // Before training, not after: a full or read-only disk would lose the whole run.
+    table_file::check_writable(&args.out, table_file::table_bytes(config.grid)).context("--out")?;
 
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
@@ -90,7 +94,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .expect("static template"),
     );
     let mut trainer = Trainer::new(&config, table, args.seed);
-    let mut curve = Vec::with_capacity((args.steps / config.training.window) as usize + 1);
+    let windows = args.steps / config.training.window + 1;
+    let mut curve = Vec::with_capacity(windows.min(1 << 20) as usize);
     let started = Instant::now();
     trainer.run(
         args.steps,
