@@ -1,5 +1,5 @@
 //! Tracker time per frame on frames of the realistic camera model at three camera sizes with 10
-//! and 50 balls, with OpenCV on one thread
+//! and 50 balls, with OpenCV on one thread (and at 768 × 576 with three balls touching the tool),
 //! and on its default thread count; plus findContours vs connectedComponentsWithStats on the same
 //! ball mask, the choice the tracker's blob stage rests on. Ends with one summary table (median
 //! and p99 of single calls, measured again in the same run) and the goal: ≤ 0.5 ms per frame at
@@ -44,6 +44,34 @@ fn frame(w: usize, h: usize, n: usize) -> (WorldConfig, CameraModel, Vec<u8>) {
     (cfg, model, frame)
 }
 
+/// A 768 × 576 frame of the realistic camera with the tool at the plane's centre, three balls
+/// touching it 120° apart and seven free balls: what the tracker does for the balls it pushes.
+fn touching_frame() -> (WorldConfig, CameraModel, Vec<u8>) {
+    let (w, h) = (768, 576);
+    let cfg = WorldConfig::default();
+    let model = CameraModel::for_plane(cfg.width.0, cfg.height.0, w, h);
+    let tool = nalgebra::Point2::new(cfg.width.0 / 2.0, cfg.height.0 / 2.0);
+    let d = cfg.tool_radius() + cfg.ball_radius();
+    let mut balls: Vec<_> = [30.0f64, 150.0, 270.0]
+        .iter()
+        .map(|a| tool + nalgebra::Vector2::new(a.to_radians().cos(), a.to_radians().sin()) * d)
+        .collect();
+    balls.extend((0..7).map(|k| nalgebra::Point2::new(12.0 + 19.0 * f64::from(k), 12.0)));
+    let scene = Scene {
+        tool: Some(Disc {
+            centre: tool,
+            radius: Millimetres(cfg.tool_radius()),
+        }),
+        balls: &balls,
+        ball_radius: Millimetres(cfg.ball_radius()),
+    };
+    let mut frame = vec![0; w * h];
+    Renderer::new(RenderConfig::realistic())
+        .render(&model, &scene, &mut frame, FrameLayout::packed(w, h))
+        .unwrap();
+    (cfg, model, frame)
+}
+
 fn track(c: &mut Criterion) {
     let default_threads = opencv::core::get_num_threads().unwrap();
     for threads in [1, default_threads] {
@@ -68,6 +96,25 @@ fn track(c: &mut Criterion) {
             }
         }
     }
+    opencv::core::set_num_threads(1).unwrap();
+    let (cfg, model, frame) = touching_frame();
+    let mut tracker = Tracker::new(TrackerConfig::for_world(&cfg), model);
+    assert_eq!(
+        tracker.track(&frame, 768, 576, 768).unwrap().balls.len(),
+        10
+    );
+    c.bench_function(
+        "track 768x576 10 balls, 3 touching the tool, 1 OpenCV threads",
+        |b| {
+            b.iter(|| {
+                tracker
+                    .track(black_box(&frame), 768, 576, 768)
+                    .unwrap()
+                    .balls
+                    .len()
+            })
+        },
+    );
     opencv::core::set_num_threads(default_threads).unwrap();
 }
 
@@ -120,8 +167,12 @@ criterion_group! {
     targets = track, blob_stage
 }
 /// Median and p99 of `calls` single tracker calls, in milliseconds.
-fn time_calls(w: usize, h: usize, n: usize, calls: usize) -> (f64, f64) {
-    let (cfg, model, frame) = frame(w, h, n);
+fn time_calls(
+    (cfg, model, frame): (WorldConfig, CameraModel, Vec<u8>),
+    w: usize,
+    h: usize,
+    calls: usize,
+) -> (f64, f64) {
     let mut tracker = Tracker::new(TrackerConfig::for_world(&cfg), model);
     for _ in 0..50 {
         black_box(
@@ -165,7 +216,7 @@ fn summary(default_threads: i32) {
             let mut cells = Vec::new();
             for threads in [1, default_threads] {
                 opencv::core::set_num_threads(threads).unwrap();
-                let (p50, p99) = time_calls(w, h, n, 400);
+                let (p50, p99) = time_calls(frame(w, h, n), w, h, 400);
                 if threads == 1 && (w, h, n) == (768, 576, 10) {
                     goal = Some(p50);
                 }
@@ -179,6 +230,14 @@ fn summary(default_threads: i32) {
             );
         }
     }
+    opencv::core::set_num_threads(1).unwrap();
+    let (p50, p99) = time_calls(touching_frame(), 768, 576, 400);
+    println!(
+        "{:<11} {:>5} {:>17}   (3 of them touching the tool)",
+        "768x576",
+        10,
+        format!("{p50:.3} / {p99:.3}")
+    );
     opencv::core::set_num_threads(default_threads).unwrap();
     let goal = goal.unwrap();
     println!(

@@ -5,7 +5,7 @@
 
 use crate::background::Local;
 use crate::blob::{Foreign, GreyView, ceil, floor};
-use nalgebra::{Matrix2, Point2, Vector2};
+use nalgebra::{Matrix2, Matrix3, Point2, Vector2, Vector3};
 
 /// Gauss–Newton steps from the centroid at most (it converges in 2–3).
 const ITERATIONS: usize = 4;
@@ -32,6 +32,15 @@ pub(crate) struct Flat<'a> {
     pub inv: &'a [f32],
     pub width: usize,
     pub scale: f32,
+}
+
+/// A disc of pixels the fit leaves out: the tool's, with the reach of its blurred rim and a
+/// margin. Its dark edge over a ball's rim is not in the model; left in, it reads as the
+/// ball's own rim falling off early on that side.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct KeepOut {
+    pub centre: Point2<f64>,
+    pub radius: f64,
 }
 
 /// A blurred straight edge: coverage `T(d) = Φ(−d / s)` at signed distance `d` (px, positive
@@ -65,21 +74,31 @@ impl EdgeModel {
         }
     }
 
-    /// Fits the centre of a light disc of radius `radius` px starting from `start`, over the
-    /// pixels within the model's reach of the rim: Gauss–Newton steps on the
-    /// centre from a first `contrast` (relative), re-estimated linearly in each; pixels that
-    /// are `foreign` (a neighbour's) take no part. Returns `None`
-    /// when the rim holds too little signal or a step diverges.
+    /// How far the model reaches either side of the rim, px.
+    pub fn reach(&self) -> f64 {
+        f64::from(self.reach)
+    }
+
+    /// Fits the centre of a light disc of radius `radius` px along x and `radius / aspect`
+    /// along y (the camera's pixels need not be square) starting from `start`, over the pixels
+    /// within the model's reach of the rim: Gauss–Newton steps on the centre from a first
+    /// `contrast` (relative), re-estimated linearly in each; pixels that are `foreign` (a
+    /// neighbour's) or in `keep_out` take no part. With a `keep_out` the radius is fitted too:
+    /// the rim is then seen from one side more than the other, and a radius a fraction of a
+    /// pixel off the apparent one (the tone curve moves a blurred rim's half-contrast point)
+    /// would shift the centre by as much towards the missing side. Returns `None` when the rim
+    /// holds too little signal or a step diverges.
     #[allow(clippy::too_many_arguments)]
     pub fn fit(
         &self,
         view: &GreyView<'_>,
         start: Point2<f64>,
-        radius: f64,
+        (radius, aspect): (f64, f64),
         bg: &Local,
         flat: Option<Flat<'_>>,
         contrast: f64,
         foreign: &Foreign<'_>,
+        keep_out: Option<KeepOut>,
     ) -> Option<Point2<f64>> {
         // One copy of the pixel loop per background source, so that neither pays for the
         // other's test in every pixel. Against the reference's own pixel where there is one:
@@ -88,18 +107,20 @@ impl EdgeModel {
             Some(f) => self.fit_with(
                 view,
                 start,
-                radius,
+                (radius, aspect),
                 contrast,
                 foreign,
+                keep_out,
                 |_, j| &f.inv[j * f.width..(j + 1) * f.width],
                 |row: &&[f32], i, _| row[i] * f.scale,
             ),
             None => self.fit_with(
                 view,
                 start,
-                radius,
+                (radius, aspect),
                 contrast,
                 foreign,
+                keep_out,
                 |i0, j| bg.row(i0, j),
                 |&(inv0, dinv): &(f32, f32), _, n| inv0 + dinv * n as f32,
             ),
@@ -114,13 +135,28 @@ impl EdgeModel {
         &self,
         view: &GreyView<'_>,
         start: Point2<f64>,
-        radius: f64,
+        (radius0, aspect): (f64, f64),
         contrast: f64,
         foreign: &Foreign<'_>,
+        keep_out: Option<KeepOut>,
         row_inv: impl Fn(usize, usize) -> R,
         inv_at: impl Fn(&R, usize, usize) -> f32,
     ) -> Option<Point2<f64>> {
         let others = !foreign.is_none();
+        // Rows are scaled by `aspect` so that the disc is a circle of `radius` (x pixels).
+        let ky = aspect as f32;
+        let (fit_radius, (ox, oy, ko2)) = match keep_out {
+            Some(o) => (
+                true,
+                (
+                    o.centre.x as f32,
+                    o.centre.y as f32,
+                    (o.radius * o.radius) as f32,
+                ),
+            ),
+            None => (false, (0.0, 0.0, 0.0)),
+        };
+        let mut radius = radius0;
         let mut m = start;
         let mut contrast = contrast as f32;
         let reach = f64::from(self.reach);
@@ -129,8 +165,8 @@ impl EdgeModel {
             let outer = radius + reach;
             let inner = (radius - reach).max(0.0);
             let (outer2, inner2) = (outer * outer, inner * inner);
-            let j0 = ceil(m.y - outer).max(0.0) as usize;
-            let j1 = floor(m.y + outer).min(view.height as f64 - 1.0);
+            let j0 = ceil(m.y - outer / aspect).max(0.0) as usize;
+            let j1 = floor(m.y + outer / aspect).min(view.height as f64 - 1.0);
             let i0 = ceil(m.x - outer).max(0.0) as usize;
             let i1 = floor(m.x + outer).min(view.width as f64 - 1.0);
             if j1 < j0 as f64 || i1 < i0 as f64 {
@@ -143,7 +179,7 @@ impl EdgeModel {
             let (outer2f, inner2f) = (outer2 as f32, inner2 as f32);
             let (rad, off) = (radius as f32, self.reach * PER_PX);
             for j in j0..=j1 {
-                let dy = j as f32 - my;
+                let dy = (j as f32 - my) * ky;
                 let dy2 = dy * dy;
                 let row = &view.data[j * view.stride..j * view.stride + view.width];
                 let inv_row = row_inv(i0, j);
@@ -187,6 +223,12 @@ impl EdgeModel {
                         {
                             continue;
                         }
+                        if fit_radius && {
+                            let (ex, ey) = (i as f32 - ox, j as f32 - oy);
+                            ex * ex + ey * ey < ko2
+                        } {
+                            continue;
+                        }
                         let q = q2.sqrt();
                         // Positive (q > radius − reach), and a cheaper conversion than to usize.
                         let k = ((q - rad) * PER_PX + off) as i32 as usize;
@@ -197,8 +239,15 @@ impl EdgeModel {
                         let [t, slope] = self.table[k];
                         // The slope along the unit vector (dx, dy) / q.
                         let gq = slope * contrast / q;
-                        let (jx, jy) = (gq * dx, gq * dy);
+                        let (jx, jy) = (gq * dx, gq * dy * ky);
                         let r = c - contrast * t;
+                        if fit_radius {
+                            let jr = slope * contrast;
+                            sums.hxr += jx * jr;
+                            sums.hyr += jy * jr;
+                            sums.hrr += jr * jr;
+                            sums.br += jr * r;
+                        }
                         sums.ct += c * t;
                         sums.tt += t * t;
                         sums.hxx += jx * jx;
@@ -218,6 +267,10 @@ impl EdgeModel {
                 hyy,
                 bx,
                 by,
+                hxr,
+                hyr,
+                hrr,
+                br,
                 pixels,
             } = sums;
             if pixels < 8 || tt <= 0.0 {
@@ -226,13 +279,31 @@ impl EdgeModel {
             // The step used the previous contrast; the next one uses this pass's (it only
             // scales the step, to second order).
             contrast = (ct / tt).max(f32::EPSILON);
-            let h = Matrix2::new(
-                f64::from(hxx),
-                f64::from(hxy),
-                f64::from(hxy),
-                f64::from(hyy),
-            );
-            let step = h.try_inverse()? * Vector2::new(f64::from(bx), f64::from(by));
+            let f = f64::from;
+            let step = if fit_radius {
+                let h = Matrix3::new(
+                    f(hxx),
+                    f(hxy),
+                    f(hxr),
+                    f(hxy),
+                    f(hyy),
+                    f(hyr),
+                    f(hxr),
+                    f(hyr),
+                    f(hrr),
+                );
+                let s = h.try_inverse()? * Vector3::new(f(bx), f(by), f(br));
+                radius += s.z;
+                // The apparent radius is within a pixel or so of the expected one (15 %: the
+                // keep-out test in the tracker allows for as much).
+                if !s.z.is_finite() || (radius - radius0).abs() > 0.15 * radius0 {
+                    return None;
+                }
+                Vector2::new(s.x, s.y)
+            } else {
+                let h = Matrix2::new(f(hxx), f(hxy), f(hxy), f(hyy));
+                h.try_inverse()? * Vector2::new(f(bx), f(by))
+            };
             if !step.iter().all(|v| v.is_finite()) || step.norm() > radius.max(2.0) {
                 return None;
             }
@@ -255,6 +326,11 @@ struct Sums {
     hyy: f32,
     bx: f32,
     by: f32,
+    /// The radius's terms, when it is fitted.
+    hxr: f32,
+    hyr: f32,
+    hrr: f32,
+    br: f32,
     pixels: u32,
 }
 

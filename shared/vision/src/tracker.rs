@@ -14,7 +14,7 @@
 use crate::background::{Background, Reference};
 use crate::blob::{Foreign, GreyView, Polarity, Window};
 use crate::config::TrackerConfig;
-use crate::fit::{EdgeModel, Flat};
+use crate::fit::{EdgeModel, Flat, KeepOut};
 use crate::link::Linker;
 use crate::result::{BallId, Diagnostics, Flags, TrackResult, TrackedBall, TrackedBlob};
 use nalgebra::Point2;
@@ -72,6 +72,12 @@ const TOOL_AREA: (f64, f64) = (0.5, 1.8);
 /// Weights under this many noise σ (relative) count as background in a centroid: they add
 /// only noise. Clipping a symmetric profile at a constant level keeps it symmetric.
 const WEIGHT_FLOOR_SIGMAS: f32 = 2.5;
+
+/// The tool's pixels a ball's edge fit leaves out reach this far beyond the edge model's
+/// reach of its rim: its centroid's error and a blur larger than configured. Measured on balls
+/// touching the tool (`tests/conditions/contact.rs`, realistic camera at 768 × 576): 0, 1 and
+/// 2 px gave a bias towards the tool of +0.015, +0.011 and +0.007 px, at the same error.
+const KEEP_OUT_MARGIN_PX: f64 = 1.0;
 
 /// A disc's plateau is this many blur σ (the configured blur) inside its rim.
 const PLATEAU_BLUR_SIGMAS: f64 = 2.5;
@@ -551,6 +557,32 @@ impl Tracker {
         })
     }
 
+    /// The ball's shape at `px` for the edge fit: its radius along x (pixels) and the ratio
+    /// of that to its radius along y, from the calibration (`radius_px` is the radius of a
+    /// circle of the same area).
+    fn shape(&self, px: Point2<f64>, radius_px: f64) -> (f64, f64) {
+        let s = self.model.mm_per_px_at(self.model.pixel_to_plane(px));
+        let aspect = s.y / s.x;
+        (radius_px * aspect.sqrt(), aspect)
+    }
+
+    /// The tool's pixels a ball at `px` must not be fitted to: its disc grown by the edge
+    /// model's reach and `KEEP_OUT_MARGIN_PX`; `None` when the ball's fit cannot reach them
+    /// (its rim plus the model's reach, with the radius the fit may then grow by).
+    fn tool_keep_out(&self, px: Point2<f64>, radius_px: f64) -> Option<KeepOut> {
+        let tool = self.result.tool?;
+        let (rt, _) = self.expected(tool.px, self.cfg.tool_radius.get());
+        let reach = self.edge.reach();
+        // The larger semi-axis, for pixels that are not square.
+        let larger = |(rx, aspect): (f64, f64)| rx.max(rx / aspect);
+        let radius = larger(self.shape(tool.px, rt)) + reach + KEEP_OUT_MARGIN_PX;
+        let ball = larger(self.shape(px, radius_px)) * 1.15 + reach;
+        ((tool.px - px).norm() < radius + ball).then_some(KeepOut {
+            centre: tool.px,
+            radius,
+        })
+    }
+
     fn measure_balls(&mut self, view: &GreyView<'_>) {
         let radius = self.cfg.ball_radius.get();
         // Lone-ball candidates are measured once; blobs of one ball's size also give the
@@ -600,11 +632,12 @@ impl Tracker {
                     .fit(
                         view,
                         px,
-                        radius_px,
+                        self.shape(px, radius_px),
                         &bg,
                         flat,
                         mass / expect,
                         &Foreign::NONE,
+                        self.tool_keep_out(px, radius_px),
                     )
                     .filter(|p| (p - px).norm() < 1.0)
                     .unwrap_or(px);
@@ -676,7 +709,16 @@ impl Tracker {
                 let (_, expect) = self.expected(p, radius);
                 lone[k].1 = self
                     .edge
-                    .fit(view, p, radius_px, &bg, flat, mass / expect, &theirs)
+                    .fit(
+                        view,
+                        p,
+                        self.shape(p, radius_px),
+                        &bg,
+                        flat,
+                        mass / expect,
+                        &theirs,
+                        self.tool_keep_out(p, radius_px),
+                    )
                     .filter(|q| (q - p).norm() < 1.0)
                     .unwrap_or(p);
             }

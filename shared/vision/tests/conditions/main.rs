@@ -8,6 +8,8 @@
 //! structure at the balls' rims that no single-frame estimate can tell from a ball's edge, and
 //! the test with an empty-slide reference frame covers them (up to 1.5 % and 1 %).
 
+mod contact;
+
 use nalgebra::{Point2, Vector2};
 use pushq_camera::{CameraModel, Disc, FrameLayout, Grey, RenderConfig, Renderer, Scene};
 use pushq_vision::{BallId, Flags, Reference, TrackResult, Tracker, TrackerConfig};
