@@ -40,6 +40,16 @@ fn bad_world_and_grid_configs_name_their_field() {
             "world.ball_diameter: expected a ball smaller than the plane",
         ),
         (
+            "a plane wider than any slide",
+            "[world]\nwidth = 1e308\n",
+            "world.width: a side from 0.01 to 1000 mm (a slide under a camera), got 1e308",
+        ),
+        (
+            "a step longer than the plane",
+            "[world]\nstep = 500\n",
+            "world.step: a step from 0.01 mm to 1/10 of the plane's shorter side (10.6005 mm), got 500",
+        ),
+        (
             "a grid too large for memory",
             "[grid]\ncells_x = 100000\ncells_y = 100000\n",
             "grid: expected a table that fits in memory: 100000 × 100000 cells",
@@ -51,8 +61,19 @@ fn bad_world_and_grid_configs_name_their_field() {
         assert_one_line(what, got, &["bad.toml: ", expected]);
         assert!(!dir.path().join("out").exists(), "{what}: wrote a table");
     }
-    let got = train(dir.path(), &["--objects", "0", "--steps", "10"]);
-    assert_one_line("--objects 0", got, &["--objects: expected at least 1 ball"]);
+    let (code, err) = train(dir.path(), &["--objects", "0", "--steps", "10"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(
+        err,
+        "pushq-learner: error: invalid value '0' for '--objects <OBJECTS>': expected a whole \
+         number of balls from 1 to 100000\n"
+    );
+    let got = train(dir.path(), &["--objects", "5000", "--steps", "10"]);
+    assert_one_line(
+        "--objects 5000",
+        got,
+        &["--objects: discs covering at most 30 % of the plane, got 5000"],
+    );
 }
 
 #[test]
@@ -60,10 +81,11 @@ fn zero_steps_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (code, err) = train(dir.path(), &["--steps", "0"]);
     assert_eq!(code, Some(2), "{err}");
-    // clap's error line, then its usual hint.
+    // clap's error line alone, without its usage hint.
     assert_eq!(
-        err.lines().next().unwrap(),
-        "error: invalid value '0' for '--steps <STEPS>': expected at least 1 step"
+        err,
+        "pushq-learner: error: invalid value '0' for '--steps <STEPS>': expected a whole \
+         number of steps from 1 to 1000000000000\n"
     );
     assert!(!dir.path().join("out").exists());
 }
@@ -177,4 +199,114 @@ fn tracker_calibrate_and_profiler_print_an_io_cause_once() {
         "{err}"
     );
     assert_eq!(err.matches("Not a directory").count(), 1, "{err}");
+}
+
+/// Every number flag of `pushq-learner run` and `train`, given each of `-1`, `0`, `inf`,
+/// `nan`, `1e300`, `1e-300`: never a panic (101) nor clap's `unexpected argument '-1'`;
+/// one line, naming the flag, unless the value is in range (then the run goes on to the
+/// table, which does not exist: that one line).
+#[test]
+fn the_learners_number_flags_refuse_out_of_range_values_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let values = ["-1", "0", "inf", "nan", "1e300", "1e-300"];
+    // In range: ε, γ in [0, 1], α and the planning step in (0, 1], a priority ≥ 0.
+    let accepted = [
+        ("--epsilon", "0"),
+        ("--epsilon", "1e-300"),
+        ("--gamma", "0"),
+        ("--gamma", "1e-300"),
+        ("--alpha", "1e-300"),
+        ("--seed", "0"),
+        ("--planning-steps", "0"),
+        ("--planning-alpha", "1e-300"),
+        ("--priority-threshold", "0"),
+        ("--priority-threshold", "1e-300"),
+        ("--priority-threshold", "1e300"),
+        ("--priority-threshold", "inf"),
+    ];
+    let no_table = ["--domain", "no-such-pipeline", "--table", "no-such-table"];
+    let init = ["--quiet", "--init", "no-such-table"];
+    let cases: [(&str, &[&str], &[&str]); 4] = [
+        (
+            "run",
+            &no_table,
+            &[
+                "--keep",
+                "--epsilon",
+                "--checkpoint-s",
+                "--state-timeout-ms",
+                "--seed",
+                "--window",
+            ],
+        ),
+        (
+            "run",
+            &[&no_table[..], &["--method", "ps"]].concat(),
+            &[
+                "--model-outcomes",
+                "--planning-steps",
+                "--planning-alpha",
+                "--queue-capacity",
+                "--priority-threshold",
+            ],
+        ),
+        (
+            "train",
+            &init,
+            &[
+                "--objects",
+                "--steps",
+                "--alpha",
+                "--gamma",
+                "--epsilon",
+                "--seed",
+            ],
+        ),
+        (
+            "train",
+            &[&init[..], &["--method", "ps"]].concat(),
+            &[
+                "--model-outcomes",
+                "--planning-steps",
+                "--planning-alpha",
+                "--queue-capacity",
+                "--priority-threshold",
+            ],
+        ),
+    ];
+    let mut refused = 0;
+    for (sub, base, flags) in cases {
+        for flag in flags {
+            for value in values {
+                let what = format!("{sub} {flag} {value}");
+                let (code, err) = run_in(
+                    dir.path(),
+                    "pushq-learner",
+                    &[&[sub], base, &[flag, value]].concat(),
+                );
+                assert!(matches!(code, Some(1 | 2)), "{what}: exit {code:?}: {err}");
+                assert_eq!(err.lines().count(), 1, "{what}: not one line: {err}");
+                assert!(!err.contains("unexpected argument"), "{what}: {err}");
+                if accepted.contains(&(flag, value)) {
+                    assert!(err.contains("no-such-table: No such file"), "{what}: {err}");
+                } else {
+                    refused += 1;
+                    let lower = err.to_lowercase();
+                    assert!(
+                        err.contains(&format!("{flag} <")) || err.contains(&format!("{flag}: ")),
+                        "{what}: the flag is not named: {err}"
+                    );
+                    assert!(
+                        lower.contains(&format!("'{value}'"))
+                            || lower.contains(&format!("got {value}"))
+                            || lower.contains("got 1000000000"),
+                        "{what}: the value is not named: {err}"
+                    );
+                    assert!(lower.contains("expected"), "{what}: no range: {err}");
+                }
+            }
+        }
+    }
+    // 22 flags × 6 values; 21 of them in range (ε, the seed and the method's in both).
+    assert_eq!(refused, 22 * 6 - 21);
 }
