@@ -11,6 +11,7 @@ use pushq_messages::iceoryx2::service::static_config::messaging_pattern::Messagi
 use tracing::{info, warn};
 
 use crate::pipeline::DomainHooks;
+use crate::status::SUPERVISOR_NODE;
 
 impl DomainHooks for Domain {
     fn service_opened_by(&self, service: &str, group: u32) -> Result<bool, String> {
@@ -87,7 +88,8 @@ pub struct Removed {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stale {
     /// Only `auto` domains (`<launch file stem>-<pid>`) of supervisors that are no longer
-    /// running: what a supervisor does at start.
+    /// running, recognised by their supervisor's dead status node of that pid: what a
+    /// supervisor does at start.
     DeadSupervisors,
     /// Every domain without a live node (`pushq-supervisor clean`), except one whose
     /// supervisor still runs or whose files changed in the last [`SETTLE`] (a pipeline
@@ -119,6 +121,11 @@ pub fn clean_stale_domains(scope: Stale, except: &str) -> Vec<Removed> {
         if scope == Stale::Idle && touched_within(&domain, SETTLE) {
             continue;
         }
+        // A name of that shape proves nothing (a test's `e2e-motor-<pid>-<n>` has it): only
+        // a domain whose dead supervisor node has the pid of its name was a supervisor's.
+        if scope == Stale::DeadSupervisors && !has_dead_supervisor_node(&domain, &name) {
+            continue;
+        }
         // Counted before and after: the purge's own count misses what its dead-node
         // cleanup (iceoryx2's) removed first, most of a domain's files.
         let before = domain_files(&domain);
@@ -144,6 +151,29 @@ fn supervisor_gone(name: &str) -> Option<bool> {
         Ok(comm) => comm.trim().is_empty() || !"pushq-supervisor".starts_with(comm.trim()),
         Err(_) => true,
     })
+}
+
+/// Whether `domain` holds a dead `pushq-supervisor` node of the pid its `name` ends with.
+fn has_dead_supervisor_node(domain: &Domain, name: &str) -> bool {
+    let Some(pid) = name
+        .rsplit_once('-')
+        .and_then(|(_, p)| p.parse::<i32>().ok())
+    else {
+        return false;
+    };
+    let mut found = false;
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
+        if let NodeState::Dead(view) = &state
+            && view.details().as_ref().is_some_and(|d| {
+                d.name().as_str() == SUPERVISOR_NODE && d.process_id().value() == pid
+            })
+        {
+            found = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    found
 }
 
 /// Every file `domain` has on the host, its marker included.
