@@ -2,7 +2,10 @@
 //! the real sim, tracker and learner processes over iceoryx2 in a domain of its own.
 
 use pushq_e2e::{bin, command, eventually, pids_in_domain, signal, unique_domain, wait_with_limit};
-use pushq_messages::{Domain, GroundTruth, LearningStats, Receiver, StateReceiver, TrackedState};
+use pushq_messages::{
+    CommandReceiver, Domain, GroundTruth, LearningStats, MotorOutcome, MotorReport,
+    MotorReportReceiver, MotorReportSender, Receiver, StateReceiver, TrackedState,
+};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
@@ -618,4 +621,170 @@ fn a_table_trained_with_ps_runs_frozen_in_the_pipeline() {
         before,
         "a frozen run changed the table"
     );
+}
+
+/// Reports of `pushq/motor` until `enough` holds for them or `limit` passes.
+fn motor_reports(
+    p: &Pipeline,
+    limit: Duration,
+    enough: impl Fn(&[MotorReport]) -> bool,
+) -> Vec<MotorReport> {
+    let domain = p.domain();
+    let node = domain.node("e2e-reports").unwrap();
+    let reports = MotorReportReceiver::new(&node).unwrap();
+    let (mut seen, start) = (Vec::new(), Instant::now());
+    while !enough(&seen) && start.elapsed() < limit {
+        while let Some(r) = reports.receive().unwrap() {
+            seen.push(*r);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    seen
+}
+
+/// At camera pace the sim's stage takes GRBL's time for a step (76 ms at the recommended
+/// settings, about two frames): the learner sends the next command only once the last
+/// one's motion has ended, on a frame captured after that, so no command meets a busy
+/// stage, and frames catch the magnet midway.
+#[test]
+fn at_camera_pace_each_step_waits_for_the_stage_to_finish_its_motion() {
+    let p = start_paced(
+        "stagestep",
+        &["--pace", "realtime", "--fps", "25", "--stage", "grbl"],
+        &["--fresh", "--epsilon", "1"],
+        "never",
+    );
+    let completed = |rs: &[MotorReport]| {
+        rs.iter()
+            .filter(|r| r.outcome() == Some(MotorOutcome::Completed))
+            .count()
+    };
+    let domain = p.domain();
+    let node = domain.node("e2e-truth").unwrap();
+    let truths = Receiver::<GroundTruth>::new(&node).unwrap();
+    let reports = motor_reports(&p, Duration::from_secs(30), |rs| completed(rs) >= 40);
+    let mut magnets = Vec::new();
+    while let Some(t) = truths.receive().unwrap() {
+        magnets.push(t.magnet_mm);
+    }
+    assert!(completed(&reports) >= 40, "{reports:?}\nlog:\n{}", p.log());
+    let skipped = reports
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Skipped))
+        .count();
+    assert_eq!(skipped, 0, "commands met a busy stage: {reports:?}");
+    // Each command: Moved, then Completed, then the next command's frame and decision.
+    let mut rest_at: Option<u64> = None;
+    let mut moved = 0;
+    for r in &reports {
+        match r.outcome() {
+            Some(MotorOutcome::Moved) => {
+                moved += 1;
+                if let Some(rest) = rest_at.take() {
+                    assert!(
+                        r.stamps.captured >= rest && r.stamps.learner_published >= rest,
+                        "command {} decided on a frame captured at {} ns, before the last \
+                         motion ended at {rest} ns",
+                        r.command_seq,
+                        r.stamps.captured
+                    );
+                } else {
+                    assert!(
+                        moved == 1,
+                        "command {} sent before the last one ended",
+                        r.command_seq
+                    );
+                }
+            }
+            Some(MotorOutcome::Completed) => rest_at = Some(r.stamps.acknowledged),
+            other => panic!("unexpected report {other:?}: {r:?}"),
+        }
+    }
+    // Some frame caught the magnet between the rest positions of a step.
+    let step = pushq_world::WorldConfig::default().step.get();
+    let midway = magnets.windows(2).any(|w| {
+        let d = dist(w[0], w[1]);
+        d > 0.1 && d < step - 0.1
+    });
+    assert!(
+        midway,
+        "no frame between rest positions in {} frames",
+        magnets.len()
+    );
+    p.stop(libc::SIGINT);
+}
+
+/// Commands the motor reports not executed (here every one is answered `Skipped`, as a
+/// busy stage answers) are never backed up: no step is learned until the stage executes
+/// commands again, and then they are.
+#[test]
+fn commands_the_stage_did_not_execute_are_never_backed_up() {
+    let p = start_paced(
+        "notexec",
+        &[
+            "--pace",
+            "realtime",
+            "--fps",
+            "25",
+            "--stage",
+            "instant",
+            "--no-motor-report",
+        ],
+        &["--fresh"],
+        "never",
+    );
+    let domain = p.domain();
+    let node = domain.node("e2e-motor").unwrap();
+    let commands = CommandReceiver::new(&node).unwrap();
+    let reports = MotorReportSender::new(&node).unwrap();
+    let stats = Receiver::<LearningStats>::new(&node).unwrap();
+    let mut last: Option<LearningStats> = None;
+    let mut answer =
+        |outcome: MotorOutcome, limit: Duration, until: &dyn Fn(&LearningStats) -> bool| {
+            let start = Instant::now();
+            while start.elapsed() < limit && !last.as_ref().is_some_and(until) {
+                commands
+                    .drain(|c| {
+                        let mut stamps = c.stamps;
+                        stamps.motor_received = pushq_messages::monotonic_ns();
+                        let mut r = MotorReport::answering(c, stamps, outcome);
+                        if outcome == MotorOutcome::Skipped {
+                            r.code = 2;
+                            reports.send(r).unwrap();
+                        } else {
+                            stamps.acknowledged = stamps.motor_received;
+                            let r = MotorReport::answering(c, stamps, MotorOutcome::Moved);
+                            reports.send(r).unwrap();
+                            let r = MotorReport::answering(c, stamps, MotorOutcome::Completed);
+                            reports.send(r).unwrap();
+                        }
+                    })
+                    .unwrap();
+                while let Some(s) = stats.receive().unwrap() {
+                    last = Some(*s);
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            last
+        };
+    let skipped = answer(MotorOutcome::Skipped, Duration::from_secs(20), &|s| {
+        s.not_executed >= 50
+    })
+    .unwrap_or_else(|| panic!("no stats; log:\n{}", p.log()));
+    assert!(skipped.not_executed >= 50, "{skipped:?}; log:\n{}", p.log());
+    assert_eq!(
+        skipped.steps, 0,
+        "steps backed up from skipped commands: {skipped:?}"
+    );
+    let base = skipped.not_executed;
+    let executed = answer(MotorOutcome::Completed, Duration::from_secs(20), &|s| {
+        s.steps >= 50
+    })
+    .unwrap();
+    assert!(executed.steps >= 50, "{executed:?}");
+    assert!(
+        executed.not_executed <= base + 2,
+        "executed commands counted as not executed: {executed:?} after {base}"
+    );
+    p.stop(libc::SIGINT);
 }

@@ -20,8 +20,10 @@ const FAR_TARGET: f64 = 1e-3;
 #[derive(Default, Debug)]
 struct Counts {
     steps: u64,
-    /// Steps spanning more than one frame, or in which the magnet did not move.
+    /// Steps spanning more than one frame (every step whose motion outlasts a frame).
     gaps: u64,
+    /// Steps backed up although the magnet did not move: a command the stage did not
+    /// execute, learnt from as if it had (0 is the rule).
     not_applied: u64,
     /// Steps in which the magnet moved, but not along the action chosen.
     wrong_direction: u64,
@@ -65,6 +67,8 @@ pub struct Audit {
     ids: Vec<u32>,
     next_id: u32,
     action: Option<pushq_world::Action>,
+    /// The action of the step being compared (the one chosen at its first state).
+    action_of_step: Option<pushq_world::Action>,
     /// The tracked tool of the last observed state.
     last_tool: Option<Point>,
 }
@@ -89,6 +93,7 @@ impl Audit {
             ids: Vec::new(),
             next_id: 0,
             action: None,
+            action_of_step: None,
             last_tool: None,
         }
     }
@@ -154,6 +159,7 @@ impl Audit {
             s.tool().map(|t| Point::new(t.mm[0], t.mm[1])),
         );
         let action = std::mem::replace(&mut self.action, chosen);
+        self.action_of_step = action;
         if let (Some(a), Some(last)) = (action, last)
             && let (Some(tp), Some(tc)) = (self.truth(last), self.truth(s.frame_seq))
         {
@@ -193,9 +199,25 @@ impl Audit {
         let c = &mut self.counts;
         c.steps += 1;
         c.gaps += u64::from(s.frame_seq != last + 1);
-        c.not_applied += u64::from((pt(tc.magnet_mm) - pt(tp.magnet_mm)).norm() < 1e-9);
+        // Not applied: the magnet stayed put where the action could have moved it (a
+        // step against the travel limit moves nothing and is honestly executed).
+        if let Some(a) = self.action_of_step {
+            let from = pt(tp.magnet_mm);
+            let could = pushq_world::clamp_to_magnet_range(
+                &self.world,
+                from + a.direction() * self.world.step.get(),
+            );
+            let stayed = (pt(tc.magnet_mm) - from).norm() < 1e-9;
+            c.not_applied += u64::from(stayed && (could - from).norm() > 1e-9);
+        }
         let true_tool = self.grid.cell(pt(tc.tool_mm));
         c.tool_cell += u64::from(self.grid.cell(tool) != true_tool);
+        // A step can span frames: a ball re-placed in any of them was re-placed in it.
+        let replaced = self
+            .truths
+            .iter()
+            .filter(|t| t.frame_seq > last && t.frame_seq <= s.frame_seq)
+            .fold(0u64, |m, t| m | t.replaced);
         let (mut paid, mut earned) = (0.0f64, 0.0f64);
         for t in backups {
             let c = &mut self.counts;
@@ -209,7 +231,7 @@ impl Audit {
             }
             paid = paid.max(t.reward);
             let before = pt(tp.balls_mm()[i]);
-            if tc.was_replaced(i) {
+            if replaced & (1 << i) != 0 {
                 let e = if left_over_edge(&self.world, before) == Some(true) {
                     1.0
                 } else {

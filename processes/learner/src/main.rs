@@ -8,6 +8,7 @@ mod policy;
 mod reproduce;
 mod restore;
 mod run;
+mod step;
 mod train;
 
 use clap::error::ErrorKind;

@@ -1,10 +1,12 @@
-//! `pushq-learner run`: the learner of the pipeline. Each tracked state is one step:
-//! back up what the last command did, choose the next, publish it; stats and atomic
-//! checkpoints on the side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
+//! `pushq-learner run`: the learner of the pipeline. A step is a command the stage
+//! executed: once the motor reports its motion ended, the first tracked state after it
+//! backs that step up and chooses the next command; stats and atomic checkpoints on the
+//! side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
 
 use crate::audit::Audit;
 use crate::flags;
 use crate::method::MethodArgs;
+use crate::step::{Answer, StepGate, Verdict};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use pushq_learning::table_file::{self, Checkpoints, TableMeta};
@@ -13,8 +15,8 @@ use pushq_learning::{
     SeenBall, Zeroing, ZeroingGuard,
 };
 use pushq_messages::{
-    CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, StateReceiver, StatsSender,
-    TrackedState, TruthReceiver, monotonic_ns, waitset,
+    CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, MotorReportReceiver,
+    StateReceiver, StatsSender, TrackedState, TruthReceiver, monotonic_ns, waitset,
 };
 use pushq_process::Throttle;
 use pushq_world::Point;
@@ -64,6 +66,14 @@ pub struct RunArgs {
     /// Warn when no tracked state arrives for this long.
     #[arg(long, default_value_t = 1000, value_parser = flags::whole(1, 3_600_000, "ms"))]
     state_timeout_ms: u64,
+    /// A step's outcome is the first state captured this long after the motor reported
+    /// its motion ended (for balls that slide on after a push).
+    #[arg(long, value_name = "MS", default_value_t = 0)]
+    settle_ms: u64,
+    /// Give up on a command (no backup) when no report of it, or of the end of its
+    /// motion, came within this time; then act again.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    step_timeout_ms: u64,
     #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
     seed: u64,
     /// Steps per windowed average reward: 250 is 10 s at the camera's 25 frames/s.
@@ -168,6 +178,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     let node = domain.node("pushq-learner")?;
     let states = StateReceiver::new(&node)?;
     let commands = CommandSender::new(&node)?;
+    let reports = MotorReportReceiver::new(&node)?;
+    let mut gate = StepGate::new(
+        Duration::from_millis(args.settle_ms),
+        Duration::from_millis(args.step_timeout_ms),
+    );
     let stats = StatsSender::new(&node)?;
     let audit_on = args.audit_truth || args.learn_from_truth;
     let truths = if audit_on {
@@ -215,6 +230,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
     // A stalled sim or motor would otherwise log one line per frame.
     let (mut undelivered, mut silent) = (Throttle::default(), Throttle::default());
+    let mut unanswered = Throttle::default();
     // The score of a checkpoint: the newest window, if one closed since the last save.
     let mut score: Option<f64> = None;
     let mut save = |learner: &OnlineLearner,
@@ -267,6 +283,37 @@ pub fn run(args: RunArgs) -> Result<()> {
                 }
             }
             let mut l = learner.borrow_mut();
+            // What the stage did with the last command decides whether this state ends
+            // a step: reports are sent before the frames that show their outcome.
+            reports.drain(|r| {
+                if let Answer::NotExecuted(outcome) = gate.report(r) {
+                    tracing::debug!(
+                        command_seq = r.command_seq,
+                        ?outcome,
+                        "not executed: no backup"
+                    );
+                    l.interrupt();
+                }
+            })?;
+            frames += 1;
+            if frames.is_multiple_of(STATS_EVERY) {
+                let _ = stats.send(stats_of(&l, &checkpoint, &gate, args.window.max(1)));
+            }
+            match gate.state(s.stamps.captured, monotonic_ns()) {
+                Verdict::Wait => return Ok(true),
+                Verdict::Act => {}
+                Verdict::ActAfterTimeout => {
+                    if let Some(held) = unanswered.ready() {
+                        warn!(
+                            held,
+                            "command {command_seq}: no report of its end of motion within {} ms \
+                             (is a motor, or the sim, answering on pushq/motor?); not backed up",
+                            args.step_timeout_ms
+                        );
+                    }
+                    l.interrupt();
+                }
+            }
             let (command, window) = step(&mut l, s, &mut seen, &mut command_seq, test_delay);
             if let Some(a) = audit.as_mut() {
                 a.observe(
@@ -287,14 +334,19 @@ pub fn run(args: RunArgs) -> Result<()> {
                 }
             }
             last_frame = s.frame_seq;
-            if let Err(e) = commands.send(command)
-                && let Some(held) = undelivered.ready()
-            {
-                warn!(held, "command for frame {} not delivered: {e}", s.frame_seq);
-            }
-            frames += 1;
-            if frames.is_multiple_of(STATS_EVERY) {
-                let _ = stats.send(stats_of(&l, &checkpoint, args.window.max(1)));
+            match commands.send(command) {
+                Ok(()) => gate.sent(
+                    command.command_seq,
+                    monotonic_ns(),
+                    command.action == MotorCommand::STOP,
+                ),
+                Err(e) => {
+                    // Nothing will answer it: no step to wait for.
+                    l.interrupt();
+                    if let Some(held) = undelivered.ready() {
+                        warn!(held, "command for frame {} not delivered: {e}", s.frame_seq);
+                    }
+                }
             }
         } else if id.has_missed_deadline(&state_guard) {
             if let Some(held) = silent.ready() {
@@ -468,7 +520,7 @@ fn step(
     )
 }
 
-fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStats {
+fn stats_of(l: &OnlineLearner, c: &CheckpointState, gate: &StepGate, window: u64) -> LearningStats {
     LearningStats {
         steps: l.steps(),
         // NaN: no window has closed yet (the status line shows "-", not a false 0).
@@ -479,7 +531,7 @@ fn stats_of(l: &OnlineLearner, c: &CheckpointState, window: u64) -> LearningStat
         last_checkpoint_ns: c.at_ns,
         frozen: u8::from(!l.is_learning()),
         reserved: [0; 7],
-        not_executed: 0,
-        unanswered: 0,
+        not_executed: gate.not_executed(),
+        unanswered: gate.unanswered(),
     }
 }

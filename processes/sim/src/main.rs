@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain};
-use pushq_simulation::{Pace, RunOptions, SimSettings, Simulator, run};
+use pushq_simulation::{Pace, RunOptions, SimSettings, Simulator, StageModel, run};
 use pushq_world::WorldConfig;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -16,6 +16,17 @@ enum PaceArg {
     Realtime,
     /// Next frame once the command for the current one arrived.
     Lockstep,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum StageArg {
+    /// A command's whole step happens when it arrives (lock-step's only stage).
+    Instant,
+    /// GRBL's motion (feed, acceleration, blended queued jogs) in real time.
+    Grbl,
+    /// Follow a GRBL 1.1 controller simulated on a pseudo-terminal that pushq-motor
+    /// drives (`--grbl-link`): the whole hardware path in simulation.
+    GrblPty,
 }
 
 /// The simulated block-pushing rig: publishes camera frames and ground truth, moves
@@ -56,6 +67,29 @@ struct Args {
     /// Stop after N frames (0 = until SIGINT/SIGTERM).
     #[arg(long, value_name = "N", default_value_t = 0)]
     frames: u64,
+    /// How the stage moves the magnet: `grbl` (the default at `--pace realtime`: GRBL's
+    /// planner in real time, so a step takes the stage's time and frames catch it midway),
+    /// `grbl-pty` (a simulated GRBL controller that pushq-motor drives) or `instant` (a
+    /// whole step when the command arrives; the only one in lock-step).
+    #[arg(long, value_enum)]
+    stage: Option<StageArg>,
+    /// With `--stage grbl`: jog feed, mm/min (pushq-motor's default for the default step).
+    #[arg(
+        long,
+        value_name = "MM_PER_MIN",
+        default_value_t = 4661.0,
+        allow_negative_numbers = true
+    )]
+    stage_feed: f64,
+    /// With `--stage grbl-pty`: where to link the simulated controller's pseudo-terminal
+    /// (pushq-motor's `--port`).
+    #[arg(long, value_name = "PATH", default_value = "/tmp/pushq-grbl")]
+    grbl_link: PathBuf,
+    /// With `--stage grbl` or `grbl-pty`: a GRBL setting, e.g. `--stage-set 120=1500` (repeatable);
+    /// the stage starts from docs/hardware.md's recommended $110/$111 = 5000 mm/min,
+    /// $120/$121 = 1500 mm/s².
+    #[arg(long, value_name = "N=V")]
+    stage_set: Vec<String>,
     /// Publish nothing on pushq/motor: a real pushq-motor reports the commands instead.
     /// By default the sim, playing the motor, reports every command it receives.
     #[arg(long)]
@@ -83,6 +117,7 @@ fn real_main() -> anyhow::Result<()> {
         height: args.height,
         camera: pushq_simulation::RenderConfig::from_spec(&args.camera)
             .with_context(|| format!("--camera {}", args.camera))?,
+        tool_at_centre: args.stage == Some(StageArg::GrblPty),
     };
     let sim = Simulator::new(&settings)?;
     let pace = match args.pace {
@@ -91,6 +126,7 @@ fn real_main() -> anyhow::Result<()> {
             timeout: Duration::from_millis(args.command_timeout_ms),
         },
     };
+    let stage = stage_model(&args)?;
     tracing::info!(
         domain = domain.name(),
         ?pace,
@@ -99,6 +135,7 @@ fn real_main() -> anyhow::Result<()> {
         objects = settings.world.objects,
         seed = args.seed,
         camera = %args.camera,
+        stage = ?stage,
         motor_reports = !args.no_motor_report,
         "pushq-sim starting"
     );
@@ -109,6 +146,7 @@ fn real_main() -> anyhow::Result<()> {
             pace,
             frames: args.frames,
             motor_reports: !args.no_motor_report,
+            stage,
         },
     )
     .with_context(|| format!("domain {}", domain.name()))?;
@@ -119,10 +157,54 @@ fn real_main() -> anyhow::Result<()> {
         invalid = summary.invalid_commands,
         timeouts = summary.timeouts,
         reports = summary.reports,
+        busy = summary.busy,
         mean_loop_us = summary.mean_loop_ns / 1000,
         max_loop_us = summary.max_loop_ns / 1000,
         stop = ?summary.stop,
         "pushq-sim stopped"
     );
     Ok(())
+}
+
+/// The stage of `--stage`, `--stage-feed` and `--stage-set`.
+fn stage_model(args: &Args) -> anyhow::Result<StageModel> {
+    let lockstep = matches!(args.pace, PaceArg::Lockstep);
+    match args.stage {
+        Some(StageArg::Grbl | StageArg::GrblPty) if lockstep => {
+            anyhow::bail!(
+                "--stage grbl and grbl-pty: need --pace realtime (lock-step has no time to move in)"
+            )
+        }
+        Some(StageArg::Instant) => return Ok(StageModel::Instant),
+        None if lockstep => return Ok(StageModel::Instant),
+        _ => {}
+    }
+    if !(args.stage_feed.is_finite() && args.stage_feed > 0.0) {
+        anyhow::bail!(
+            "--stage-feed {}: expected a positive feed in mm/min, e.g. 4661",
+            args.stage_feed
+        );
+    }
+    let mut settings = StageModel::recommended_settings();
+    for spec in &args.stage_set {
+        let parsed = spec.split_once('=').and_then(|(n, v)| {
+            Some((n.trim().parse::<u32>().ok()?, v.trim().parse::<f64>().ok()?))
+        });
+        let Some((n, v)) = parsed.filter(|(_, v)| v.is_finite()) else {
+            anyhow::bail!("--stage-set {spec:?}: expected N=V, e.g. 120=1500");
+        };
+        settings.store(n, v).map_err(|code| {
+            anyhow::anyhow!("--stage-set {spec:?}: GRBL 1.1h refuses ${n}={v} (error:{code})")
+        })?;
+    }
+    Ok(match args.stage {
+        Some(StageArg::GrblPty) => StageModel::GrblPty {
+            link: args.grbl_link.clone(),
+            settings,
+        },
+        _ => StageModel::Grbl {
+            settings,
+            feed_mm_min: args.stage_feed,
+        },
+    })
 }

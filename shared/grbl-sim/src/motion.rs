@@ -55,6 +55,8 @@ struct Segment {
     end: [f64; 3],
     duration: f64,
     elapsed: f64,
+    /// The block's last segment: when it has run, the block's motion has ended.
+    ends_block: bool,
 }
 
 /// The blocks planned, the segments prepared from them and the machine's motion.
@@ -70,6 +72,8 @@ pub struct Planner {
     prep_speed: f64,
     segments: VecDeque<Segment>,
     hold: bool,
+    /// Blocks whose last segment has been executed, since the planner was made.
+    blocks_done: u64,
 }
 
 impl Planner {
@@ -82,6 +86,7 @@ impl Planner {
             prep_speed: 0.0,
             segments: VecDeque::with_capacity(SEGMENTS),
             hold: false,
+            blocks_done: 0,
         }
     }
 
@@ -121,6 +126,12 @@ impl Planner {
     /// or hold runs, mm/min. It leads the executed motion by the prepared segments.
     pub fn prepared_feed_mm_min(&self) -> f64 {
         self.prep_speed * 60.0
+    }
+
+    /// Blocks whose motion has ended (their last segment executed) since the planner was
+    /// made; a cleared block never ends.
+    pub fn blocks_done(&self) -> u64 {
+        self.blocks_done
     }
 
     /// Prepared segments not yet executed, the running one included.
@@ -210,6 +221,7 @@ impl Planner {
             }
             if seg.elapsed >= seg.duration - 1e-12 {
                 self.pos = seg.end;
+                self.blocks_done += u64::from(seg.ends_block);
                 self.segments.pop_front();
             }
         }
@@ -224,6 +236,7 @@ impl Planner {
         }
         let start = self.prep_pos;
         let mut duration = 0.0;
+        let mut ends_block = false;
         for _ in 0..SUBSTEPS {
             let b0 = self.blocks.front().expect("checked above");
             let mut next_entry = 0.0_f64;
@@ -253,6 +266,7 @@ impl Planner {
                 // plan_discard_current_block: its last segment is prepared.
                 self.prep_pos = b.target;
                 self.blocks.pop_front();
+                ends_block = true;
                 if self.blocks.is_empty() {
                     self.prep_speed = 0.0;
                 }
@@ -271,6 +285,7 @@ impl Planner {
             end: self.prep_pos,
             duration,
             elapsed: 0.0,
+            ends_block,
         });
         true
     }

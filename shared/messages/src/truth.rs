@@ -12,8 +12,8 @@ use crate::{MAX_BALLS, Timestamps};
 pub struct GroundTruth {
     pub frame_seq: u64,
     pub stamps: Timestamps,
-    /// Bit `i` set: ball `i` left the plane in the step before this frame and was put
-    /// back at a random position.
+    /// Bit `i` set: ball `i` left the plane since the previous frame and was put back at
+    /// a random position.
     pub replaced: u64,
     pub magnet_mm: [f64; 2],
     pub tool_mm: [f64; 2],

@@ -4,7 +4,9 @@
 
 mod run;
 mod sim;
+mod stage;
 
 pub use pushq_camera::RenderConfig;
 pub use run::{Pace, RunOptions, RunSummary, StopReason, run};
 pub use sim::{SimError, SimSettings, Simulator};
+pub use stage::{Completion, Event, GrblMotion, Refused, StageModel};

@@ -1,6 +1,8 @@
 //! The sim's event loop: publish a frame and its truth, sleep on a WaitSet until the
-//! commands (lock-step) or the next frame time (real time) come, apply the moves and
-//! report each command on `pushq/motor` as the motor would. Returns on `--frames`, SIGINT or SIGTERM with every port dropped.
+//! commands (lock-step) or the next frame time (real time) come, move the stage and
+//! report each command on `pushq/motor` as the motor would (`Moved` when accepted,
+//! `Completed` when its motion ended). Returns on `--frames`, SIGINT or SIGTERM with
+//! every port dropped.
 
 use std::time::{Duration, Instant};
 
@@ -12,6 +14,11 @@ use pushq_messages::{
 };
 
 use crate::sim::{SimError, Simulator};
+use crate::stage::{Event, FollowError, FollowedGrbl, GrblMotion, Refused, StageModel};
+
+/// How often a moving GRBL stage is integrated between frames, so that a command's end
+/// of motion is reported within this of when it happened.
+const STAGE_TICK: Duration = Duration::from_millis(2);
 
 /// How frames are paced.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,7 +30,7 @@ pub enum Pace {
     Realtime { fps: f64 },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RunOptions {
     pub pace: Pace,
     /// Stop after this many frames (0 = run until a signal). In lock-step the last
@@ -32,6 +39,8 @@ pub struct RunOptions {
     /// Publish a [`MotorReport`] on `pushq/motor` for every command received, as the
     /// motor would. `false` when a real `pushq-motor` owns that service.
     pub motor_reports: bool,
+    /// How the magnet moves; lock-step takes only [`StageModel::Instant`].
+    pub stage: StageModel,
 }
 
 /// Why [`run`] returned.
@@ -51,8 +60,11 @@ pub struct RunSummary {
     pub stale_commands: u64,
     pub invalid_commands: u64,
     pub timeouts: u64,
-    /// Motor reports published (one per command received, with `motor_reports`).
+    /// Motor reports published (one per command received, one more per completed
+    /// motion, with `motor_reports`).
     pub reports: u64,
+    /// Commands skipped because the GRBL stage's planner was full or stopping.
+    pub busy: u64,
     /// Mean and worst time from a frame's capture to its command reaching the sim.
     pub mean_loop_ns: u64,
     pub max_loop_ns: u64,
@@ -71,6 +83,10 @@ pub enum RunError {
     ZeroTimeout,
     #[error("--fps: expected a positive finite rate, got {0}")]
     BadFps(f64),
+    #[error("--stage grbl and grbl-pty: need --pace realtime (lock-step has no time to move in)")]
+    StageNeedsRealtime,
+    #[error(transparent)]
+    Follow(#[from] FollowError),
 }
 
 /// The sim's state across WaitSet callbacks.
@@ -79,6 +95,10 @@ struct Loop<'a> {
     frames: &'a FrameSender,
     truth: &'a TruthSender,
     motor: Option<&'a MotorReportSender>,
+    /// The GRBL stage's motion; `None` = instant steps.
+    motion: Option<GrblMotion<MotorCommand>>,
+    /// The simulated controller pushq-motor drives, which the magnet follows.
+    followed: Option<FollowedGrbl>,
     /// Seq of the last published frame.
     seq: u64,
     published: u64,
@@ -89,12 +109,15 @@ struct Loop<'a> {
     invalid: u64,
     timeouts: u64,
     reports: u64,
+    busy: u64,
     loop_ns_sum: u64,
     loop_ns_max: u64,
 }
 
 impl Loop<'_> {
     fn publish(&mut self) -> Result<(), RunError> {
+        // The frame shows the stage where it is now.
+        self.advance(monotonic_ns());
         let seq = self.published;
         let mut loan = self.frames.loan_frame(self.sim.header(seq))?;
         self.sim.render(loan.pixels_mut())?;
@@ -114,17 +137,39 @@ impl Loop<'_> {
         self.limit != 0 && self.published >= self.limit
     }
 
-    /// Plays the motor for one command: stamps it, moves the magnet, reports it.
+    /// Integrates the GRBL stage's motion up to `now_ns`, moves the world's magnet
+    /// along, and reports the commands whose motion ended (and a stop that came to rest).
+    fn advance(&mut self, now_ns: u64) {
+        if let Some(f) = &self.followed {
+            let at = f.position();
+            self.sim.move_magnet_to(at);
+            return;
+        }
+        let Some(motion) = self.motion.as_mut() else {
+            return;
+        };
+        let mut events = Vec::new();
+        motion.advance_to(now_ns, |e| events.push(e));
+        let at = motion.position();
+        self.sim.move_magnet_to(at);
+        for e in events {
+            let (c, outcome) = match e {
+                Event::Ended(c) => (c, MotorOutcome::Completed),
+                Event::Stopped(c) => (c, MotorOutcome::Stopped),
+            };
+            let mut stamps = c.token.stamps;
+            stamps.acknowledged = c.at_ns;
+            self.report(&c.token, stamps, outcome);
+        }
+    }
+
+    /// Plays the motor for one command: stamps it, moves the magnet (or plans its
+    /// motion), reports it.
     fn apply(&mut self, cmd: &MotorCommand) {
         let mut stamps = cmd.stamps;
         stamps.motor_received = monotonic_ns();
         match cmd.action() {
             Ok(action) => {
-                self.sim.apply(action);
-                // The simulated motor moves instantly: written and acknowledged at once.
-                stamps.serial_written = stamps.motor_received;
-                stamps.acknowledged = stamps.motor_received;
-                self.applied += 1;
                 if let Some(ns) = Timestamps::span(stamps.captured, stamps.motor_received) {
                     self.loop_ns_sum += ns;
                     self.loop_ns_max = self.loop_ns_max.max(ns);
@@ -133,18 +178,62 @@ impl Loop<'_> {
                     frame_seq = cmd.frame_seq,
                     command_seq = cmd.command_seq,
                     ?action,
-                    "command applied"
+                    "command received"
                 );
-                let outcome = match action {
-                    Some(_) => MotorOutcome::Moved,
-                    None => MotorOutcome::Stopped,
-                };
-                self.report(cmd, stamps, outcome);
+                // The simulated controller takes the line at once: written and
+                // acknowledged when received.
+                stamps.serial_written = stamps.motor_received;
+                stamps.acknowledged = stamps.motor_received;
+                let cmd = MotorCommand { stamps, ..*cmd };
+                if self.motion.is_some() {
+                    self.plan(&cmd, action);
+                    return;
+                }
+                self.sim.apply(action);
+                self.applied += 1;
+                match action {
+                    Some(_) => {
+                        self.report(&cmd, stamps, MotorOutcome::Moved);
+                        self.report(&cmd, stamps, MotorOutcome::Completed);
+                    }
+                    None => self.report(&cmd, stamps, MotorOutcome::Stopped),
+                }
             }
             Err(e) => {
                 self.invalid += 1;
                 tracing::warn!(frame_seq = cmd.frame_seq, "ignored: {e}");
                 self.report(cmd, stamps, MotorOutcome::Skipped);
+            }
+        }
+    }
+
+    /// Hands `cmd` to the GRBL stage: a jog is planned (`Moved` now, `Completed` when its
+    /// motion ends) or skipped when the planner is full; STOP decelerates to rest.
+    fn plan(&mut self, cmd: &MotorCommand, action: Option<pushq_world::Action>) {
+        let motion = self.motion.as_mut().expect("plan is for the GRBL stage");
+        let Some(action) = action else {
+            self.applied += 1;
+            motion.stop(*cmd);
+            return;
+        };
+        let target = self.sim.step_target(motion.planned_end(), action);
+        match motion.push(target, *cmd) {
+            Ok(done) => {
+                self.applied += 1;
+                self.report(cmd, cmd.stamps, MotorOutcome::Moved);
+                if done.is_some() {
+                    // Against the travel limit: accepted, nothing to move.
+                    self.report(cmd, cmd.stamps, MotorOutcome::Completed);
+                }
+            }
+            Err(Refused::Busy(queued)) => {
+                self.busy += 1;
+                let mut stamps = cmd.stamps;
+                stamps.serial_written = 0;
+                stamps.acknowledged = 0;
+                let mut report = MotorReport::answering(cmd, stamps, MotorOutcome::Skipped);
+                report.code = queued as u32;
+                self.send_report(report, cmd.command_seq);
             }
         }
     }
@@ -160,17 +249,21 @@ impl Loop<'_> {
     }
 
     fn report(&mut self, cmd: &MotorCommand, stamps: Timestamps, outcome: MotorOutcome) {
+        let report = MotorReport::answering(cmd, stamps, outcome);
+        self.send_report(report, cmd.command_seq);
+    }
+
+    fn send_report(&mut self, mut report: MotorReport, command_seq: u64) {
         let Some(motor) = self.motor else {
             return;
         };
-        let mut report = MotorReport::answering(cmd, stamps, outcome);
         let magnet = self.sim.world().magnet();
         report.position_x_mm = magnet.x;
         report.position_y_mm = magnet.y;
         // Safe overflow: only a broken service fails here, and monitors are optional.
         match motor.send(report) {
             Ok(()) => self.reports += 1,
-            Err(e) => tracing::warn!(command_seq = cmd.command_seq, "motor report: {e}"),
+            Err(e) => tracing::warn!(command_seq, "motor report: {e}"),
         }
     }
 
@@ -229,6 +322,7 @@ impl Loop<'_> {
             invalid_commands: self.invalid,
             timeouts: self.timeouts,
             reports: self.reports,
+            busy: self.busy,
             mean_loop_ns: self.loop_ns_sum.checked_div(self.applied).unwrap_or(0),
             max_loop_ns: self.loop_ns_max,
             stop,
@@ -251,11 +345,43 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         }
         _ => {}
     }
+    let grbl = match (&opts.stage, opts.pace) {
+        (StageModel::Instant | StageModel::GrblPty { .. }, _) => None,
+        (StageModel::Grbl { .. }, Pace::Lockstep { .. }) => {
+            return Err(RunError::StageNeedsRealtime);
+        }
+        (
+            StageModel::Grbl {
+                settings,
+                feed_mm_min,
+            },
+            Pace::Realtime { .. },
+        ) => Some((settings.clone(), *feed_mm_min)),
+    };
+    let followed = match &opts.stage {
+        StageModel::GrblPty { .. } if matches!(opts.pace, Pace::Lockstep { .. }) => {
+            return Err(RunError::StageNeedsRealtime);
+        }
+        StageModel::GrblPty { link, settings } => {
+            let centre = sim.world().magnet();
+            let f = FollowedGrbl::start(link, settings.clone(), centre)?;
+            tracing::info!(
+                link = %link.display(),
+                device = %f.device().display(),
+                "simulated GRBL 1.1 controller ready: start pushq-motor with --port {}",
+                link.display()
+            );
+            Some(f)
+        }
+        _ => None,
+    };
+    // With a followed controller pushq-motor owns the commands and their reports.
+    let motor_reports = opts.motor_reports && followed.is_none();
     let node = domain.node("pushq-sim")?;
     let frames = FrameSender::new(&node, sim.frame_bytes())?;
     let truth = TruthSender::new(&node)?;
     let commands = CommandReceiver::new(&node)?;
-    let motor = if opts.motor_reports {
+    let motor = if motor_reports {
         Some(MotorReportSender::new(&node)?)
     } else {
         None
@@ -266,6 +392,8 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         frames: &frames,
         truth: &truth,
         motor: motor.as_ref(),
+        motion: None,
+        followed,
         seq: 0,
         published: 0,
         published_at: Instant::now(),
@@ -275,6 +403,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         invalid: 0,
         timeouts: 0,
         reports: 0,
+        busy: 0,
         loop_ns_sum: 0,
         loop_ns_max: 0,
     };
@@ -311,13 +440,34 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
             let tick = ws
                 .attach_interval(period)
                 .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
+            let stage_tick = match grbl {
+                Some((settings, feed)) => {
+                    let start = lp.sim.world().magnet();
+                    lp.motion = Some(GrblMotion::new(settings, feed, start, monotonic_ns()));
+                    Some(ws.attach_interval(STAGE_TICK).map_err(|e| {
+                        MessagesError::WaitSet(format!("attach stage interval: {e:?}"))
+                    })?)
+                }
+                None => None,
+            };
             if let Some(stop) = early_stop(&ws) {
                 return Ok(lp.summary(stop));
             }
             lp.publish()?;
             pushq_messages::run(&ws, |id| -> Result<bool, RunError> {
                 if id.has_event_from(&cmd_guard) {
-                    commands.drain(|c| lp.apply(c))?;
+                    if lp.followed.is_some() {
+                        // pushq-motor moves the followed controller: only keep the queue
+                        // empty, so that the learner's sends never fail on it.
+                        commands.drain(|_| {})?;
+                    } else {
+                        commands.drain(|c| {
+                            lp.advance(monotonic_ns());
+                            lp.apply(c)
+                        })?;
+                    }
+                } else if stage_tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
+                    lp.advance(monotonic_ns());
                 } else if id.has_event_from(&tick) {
                     if lp.limit_reached() {
                         return Ok(false);

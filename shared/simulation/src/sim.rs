@@ -19,6 +19,9 @@ pub struct SimSettings {
     /// The camera's look (`RenderConfig::realistic()` or `flat()`); its seed is replaced by one
     /// derived from `seed`.
     pub camera: RenderConfig,
+    /// Start the magnet and tool at the plane's centre (where a stage that follows a
+    /// GRBL controller has its machine origin) instead of at random.
+    pub tool_at_centre: bool,
 }
 
 /// A rig that cannot be simulated.
@@ -44,7 +47,7 @@ pub struct Simulator {
     camera: CameraModel,
     renderer: Renderer,
     layout: FrameLayout,
-    /// Balls re-placed by the last applied move, one bit per ball.
+    /// Balls re-placed since the last [`Simulator::truth`] taken, one bit per ball.
     replaced: u64,
 }
 
@@ -58,7 +61,16 @@ impl Simulator {
             return Err(SimError::ImageSize(w, h));
         }
         let mut rng = Pcg64Mcg::seed_from_u64(settings.seed);
-        let world = World::new(settings.world.clone(), &mut rng)?;
+        let world = if settings.tool_at_centre {
+            let (w, h) = (settings.world.width.get(), settings.world.height.get());
+            World::with_tool_at(
+                settings.world.clone(),
+                Point2::new(w / 2.0, h / 2.0),
+                &mut rng,
+            )?
+        } else {
+            World::new(settings.world.clone(), &mut rng)?
+        };
         let camera = CameraModel::for_plane(
             settings.world.width.get(),
             settings.world.height.get(),
@@ -120,8 +132,9 @@ impl Simulator {
         Ok(())
     }
 
-    /// Ground truth of the current world for frame `seq`.
-    pub fn truth(&self, seq: u64, stamps: Timestamps) -> GroundTruth {
+    /// Ground truth of the current world for frame `seq`; the next truth reports only
+    /// the balls re-placed after this one.
+    pub fn truth(&mut self, seq: u64, stamps: Timestamps) -> GroundTruth {
         let mut t = GroundTruth::empty(seq, stamps);
         let xy = |p: Point2<f64>| [p.x, p.y];
         t.magnet_mm = xy(self.world.magnet());
@@ -134,18 +147,34 @@ impl Simulator {
             t.balls_mm[i] = xy(*b);
             t.balls_px[i] = xy(self.camera.plane_to_pixel(*b));
         }
-        t.replaced = self.replaced;
+        t.replaced = std::mem::take(&mut self.replaced);
         t
     }
 
-    /// Moves the magnet by `action` (`None` = STOP: nothing moves, nothing re-placed).
+    /// Moves the magnet by `action` at once (`None` = STOP: nothing moves).
     pub fn apply(&mut self, action: Option<Action>) {
-        self.replaced = 0;
         let Some(action) = action else {
             return;
         };
+        let target = self.step_target(self.world.magnet(), action);
+        self.move_magnet_to(target);
+    }
+
+    /// Where one step of `action` from `from` takes the magnet, within its range.
+    pub fn step_target(&self, from: Point2<f64>, action: Action) -> Point2<f64> {
+        let step = self.world.config().step.get();
+        self.world
+            .clamp_to_magnet_range(from + action.direction() * step)
+    }
+
+    /// Moves the magnet to `target` (part of a stage's motion, or a whole step), the
+    /// tool and balls following.
+    pub fn move_magnet_to(&mut self, target: Point2<f64>) {
+        if target == self.world.magnet() {
+            return;
+        }
         let n = self.world.balls().len();
-        let report = self.world.step(action, &mut self.rng);
+        let report = self.world.move_magnet_to(target, &mut self.rng);
         for i in 0..n {
             if report.was_replaced(i) {
                 self.replaced |= 1 << i;
@@ -168,6 +197,7 @@ mod tests {
             width: 192,
             height: 144,
             camera: RenderConfig::realistic(),
+            tool_at_centre: false,
         }
     }
 

@@ -10,4 +10,4 @@ mod world;
 pub use action::Action;
 pub use config::{ConfigError, EdgeRule, MAX_DEAD_ZONE_STEPS, WorldConfig};
 pub use units::Millimetres;
-pub use world::{Point, StepReport, Vector, World};
+pub use world::{Point, StepReport, Vector, World, clamp_to_magnet_range};

@@ -68,6 +68,16 @@ pub struct World {
     flagged: Vec<bool>,
 }
 
+/// `p` moved into the range the magnet can reach in `cfg`'s world (where the tool still
+/// fits on the slide): where a stage's travel bounds stop a move.
+pub fn clamp_to_magnet_range(cfg: &WorldConfig, p: Point) -> Point {
+    let r = cfg.tool_radius() - cfg.dead_zone.0;
+    Point::new(
+        p.x.clamp(r, cfg.width.0 - r),
+        p.y.clamp(r, cfg.height.0 - r),
+    )
+}
+
 impl World {
     /// A world with the tool and every ball at random free positions.
     pub fn new<R: Rng>(cfg: WorldConfig, rng: &mut R) -> Result<World, ConfigError> {
@@ -77,6 +87,15 @@ impl World {
             rng.random_range(r..cfg.width.0 - r),
             rng.random_range(r..cfg.height.0 - r),
         );
+        World::with_tool_at(cfg, tool, rng)
+    }
+
+    /// A world whose magnet and tool start at `tool`, the balls placed at random.
+    pub fn with_tool_at<R: Rng>(
+        cfg: WorldConfig,
+        tool: Point,
+        rng: &mut R,
+    ) -> Result<World, ConfigError> {
         let mut world = World::from_parts(cfg, tool, tool, Vec::new())?;
         for _ in 0..world.cfg.objects {
             let p = world.free_position(rng);
@@ -217,12 +236,9 @@ impl World {
     /// reaches every point of its range, corners included: were the magnet held to the
     /// tool's range, the tool would stay a dead zone short of each edge and a ball
     /// resting there could never be touched again.
-    fn clamp_to_magnet_range(&self, p: Point) -> Point {
-        let r = self.cfg.tool_radius() - self.cfg.dead_zone.0;
-        Point::new(
-            p.x.clamp(r, self.cfg.width.0 - r),
-            p.y.clamp(r, self.cfg.height.0 - r),
-        )
+    /// `p` moved into the range the magnet can reach: see [`clamp_to_magnet_range`].
+    pub fn clamp_to_magnet_range(&self, p: Point) -> Point {
+        clamp_to_magnet_range(&self.cfg, p)
     }
 
     /// The tool stays where the whole of it is on the slide.
