@@ -77,11 +77,18 @@ struct Args {
     /// Frame rate written into an FFV1 file.
     #[arg(long, value_name = "F", default_value_t = 25.0)]
     fps: f64,
-    /// zlib level of the PNG files (0 = fastest, largest; 9 = smallest, slowest).
+    /// zlib level of the PNG files (1 = OpenCV's speed settings; 9 = smallest, slowest).
     #[arg(long, value_name = "0-9", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=9))]
     png_level: u8,
-    /// Frames waiting for the encoder before new ones are dropped (and counted).
-    #[arg(long, value_name = "N", default_value_t = 50)]
+    /// PNG encoder threads (each encodes and writes whole frames; FFV1 has one).
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
+    encoders: u64,
+    /// CPUs the encoder threads run on, e.g. `1` or `2,3` (default: any): the CPUs the
+    /// pipeline's launch file leaves free with its `cpus`.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    encoder_cpus: Vec<usize>,
+    /// Frames waiting for the encoders before new ones are dropped (and counted).
+    #[arg(long, value_name = "N", default_value_t = 250)]
     queue: usize,
     /// Seconds to wait for another process of the domain before refusing it (the
     /// recorder listens meanwhile, so it may start before the pipeline).
@@ -124,6 +131,8 @@ fn record(args: Args) -> anyhow::Result<()> {
     opts.fps = args.fps;
     opts.queue = args.queue;
     opts.png_level = args.png_level;
+    opts.encoders = args.encoders as usize;
+    opts.encoder_cpus = args.encoder_cpus;
     let created = !opts.out.exists();
     let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)));
     let s = run(&domain, &opts).with_context(|| format!("domain {}", domain.name()));
@@ -142,8 +151,11 @@ fn record(args: Args) -> anyhow::Result<()> {
         untracked = s.untracked,
         rows = s.rows,
         commands = s.commands,
-        mean_encode_us = s.mean_encode_ns / 1000,
-        max_encode_us = s.max_encode_ns / 1000,
+        mean_encode_us = s.encode.encode_ns.checked_div(s.encode.frames).unwrap_or(0) / 1000,
+        max_encode_us = s.encode.encode_max_ns / 1000,
+        mean_write_us = s.encode.write_ns.checked_div(s.encode.frames).unwrap_or(0) / 1000,
+        max_write_us = s.encode.write_max_ns / 1000,
+        max_queue = s.max_queue,
         stop = ?s.stop,
         "pushq-record stopped"
     );

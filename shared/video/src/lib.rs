@@ -4,6 +4,7 @@
 
 pub mod capture;
 pub mod compare;
+pub mod encode;
 pub mod record;
 mod sidecar;
 mod source;

@@ -1,6 +1,7 @@
 //! `pushq-record`'s loop: every frame of `pushq/frames` to a lossless file (PNG sequence or
-//! FFV1 .avi) on a writer thread, and per frame one CSV row per object joining the sim's
-//! truth and the tracker's state by frame seq. Seq gaps (frames it never saw) are counted.
+//! FFV1 .avi) through [`crate::encode`]'s threads, and per frame one CSV row per object
+//! joining the sim's truth and the tracker's state by frame seq. Seq gaps (frames it never
+//! saw) and frames the encoders could not take are counted.
 //! The motor reports (each carries its command's action) go to `commands.csv` and the
 //! learner's stats to `stats.csv`, which a replay is compared with ([`crate::compare`]).
 
@@ -9,20 +10,15 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{self, Receiver as ChannelRx, SyncSender, TrySendError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use opencv::core::{CV_8UC1, CV_8UC3, Mat, Size, Vector};
-use opencv::imgcodecs;
-use opencv::prelude::*;
-use opencv::videoio::VideoWriter;
 use pushq_messages::{
     Domain, DomainError, FrameReceiver, GroundTruth, LearningStats, LoopEnd, MessagesError,
     MotorReport, MotorReportReceiver, PixelFormat, StateReceiver, StatsReceiver, TrackedState,
     TruthReceiver, waitset,
 };
 
+use crate::encode::{EncodeStats, EncoderSetup, Encoders, Job};
 use crate::{COMMANDS_CSV, FRAMES_CSV, STATS_CSV};
 
 /// The CSV header of `frames.csv`: `frame` is the index of the image in the recording
@@ -70,13 +66,18 @@ pub struct RecordOptions {
     pub frames: u64,
     /// Frame rate written into an FFV1 file's header.
     pub fps: f64,
-    /// Frames copied out of shared memory waiting for the encoder (2 s at 25 fps by default).
+    /// Frames copied out of shared memory waiting for the encoders (10 s at 25 fps by
+    /// default, 110 MB of 768×576 grey): what a busy machine's stall must fit in.
     pub queue: usize,
     /// Warn when no frame came for this long.
     pub deadline: Duration,
-    /// zlib level of PNG files, 0-9: 1 (the default) takes about 11 ms per 768×576 sim
-    /// frame and halves the size; 0 about 5 ms (see benches/codec.rs).
+    /// zlib level of PNG files, 0-9 (see [`crate::encode::png_params`] and benches/codec.rs).
     pub png_level: u8,
+    /// PNG encoder threads (FFV1 has one).
+    pub encoders: usize,
+    /// CPUs the encoder threads run on (empty = any): the CPUs the pipeline's launch file
+    /// leaves free.
+    pub encoder_cpus: Vec<usize>,
 }
 
 impl RecordOptions {
@@ -86,9 +87,11 @@ impl RecordOptions {
             format: RecordFormat::Png,
             frames: 0,
             fps: 25.0,
-            queue: 50,
+            queue: 250,
             deadline: Duration::from_secs(1),
             png_level: 1,
+            encoders: 2,
+            encoder_cpus: Vec::new(),
         }
     }
 }
@@ -115,8 +118,10 @@ pub struct RecordSummary {
     pub commands: u64,
     /// Recorded frames written without a tracked state (tracker skipped or late).
     pub untracked: u64,
-    pub mean_encode_ns: u64,
-    pub max_encode_ns: u64,
+    /// Encode and write times of the frames written.
+    pub encode: EncodeStats,
+    /// Most frames waiting for or in the encoders at once.
+    pub max_queue: u64,
     pub stop: StopReason,
 }
 
@@ -134,111 +139,8 @@ pub enum RecordError {
     Writer { path: PathBuf, detail: String },
     #[error("frame {seq}: {detail}")]
     Frame { seq: u64, detail: String },
-}
-
-/// A frame copied out of shared memory for the writer thread.
-struct Job {
-    index: u64,
-    width: u32,
-    height: u32,
-    channels: u32,
-    pixels: Vec<u8>,
-}
-
-#[derive(Default)]
-struct EncodeStats {
-    frames: u64,
-    ns_sum: u64,
-    ns_max: u64,
-}
-
-/// Encodes frames in order; hands every buffer back for reuse.
-fn writer_thread(
-    dir: PathBuf,
-    format: RecordFormat,
-    fps: f64,
-    png_level: u8,
-    jobs: ChannelRx<Job>,
-    spare: SyncSender<Vec<u8>>,
-) -> Result<EncodeStats, RecordError> {
-    let mut stats = EncodeStats::default();
-    let mut video: Option<VideoWriter> = None;
-    let params = Vector::<i32>::from_slice(&[
-        imgcodecs::IMWRITE_PNG_COMPRESSION,
-        i32::from(png_level.min(9)),
-    ]);
-    for job in jobs {
-        let t0 = Instant::now();
-        let typ = if job.channels == 1 { CV_8UC1 } else { CV_8UC3 };
-        let bytes = job.pixels.as_slice();
-        let cv_err = |path: &Path, e: opencv::Error| RecordError::Writer {
-            path: path.into(),
-            detail: format!("OpenCV: {e}"),
-        };
-        // SAFETY: `bytes` is height rows of width·channels bytes and outlives `mat`.
-        let mat = unsafe {
-            Mat::new_rows_cols_with_data_unsafe(
-                job.height as i32,
-                job.width as i32,
-                typ,
-                bytes.as_ptr().cast_mut().cast(),
-                (job.width * job.channels) as usize,
-            )
-        }
-        .map_err(|e| cv_err(&dir, e))?;
-        match format {
-            RecordFormat::Png => {
-                let name = format!("frames_{:06}.png", job.index);
-                let done = dir.join(&name);
-                // A half-written image must never carry a frame's name.
-                let tmp = dir.join(format!(".{name}.tmp.png"));
-                if !imgcodecs::imwrite(&tmp, &mat, &params).map_err(|e| cv_err(&tmp, e))? {
-                    return Err(RecordError::Writer {
-                        path: tmp,
-                        detail: "PNG encoder refused the frame".into(),
-                    });
-                }
-                std::fs::rename(&tmp, &done).map_err(|e| RecordError::Io(done.clone(), e))?;
-            }
-            RecordFormat::Ffv1 => {
-                let path = dir.join(AVI_FILE);
-                if video.is_none() {
-                    let fourcc =
-                        VideoWriter::fourcc('F', 'F', 'V', '1').map_err(|e| cv_err(&path, e))?;
-                    let w = VideoWriter::new(
-                        &path,
-                        fourcc,
-                        fps,
-                        Size::new(job.width as i32, job.height as i32),
-                        job.channels != 1,
-                    )
-                    .map_err(|e| cv_err(&path, e))?;
-                    if !w.is_opened().map_err(|e| cv_err(&path, e))? {
-                        return Err(RecordError::Writer {
-                            path,
-                            detail: "OpenCV's FFmpeg writer cannot open FFV1 in .avi".into(),
-                        });
-                    }
-                    video = Some(w);
-                }
-                let w = video.as_mut().expect("opened above");
-                w.write(&mat).map_err(|e| cv_err(&path, e))?;
-            }
-        }
-        let ns = t0.elapsed().as_nanos() as u64;
-        stats.frames += 1;
-        stats.ns_sum += ns;
-        stats.ns_max = stats.ns_max.max(ns);
-        let _ = spare.try_send(job.pixels);
-    }
-    if let Some(mut w) = video {
-        // Writes the index: without it the .avi is not seekable.
-        w.release().map_err(|e| RecordError::Writer {
-            path: dir.join(AVI_FILE),
-            detail: format!("OpenCV: {e}"),
-        })?;
-    }
-    Ok(stats)
+    #[error("--encoder-cpus {cpus:?}: {detail}")]
+    Cpus { cpus: Vec<usize>, detail: String },
 }
 
 /// What is known about one frame seq so far.
@@ -475,6 +377,7 @@ impl Recorder {
 /// (and `pushq/motor`, `pushq/stats` into commands.csv, stats.csv) until the frame limit
 /// or SIGINT / SIGTERM; finishes every queued frame before returning.
 pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, RecordError> {
+    crate::encode::check_cpus(&opts.encoder_cpus)?;
     prepare_dir(&opts.out)?;
     let node = domain.node("pushq-record")?;
     let frames = FrameReceiver::new(&node)?;
@@ -495,16 +398,16 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     let csv_path = opts.out.join(FRAMES_CSV);
     let mut csv = File::create(&csv_path).map_err(|e| RecordError::Io(csv_path.clone(), e))?;
     writeln!(csv, "{CSV_HEADER}").map_err(|e| RecordError::Io(csv_path.clone(), e))?;
-    let (job_tx, job_rx) = mpsc::sync_channel::<Job>(opts.queue.max(1));
-    let (spare_tx, spare_rx) = mpsc::sync_channel::<Vec<u8>>(opts.queue.max(1) + 2);
-    let writer: JoinHandle<Result<EncodeStats, RecordError>> = {
-        let (dir, format, fps, level) = (opts.out.clone(), opts.format, opts.fps, opts.png_level);
-        std::thread::Builder::new()
-            .name("pushq-record-writer".into())
-            .spawn(move || writer_thread(dir, format, fps, level, job_rx, spare_tx))
-            .map_err(|e| RecordError::Io(opts.out.clone(), e))?
-    };
-    let mut job_tx = Some(job_tx);
+    let mut encoders = Encoders::start(&EncoderSetup {
+        dir: opts.out.clone(),
+        format: opts.format,
+        fps: opts.fps,
+        png_level: opts.png_level,
+        threads: opts.encoders,
+        cpus: opts.encoder_cpus.clone(),
+        queue: opts.queue,
+    })?;
+    let mut pace = Pace::default();
     let mut rec = Recorder {
         csv,
         csv_path,
@@ -522,12 +425,15 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     tracing::info!(
         out = %opts.out.display(),
         format = ?opts.format,
+        encoders = encoders.thread_count,
+        cpus = ?opts.encoder_cpus,
+        queue = opts.queue,
         "recording pushq/frames, pushq/truth, pushq/state, pushq/motor, pushq/stats"
     );
     let mut limit_at: Option<Instant> = None;
     let mut stalled = false;
 
-    let on_frame = |rec: &mut Recorder, tx: &SyncSender<Job>| -> Result<(), RecordError> {
+    let on_frame = |rec: &mut Recorder, enc: &mut Encoders| -> Result<(), RecordError> {
         let Some(frame) = frames.latest()? else {
             return Ok(());
         };
@@ -551,7 +457,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             }
         };
         let row_bytes = h.width as usize * channels as usize;
-        let mut pixels = spare_rx.try_recv().unwrap_or_default();
+        let mut pixels = enc.buffer();
         pixels.clear();
         for y in 0..h.height {
             pixels.extend_from_slice(&frame.row(y)[..row_bytes]);
@@ -564,22 +470,16 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             channels,
             pixels,
         };
-        match tx.try_send(job) {
-            Ok(()) => {
-                rec.entry(h.seq).index = Some(rec.next_index);
-                rec.next_index += 1;
-            }
-            Err(TrySendError::Full(_)) => {
-                rec.dropped += 1;
-                tracing::warn!(seq = h.seq, "encoder queue full: frame not recorded");
-            }
-            // The writer stopped: its error is reported at join.
-            Err(TrySendError::Disconnected(_)) => {
-                return Err(RecordError::Writer {
-                    path: opts.out.clone(),
-                    detail: "writer stopped".into(),
-                });
-            }
+        if enc.send(job)? {
+            rec.entry(h.seq).index = Some(rec.next_index);
+            rec.next_index += 1;
+        } else {
+            rec.dropped += 1;
+            tracing::warn!(
+                seq = h.seq,
+                queue = opts.queue,
+                "encoder queue full: frame not recorded"
+            );
         }
         Ok(())
     };
@@ -614,10 +514,13 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
             stats_csv.flush()?;
         }
         if id.has_event_from(&frame_guard) || id.has_missed_deadline(&frame_guard) {
-            match (&job_tx, limit_at) {
-                (Some(tx), None) => on_frame(&mut rec, tx)?,
+            match limit_at {
+                None => {
+                    on_frame(&mut rec, &mut encoders)?;
+                    pace.frame(&encoders, opts);
+                }
                 // Past the limit: consume the wake-up, keep no frame.
-                _ => drop(frames.latest()?),
+                Some(_) => drop(frames.latest()?),
             }
             if id.has_missed_deadline(&frame_guard) && !stalled {
                 tracing::warn!("recorder: no frame within the deadline");
@@ -628,7 +531,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         }
         if limit_at.is_none() && opts.frames != 0 && rec.next_index >= opts.frames {
             limit_at = Some(Instant::now());
-            job_tx = None;
+            encoders.close();
         }
         rec.flush(false)?;
         if let Some(at) = limit_at
@@ -639,16 +542,11 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         Ok(true)
     });
     // Whatever stopped the loop, finish the files: queued frames, every known row.
-    drop(job_tx);
+    let max_queue = encoders.max_depth;
     let flushed = rec.flush(true);
-    let encoded = writer.join().unwrap_or_else(|_| {
-        Err(RecordError::Writer {
-            path: opts.out.clone(),
-            detail: "writer thread panicked".into(),
-        })
-    });
+    let encoded = encoders.finish();
     let end = match result {
-        // The writer's own error says more than "writer stopped".
+        // The encoder's own error says more than "encoder stopped".
         Err(e) => return Err(encoded.err().unwrap_or(e)),
         Ok(end) => end,
     };
@@ -670,8 +568,59 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         rows: rec.rows,
         commands,
         untracked: rec.untracked,
-        mean_encode_ns: encoded.ns_sum.checked_div(encoded.frames).unwrap_or(0),
-        max_encode_ns: encoded.ns_max,
+        encode: encoded,
+        max_queue,
         stop,
     })
+}
+
+/// The first second of frames against what the encoders did meanwhile: whether they can
+/// keep up, said once, at the start.
+#[derive(Default)]
+struct Pace {
+    first: Option<Instant>,
+    frames: u64,
+    judged: bool,
+}
+
+/// Encoders must keep up with this many times the incoming rate: the machine's other work
+/// (the pipeline, a build) takes its share too.
+const HEADROOM: f64 = 1.5;
+/// Frames encoded before their time a frame is judged.
+const JUDGE_AFTER: u64 = 10;
+
+impl Pace {
+    fn frame(&mut self, enc: &Encoders, opts: &RecordOptions) {
+        let first = *self.first.get_or_insert_with(Instant::now);
+        self.frames += 1;
+        let elapsed = first.elapsed().as_secs_f64();
+        let done = enc.stats();
+        if self.judged || elapsed < 1.0 || done.frames < JUDGE_AFTER {
+            return;
+        }
+        self.judged = true;
+        let rate = (self.frames - 1) as f64 / elapsed;
+        let ms = done.mean_frame_ns() as f64 / 1e6;
+        let threads = enc.thread_count;
+        let capacity = threads as f64 * 1e3 / ms.max(1e-3);
+        let what = match opts.format {
+            RecordFormat::Png => format!("PNG level {}", opts.png_level),
+            RecordFormat::Ffv1 => "FFV1".to_string(),
+        };
+        let said = format!(
+            "{what}: {ms:.1} ms a frame on {threads} encoder thread(s), at most {capacity:.0} frames/s, for {rate:.1} frames/s coming in"
+        );
+        if capacity < rate {
+            tracing::warn!(
+                "{said}: the recorder cannot keep up and will drop frames once its queue of {} is full; use --format ffv1, --png-level 0 or more --encoders",
+                opts.queue
+            );
+        } else if capacity < HEADROOM * rate {
+            tracing::warn!(
+                "{said}: under {HEADROOM}x the rate, frames will be dropped when the machine is busy; use --format ffv1, --png-level 0 or more --encoders"
+            );
+        } else {
+            tracing::info!("{said}: keeps up");
+        }
+    }
 }
