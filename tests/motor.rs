@@ -122,8 +122,19 @@ fn command_msg(seq: u64, action: u8) -> MotorCommand {
     }
 }
 
-/// The next report, waiting up to `LONG`.
+/// The next report answering a command (end-of-motion reports skipped), waiting up to
+/// `LONG`.
 fn next_report(rx: &MotorReportReceiver, m: &Motor) -> MotorReport {
+    loop {
+        let r = next_any_report(rx, m);
+        if !r.is_completion() {
+            return r;
+        }
+    }
+}
+
+/// The next report, `Completed` ones included, waiting up to `LONG`.
+fn next_any_report(rx: &MotorReportReceiver, m: &Motor) -> MotorReport {
     let start = Instant::now();
     while start.elapsed() < LONG {
         if let Some(r) = rx.receive().unwrap() {
@@ -189,7 +200,7 @@ fn commands_move_the_stage_and_reports_carry_the_serial_leg() {
     drop((tx, rx, node));
     let domain = m.domain();
     let log = m.interrupt();
-    assert!(log.contains("moved 8,"), "{log}");
+    assert!(log.contains("moved 8 (completed 8,"), "{log}");
     let left = domain.leftovers();
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
@@ -568,7 +579,9 @@ fn stock_settings_are_adapted_to_and_the_run_lasts() {
     let sim = sim_with(SimOptions::default());
     let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
     assert!(
-        m.log().contains("adapted: feed 500 mm/min (asked 4661)"),
+        // The fastest a diagonal may run at $110=500: each axis at 500.
+        m.log()
+            .contains("adapted: feed 707 mm/min (asked 4661), $10=3 set"),
         "{}",
         m.log()
     );
@@ -606,7 +619,7 @@ fn stock_settings_are_adapted_to_and_the_run_lasts() {
     assert!(
         c.lines
             .iter()
-            .all(|l| !l.starts_with("$J=") || l.ends_with("F500"))
+            .all(|l| !l.starts_with("$J=") || l.ends_with("F707"))
     );
     drop((rx, node));
     m.interrupt();
@@ -623,7 +636,11 @@ fn strict_settings_refuse_stock_grbl_naming_the_settings() {
         &path,
         "$110=500 $111=500 (mm/min) and $120=10 $121=10",
     );
-    assert!(err.contains("set $110 and $111 to at least 4661"), "{err}");
+    // What a step from rest to rest in 36 ms needs: 4 s / t² and its peak speed.
+    assert!(
+        err.contains("set $110 and $111 to at least 7324 and $120 and $121 to at least 6781"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -665,8 +682,9 @@ fn a_limit_alarm_mid_run_is_reset_and_unlocked() {
         "not off the switch after {seq} commands: {s:?}; log:\n{}",
         m.log()
     );
-    // Whole steps from the switch (the release alarm stopped within a ms of it).
-    assert!((s.physical[0] + step_mm()).abs() < 0.02, "{s:?}");
+    // Whole steps from the switch (the release alarm stopped within a ms of it: GRBL
+    // runs each 10 ms segment at its average speed, so that ms covers up to 0.05 mm).
+    assert!((s.physical[0] + step_mm()).abs() < 0.1, "{s:?}");
     let c = sim.counters();
     assert!(c.soft_resets >= 2 && c.unlocks >= 2, "{c:?}");
     // East into a pressed switch alarms again; the release once more.
@@ -676,7 +694,7 @@ fn a_limit_alarm_mid_run_is_reset_and_unlocked() {
     );
     let log = m.log();
     assert!(log.contains("ALARM:1 (hard limit"), "{log}");
-    assert!(log.contains("soft reset after ALARM:1"), "{log}");
+    assert!(log.contains("ms after ALARM:1"), "{log}");
     assert!(
         log.contains("[MSG:Check Limits]: a limit switch is still pressed"),
         "{log}"
@@ -736,7 +754,12 @@ fn a_watchdog_stop_in_run_escalates_and_is_verified() {
     assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
     let r = next_report(&rx, &m);
     assert!(stopped(&r), "{r:?}; log:\n{}", m.log());
-    assert_eq!(r.stop_escalation, 2, "feed hold needed: {r:?}");
+    assert_eq!(
+        r.stop_escalation,
+        2,
+        "feed hold needed: {r:?}; log:\n{}",
+        m.log()
+    );
     assert!(r.stop_distance_mm < step_mm(), "{r:?}");
     assert!(r.stop_ns < 300_000_000, "{r:?}");
     assert_eq!(r.code, 0, "a hold at rest and a reset leave no alarm");
@@ -1051,4 +1074,247 @@ fn a_watchdog_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified
     assert!(m.log().contains("sending feed hold (!)"), "{}", m.log());
     drop((tx, rx, node, other));
     m.interrupt();
+}
+
+// ---- GRBL at the firmware's timing (issue 24) ----
+
+/// The settings docs/hardware.md recommends: a step from rest fits a 40 ms frame.
+fn recommended() -> Settings {
+    Settings::stock()
+        .with(110, 6000.0)
+        .with(111, 6000.0)
+        .with(120, 10_000.0)
+        .with(121, 10_000.0)
+        .with(10, 3.0)
+        .with(1, 255.0)
+}
+
+/// `monotonic_ns` of an `Instant` (both are CLOCK_MONOTONIC).
+fn instant_ns(t: Instant) -> u64 {
+    let (now, ns) = (Instant::now(), monotonic_ns());
+    if t <= now {
+        ns - (now - t).as_nanos() as u64
+    } else {
+        ns + (t - now).as_nanos() as u64
+    }
+}
+
+#[test]
+fn a_moved_jog_is_completed_once_the_stage_is_seen_at_rest() {
+    let sim = sim_with(SimOptions {
+        settings: recommended(),
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let mut delays = Vec::new();
+    for seq in 0..20u64 {
+        let c = command_msg(seq, (seq % 8) as u8);
+        tx.send(c).unwrap();
+        let moved = next_any_report(&rx, &m);
+        assert_eq!(
+            moved.outcome(),
+            Some(MotorOutcome::Moved),
+            "log:\n{}",
+            m.log()
+        );
+        let done = next_any_report(&rx, &m);
+        assert_eq!(done.outcome(), Some(MotorOutcome::Completed), "{done:?}");
+        assert_eq!(
+            (done.frame_seq, done.command_seq, done.action),
+            (c.frame_seq, c.command_seq, c.action)
+        );
+        assert_eq!(done.stamps.serial_written, moved.stamps.serial_written);
+        let end = sim.counters().motion_end.expect("the motion ended");
+        let end_ns = instant_ns(end);
+        // Seen at rest after the steps really ended, and where they ended.
+        assert!(done.stamps.acknowledged > end_ns, "{done:?}");
+        let at = sim.snapshot().mpos;
+        assert!((done.position_x_mm - at[0]).abs() < 2e-3, "{done:?} {at:?}");
+        assert!((done.position_y_mm + at[1]).abs() < 2e-3, "{done:?} {at:?}");
+        delays.push((done.stamps.acknowledged - end_ns) as f64 / 1e6);
+        // At most one jog in flight, as the learner sends them.
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    delays.sort_by(f64::total_cmp);
+    println!(
+        "end of motion -> Completed: median {:.1} ms, max {:.1} ms",
+        delays[delays.len() / 2],
+        delays[delays.len() - 1]
+    );
+    // A 10 ms poll and a ~4.5 ms report at 115200 baud: well under a frame.
+    assert!(delays[delays.len() - 1] < 40.0, "{delays:?}");
+    drop((tx, rx, node));
+    let log = m.interrupt();
+    assert!(log.contains("completed 20,"), "{log}");
+}
+
+#[test]
+fn a_stopped_jog_gets_no_completed() {
+    let sim = sim_with(SimOptions {
+        settings: recommended(),
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "60", "--deadline-ms", "60000"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    std::thread::sleep(Duration::from_millis(200));
+    tx.send(command_msg(1, MotorCommand::STOP)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Stopped));
+    std::thread::sleep(Duration::from_millis(500));
+    let after: Vec<_> = drain(&rx);
+    assert!(after.is_empty(), "nothing after the stop: {after:?}");
+    drop((tx, rx, node));
+    let log = m.interrupt();
+    assert!(log.contains("completed 0, cut short 1"), "{log}");
+}
+
+#[test]
+fn one_command_per_frame_moves_nearly_all_at_the_recommended_settings() {
+    let sim = sim_with(SimOptions {
+        settings: recommended(),
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000"]);
+    assert!(!m.log().contains("adapted"), "{}", m.log());
+    let node = m.domain().node("e2e-test").unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let start = idle(&sim);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    // Any action after any other (reversals included), as a learner may choose.
+    let publisher = publish(&m.domain, Duration::from_millis(40), &stop, |s| {
+        ((s.wrapping_mul(2_654_435_761) >> 7) % 8) as u8
+    });
+    let mut reports = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(100));
+        reports.extend(drain(&rx));
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let sent = publisher.join().unwrap();
+    let end = idle(&sim);
+    std::thread::sleep(Duration::from_millis(300));
+    reports.extend(drain(&rx));
+    let answers: Vec<_> = reports.iter().filter(|r| !r.is_completion()).collect();
+    let moved: Vec<_> = answers
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Moved))
+        .collect();
+    let skipped = answers
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Skipped))
+        .count();
+    let completed = reports.iter().filter(|r| r.is_completion()).count();
+    println!(
+        "{sent} sent, {} answered: {} moved, {skipped} skipped, {completed} completed",
+        answers.len(),
+        moved.len()
+    );
+    assert!(
+        moved.len() * 100 >= answers.len() * 95,
+        "{} of {} moved; log:\n{}",
+        moved.len(),
+        answers.len(),
+        m.log()
+    );
+    // The final position is the sum of the moved jogs (no bounds here).
+    let (mut x, mut y) = (0.0, 0.0);
+    for r in &moved {
+        let (dx, dy) = DIRECTIONS[r.action as usize];
+        x += dx * step_mm();
+        y -= dy * step_mm();
+    }
+    assert!(
+        (end[0] - start[0] - x).abs() < 0.01 && (end[1] - start[1] - y).abs() < 0.01,
+        "at {end:?} from {start:?}, the moved jogs sum to ({x:.3}, {y:.3})"
+    );
+    let c = sim.counters();
+    assert_eq!((c.overflowed_bytes, c.held_lines), (0, 0), "{c:?}");
+    drop((rx, node));
+    m.interrupt();
+}
+
+#[test]
+fn a_grbl_0_9_controller_is_refused_in_one_line_within_a_second() {
+    // With the greeting (a board that resets on open) and without (one that does not).
+    for (greeting, found) in [(true, "Grbl 0.9j"), (false, "<Idle,MPos:")] {
+        let old = sim_with(SimOptions {
+            behaviour: Behaviour::Grbl09,
+            greeting_on_start: greeting,
+            ..SimOptions::default()
+        });
+        let path = old.path().display().to_string();
+        let t0 = Instant::now();
+        let (ok, err) = run_to_exit(&["--port", &path]);
+        let took = t0.elapsed();
+        assert!(!ok);
+        assert_one_error_line(&err, &path, "not GRBL 1.1");
+        assert!(err.contains(found), "names what it found: {err}");
+        let c = old.counters();
+        assert_eq!(c.feed_holds, 1, "stopped first with `!`: {c:?}");
+        assert!(c.lines.is_empty(), "nothing else sent: {c:?}");
+        println!("greeting {greeting}: refused in {took:?} (process start to exit)");
+        assert!(took < Duration::from_secs(2), "{took:?}");
+    }
+}
+
+#[test]
+fn after_a_limit_alarm_the_reset_follows_the_message_and_jogs_resume_within_a_second() {
+    // 3 mm from the X+ switch, hard limits on.
+    let sim = sim_with(SimOptions {
+        settings: recommended().with(21, 1.0),
+        start: [-3.0, -100.0, -100.0],
+        ..SimOptions::default()
+    });
+    let m = Motor::with_sim(&sim, &["--deadline-ms", "60000", "--unlock-on-alarm"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    // East into the switch, then West, one command per frame.
+    let mut seq = 0;
+    // A full command queue (the motor waits out the alarm) is the motor's to report.
+    while !sim.counters().alarms.contains(&1) {
+        assert!(seq < 100, "no alarm; log:\n{}", m.log());
+        let _ = tx.send(command_msg(seq, 0));
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(40));
+    }
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(4) {
+        let _ = tx.send(command_msg(seq, 4));
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(40));
+        drain(&rx);
+    }
+    let c = sim.counters();
+    assert!(!c.critical_messages_at.is_empty(), "{c:?}");
+    assert_eq!(
+        c.forgotten_resets, 0,
+        "no reset before [MSG:Reset to continue]: {c:?}"
+    );
+    assert!(
+        !c.errors.iter().any(|e| matches!(e, 8 | 9)),
+        "a jog reached the locked controller: {:?}",
+        c.errors
+    );
+    for msg in &c.critical_messages_at {
+        let next = c.jogs_at.iter().find(|t| *t > msg).expect("jogging again");
+        let gap = *next - *msg;
+        println!("[MSG:Reset to continue] -> next jog accepted: {gap:?}");
+        assert!(gap < Duration::from_secs(1), "{gap:?}; log:\n{}", m.log());
+    }
+    let s = sim.snapshot();
+    assert!(
+        s.physical[0] < -1.0 && s.state != MachineState::Alarm,
+        "{s:?}"
+    );
+    drop((tx, rx, node));
+    let log = m.interrupt();
+    assert!(log.contains("ms after ALARM:1"), "{log}");
 }

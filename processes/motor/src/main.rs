@@ -34,8 +34,10 @@ struct Args {
     /// world's step, the one the tables are trained with (`[world] step`).
     #[arg(long, value_name = "MM", default_value_t = pushq_world::WorldConfig::default().step.0)]
     step_mm: f64,
-    /// Jog feed rate along the path; default: a diagonal step (the longest move, sqrt 2 x
-    /// step, as GRBL's F is the feed along the path) per frame period.
+    /// Jog feed rate along the path; default (GRBL): the lowest with which a step from
+    /// rest to rest fits 90 % of a frame period at the controller's acceleration, at
+    /// least a diagonal step (sqrt 2 x step: GRBL's F is along the path) per frame, at
+    /// most what the max rates allow a diagonal.
     #[arg(long, value_name = "F")]
     feed_mm_min: Option<f64>,
     /// Commands per second the loop sends (the camera's frame rate): a step must fit in
@@ -121,6 +123,7 @@ fn real_main() -> anyhow::Result<()> {
         },
         step: Millimetres(args.step_mm),
         frame_period: Duration::from_secs_f64(frame_period),
+        auto_feed: args.feed_mm_min.is_none(),
         home: args.home,
         bounds: args.bounds,
     };

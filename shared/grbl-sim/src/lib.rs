@@ -219,6 +219,12 @@ pub struct Counters {
     pub motion_end: Option<Instant>,
     /// Stepper idle delays (`$1` ms after each motion) that stalled the main loop.
     pub idle_stalls: u64,
+    /// When each `[MSG:Reset to continue]` was written.
+    pub critical_messages_at: Vec<Instant>,
+    /// Soft resets sent during an alarm's delay, which the firmware forgets.
+    pub forgotten_resets: u64,
+    /// When each jog was accepted (planned).
+    pub jogs_at: Vec<Instant>,
 }
 
 /// Failures to set up the pseudo-terminal. (No `thiserror`: the crate depends on
@@ -725,6 +731,7 @@ impl Machine {
         if d.critical {
             // The firmware clears any reset received so far and spins until a new one.
             self.emit("[MSG:Reset to continue]");
+            self.counters.critical_messages_at.push(now);
             self.critical = true;
             return;
         }
@@ -796,6 +803,7 @@ impl Machine {
         }
         if let Some(d) = &mut self.alarm_delay {
             match b {
+                SOFT_RESET if d.critical => self.counters.forgotten_resets += 1,
                 SOFT_RESET => d.reset_requested = true,
                 STATUS_QUERY => {
                     self.counters.status_queries += 1;
@@ -1114,6 +1122,7 @@ impl Machine {
         self.planned_end = target;
         if jog {
             self.counters.jogs_accepted += 1;
+            self.counters.jogs_at.push(self.clock);
         }
         self.counters.max_planned = self.counters.max_planned.max(self.planner.len());
         if self.planner.is_empty() {

@@ -232,6 +232,20 @@ impl Ack {
     }
 }
 
+/// The end of jogs a stage acknowledged, in the order they were sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MotionEvent {
+    /// The controller reported the machine at rest (GRBL `Idle`) after the `jogs` oldest
+    /// unfinished jogs: their motion has ended. When, `pushq_messages::monotonic_ns`.
+    AtRest {
+        jogs: usize,
+        at_ns: u64,
+        position: Option<MachinePosition>,
+    },
+    /// The `jogs` oldest unfinished jogs were cut short (a stop, an alarm, a reset).
+    Abandoned { jogs: usize },
+}
+
 /// A stage failure: each names the device and what was expected.
 #[derive(Debug, thiserror::Error)]
 pub enum StageError {
@@ -269,6 +283,11 @@ pub enum StageError {
     State { device: String, detail: String },
     #[error("port {device}: controller settings: {detail}")]
     Settings { device: String, detail: String },
+    #[error(
+        "port {device}: controller is not GRBL 1.1 ({found}); pushq-motor speaks GRBL 1.1's \
+         jog mode: flash GRBL 1.1 (the stage was sent a feed hold `!` first)"
+    )]
+    Dialect { device: String, found: String },
     #[error("step {0} mm and feed {1} mm/min make a jog line longer than GRBL's 80 characters")]
     LineTooLong(f64, f64),
 }
@@ -295,6 +314,14 @@ pub trait Stage {
     }
     /// Best effort after a failure: ask the controller to stop without waiting.
     fn emergency_stop(&mut self) {}
+    /// Jogs acknowledged whose end the stage has not seen yet (0 where it cannot see).
+    fn unfinished_jogs(&self) -> usize {
+        0
+    }
+    /// What the stage has seen of its jogs' ends since the last call, oldest first.
+    fn take_motion_events(&mut self) -> Vec<MotionEvent> {
+        Vec::new()
+    }
 }
 
 /// Everything needed to open a stage.
@@ -311,6 +338,9 @@ pub struct StageSpec {
     /// Move per axis of one action, and one command per frame period (settings check).
     pub step: Millimetres,
     pub frame_period: Duration,
+    /// Raise `feed` (GRBL) to the lowest that lets a step from rest fit one frame
+    /// period at the controller's acceleration.
+    pub auto_feed: bool,
     /// Home at connect (GRBL `$H`).
     pub home: bool,
     /// Travel bounds in machine coordinates.
@@ -334,6 +364,7 @@ impl StageSpec {
             settings_policy: grbl::SettingsPolicy::Adapt,
             step: Millimetres(step),
             frame_period: Duration::from_millis(40),
+            auto_feed: false,
             home: false,
             bounds: None,
         }
@@ -359,6 +390,7 @@ pub fn open(spec: &StageSpec) -> Result<Box<dyn Stage>, StageError> {
                 settings_policy: spec.settings_policy,
                 step: spec.step,
                 frame_period: spec.frame_period,
+                auto_feed: spec.auto_feed,
                 home: spec.home,
                 bounds: spec.bounds,
             },

@@ -1,8 +1,11 @@
 //! The loop of pushq-motor: one WaitSet over `pushq/command` with a deadline (the
-//! watchdog) and a status interval; each command becomes a stage move or stop and a
-//! `MotorReport` on `pushq/motor`. The stage is stopped when commands stop coming, on
-//! a STOP command, on SIGINT/SIGTERM, and (best effort) when the stage fails.
+//! watchdog), a status interval and, while jogs run, a fast poll for their end; each
+//! command becomes a stage move or stop and a `MotorReport` on `pushq/motor`, and each
+//! moved one a second report, `Completed`, once the stage is seen at rest after it. The
+//! stage is stopped when commands stop coming, on a STOP command, on SIGINT/SIGTERM, and
+//! (best effort) when the stage fails.
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use pushq_messages::{
@@ -11,7 +14,11 @@ use pushq_messages::{
 };
 use pushq_world::Millimetres;
 
-use crate::{Ack, AxisMap, Escalation, Outcome, Stage, StageError};
+use crate::{Ack, AxisMap, Escalation, MotionEvent, Outcome, Stage, StageError};
+
+/// Status polling while a jog runs, to see its end: a report costs ~4.5 ms of byte time
+/// at 115200 baud, so this keeps the line half free and the end seen within ~15 ms.
+pub const REST_POLL: Duration = Duration::from_millis(10);
 
 /// What the loop does with commands.
 #[derive(Clone, Copy, Debug)]
@@ -46,6 +53,13 @@ pub struct Summary {
     pub max_stop_ns: u64,
     /// Commands whose `command_seq` did not follow the previous one (lost commands).
     pub gaps: u64,
+    /// Moved commands whose end of motion was seen (`Completed`), and those a stop or
+    /// alarm cut short (no `Completed`).
+    pub completed: u64,
+    pub abandoned: u64,
+    /// Longest and total time from a command's `ok` to its `Completed` report.
+    pub max_completion_ns: u64,
+    pub total_completion_ns: u64,
     /// Longest write -> acknowledgement of a command.
     pub max_serial_ns: u64,
     /// Sum of write -> acknowledgement over the commands that have both stamps.
@@ -86,6 +100,14 @@ fn motor_outcome(ack: &Ack) -> (MotorOutcome, u32) {
     }
 }
 
+/// A moved command whose end of motion is owed.
+struct Unfinished {
+    frame_seq: u64,
+    command_seq: u64,
+    action: u8,
+    stamps: Timestamps,
+}
+
 struct Loop<'a> {
     stage: &'a mut dyn Stage,
     options: MotorOptions,
@@ -94,6 +116,8 @@ struct Loop<'a> {
     /// Moved since the last stop: the watchdog stops once, not every period.
     moving: bool,
     last: Option<(u64, u64)>,
+    /// Moved commands, oldest first, not yet seen finished.
+    unfinished: VecDeque<Unfinished>,
 }
 
 impl Loop<'_> {
@@ -124,6 +148,64 @@ impl Loop<'_> {
         Ok(())
     }
 
+    /// Reports `Completed` for the jogs the stage has seen end, and forgets those it
+    /// has seen cut short; in the order they were sent.
+    fn motion_events(&mut self) -> Result<(), MotorError> {
+        for event in self.stage.take_motion_events() {
+            match event {
+                MotionEvent::AtRest {
+                    jogs,
+                    at_ns,
+                    position,
+                } => {
+                    for _ in 0..jogs {
+                        let Some(u) = self.unfinished.pop_front() else {
+                            break;
+                        };
+                        let mut stamps = u.stamps;
+                        let acked = stamps.acknowledged;
+                        stamps.acknowledged = at_ns;
+                        let mut r = MotorReport::new(
+                            u.frame_seq,
+                            u.command_seq,
+                            stamps,
+                            MotorOutcome::Completed,
+                        );
+                        r.action = u.action;
+                        if let Some(p) = position {
+                            let (x, y) = self.options.axes.to_plane(p);
+                            r.position_x_mm = x;
+                            r.position_y_mm = y;
+                        }
+                        self.reports.send(r)?;
+                        let s = &mut self.summary;
+                        s.completed += 1;
+                        if let Some(ns) = Timestamps::span(acked, at_ns) {
+                            s.max_completion_ns = s.max_completion_ns.max(ns);
+                            s.total_completion_ns += ns;
+                        }
+                    }
+                }
+                MotionEvent::Abandoned { jogs } => {
+                    for _ in 0..jogs {
+                        if self.unfinished.pop_front().is_some() {
+                            self.summary.abandoned += 1;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The fast poll while jogs run: a status report, which may show them ended.
+    fn poll_rest(&mut self) -> Result<(), MotorError> {
+        if self.stage.unfinished_jogs() > 0 {
+            self.stage.poll_status()?;
+        }
+        self.motion_events()
+    }
+
     fn count(&mut self, ack: &Ack) {
         let s = &mut self.summary;
         match ack.outcome {
@@ -134,6 +216,12 @@ impl Loop<'_> {
             Outcome::Alarm(_) => s.alarm += 1,
             Outcome::Busy(_) => s.busy += 1,
         }
+        self.count_stop(ack);
+    }
+
+    /// A verified stop's figures into the summary.
+    fn count_stop(&mut self, ack: &Ack) {
+        let s = &mut self.summary;
         if let Some(stop) = ack.stop {
             s.max_stop_um = s
                 .max_stop_um
@@ -163,6 +251,7 @@ impl Loop<'_> {
             }
             Ok(None) => {
                 let ack = self.stage.stop()?;
+                self.motion_events()?;
                 self.moving = false;
                 self.log_stop(&ack);
                 ack
@@ -170,6 +259,8 @@ impl Loop<'_> {
             Ok(Some(action)) => {
                 let mv = self.options.axes.action_move(action, self.options.step);
                 let ack = self.stage.jog(mv)?;
+                // Ends the stage saw while sending (a room check) belong to earlier jogs.
+                self.motion_events()?;
                 if ack.outcome == Outcome::Moved {
                     self.moving = true;
                 }
@@ -190,7 +281,16 @@ impl Loop<'_> {
             self.summary.serial_legs += 1;
         }
         self.count(&ack);
-        self.report(c.frame_seq, c.command_seq, c.action, stamps, Some(&ack))
+        self.report(c.frame_seq, c.command_seq, c.action, stamps, Some(&ack))?;
+        if ack.outcome == Outcome::Moved && self.stage.unfinished_jogs() > 0 {
+            self.unfinished.push_back(Unfinished {
+                frame_seq: c.frame_seq,
+                command_seq: c.command_seq,
+                action: c.action,
+                stamps,
+            });
+        }
+        Ok(())
     }
 
     fn log_stop(&self, ack: &Ack) {
@@ -215,6 +315,7 @@ impl Loop<'_> {
             self.options.deadline.as_millis()
         );
         let ack = self.stage.stop()?;
+        self.motion_events()?;
         self.moving = false;
         self.log_stop(&ack);
         self.summary.watchdog_stops += 1;
@@ -254,6 +355,14 @@ pub fn run(
         ),
         _ => None,
     };
+    let rest_guard = if stage.has_status() {
+        Some(
+            ws.attach_interval(REST_POLL)
+                .map_err(|e| MessagesError::WaitSet(format!("attach rest poll: {e:?}")))?,
+        )
+    } else {
+        None
+    };
     tracing::info!(
         "pushq-motor: stage {} in domain {}, step {} per axis, watchdog {} ms",
         stage.device(),
@@ -268,6 +377,7 @@ pub fn run(
         summary: Summary::default(),
         moving: false,
         last: None,
+        unfinished: VecDeque::new(),
     };
     let mut batch: Vec<(MotorCommand, u64)> = Vec::with_capacity(16);
     let result = pushq_messages::run(&ws, |id| -> Result<bool, MotorError> {
@@ -284,10 +394,16 @@ pub fn run(
             if silence && batch.is_empty() {
                 lp.watchdog()?;
             }
+        } else if let Some(g) = &rest_guard
+            && id.has_event_from(g)
+            && !lp.unfinished.is_empty()
+        {
+            lp.poll_rest()?;
         } else if let Some(g) = &status_guard
             && id.has_event_from(g)
         {
             lp.stage.poll_status()?;
+            lp.motion_events()?;
         }
         Ok(true)
     });
@@ -299,20 +415,28 @@ pub fn run(
         }
         Ok(_) => Ok(()),
     };
-    // Stop before the port closes, whatever the reason the loop ended.
+    // Stop before the port closes, whatever the reason the loop ended; the summary
+    // counts this stop too.
     let stop = lp.stage.stop();
     if let Ok(ack) = &stop {
         lp.log_stop(ack);
+        lp.count_stop(ack);
     }
+    let _ = lp.motion_events();
     result?;
     stop?;
     let s = lp.summary;
     tracing::info!(
-        "pushq-motor: stage stopped; {} commands: moved {}, stopped {}, dry run {}, rejected {}, \
-         alarm {}, skipped {} (busy stage {}); {} watchdog stops, {} escalated, longest stop \
-         {:.3} mm / {:.0} ms; {} sequence gaps; serial leg mean {:?}, max {:?}",
+        "pushq-motor: stage stopped; {} commands: moved {} (completed {}, cut short {}; ok to \
+         rest mean {:?}, max {:?}), stopped {}, dry run {}, rejected {}, alarm {}, skipped {} \
+         (busy stage {}); {} watchdog stops, {} escalated, longest stop {:.3} mm / {:.0} ms; {} \
+         sequence gaps; serial leg mean {:?}, max {:?}",
         s.commands,
         s.moved,
+        s.completed,
+        s.abandoned,
+        Duration::from_nanos(s.total_completion_ns / s.completed.max(1)),
+        Duration::from_nanos(s.max_completion_ns),
         s.stopped,
         s.dry_run,
         s.rejected,

@@ -348,67 +348,65 @@ fn a_stop_while_a_line_waits_for_planner_room_is_escalated_and_verified() {
     assert_eq!(sim.counters().held_lines, 1);
 }
 
-/// Not a test: prints the stop figures of a stop requested in the middle of a jog
-/// during continuous jogging, on stock and on tuned settings (`cargo test --release -p pushq-stage --test grbl
-/// measure_stop -- --ignored --nocapture`), for docs/hardware.md.
+/// 20 stops at full feed (F4661, the issue's) at `$120 = 1500` and `10000`: each verified
+/// by the jog cancel or a feed hold, never a reset in motion, never an alarm, within the
+/// reach GRBL's segment buffer explains. Prints the figures docs/hardware.md tables
+/// (`cargo test --release -p pushq-stage --test grbl stops_at_full_feed -- --nocapture`).
 #[test]
-#[ignore]
-fn measure_stop_figures() {
-    // pushq-motor's defaults: the world's step, a diagonal step per 40 ms frame.
-    let step = Millimetres(2.1969);
-    let feed = step.0 * std::f64::consts::SQRT_2 / 0.04 * 60.0;
-    // Each stop is requested half a step time after the last jog's ok: mid-motion (stock:
-    // a 937 ms triangle at 10 mm/s²; tuned: 36 ms at the feed).
-    for (name, settings, half_step, run_race_every) in [
-        ("stock", Settings::stock(), 470, None),
-        ("fast", Settings::fast(), 18, None),
-        ("fast, every jog in Run", Settings::fast(), 18, Some(1)),
-    ] {
+fn stops_at_full_feed_respect_the_segment_latency() {
+    let feed: f64 = 4661.0;
+    for accel in [1500.0, 10_000.0] {
         let sim = GrblSim::start(SimOptions {
-            settings,
-            run_race_every,
+            settings: Settings::stock()
+                .with(110, 5000.0)
+                .with(111, 5000.0)
+                .with(120, accel)
+                .with(121, accel)
+                .with(10, 3.0)
+                .with(1, 255.0),
             ..SimOptions::default()
         })
         .expect("pty pair");
-        let mut stage = pushq_stage::open(&StageSpec {
-            step,
-            ..spec(&sim, feed, 2000, false)
-        })
-        .expect("stage connects to the simulator");
-        let axes = AxisMap::default();
-        let (mut dist, mut time, mut escalations, mut n) = (Vec::new(), Vec::new(), Vec::new(), 0);
-        for round in 0..10 {
-            let until = std::time::Instant::now() + Duration::from_millis(400);
-            while std::time::Instant::now() < until {
-                let a = Action::ALL[(round * 2) % 8];
-                stage.jog(axes.action_move(a, step)).unwrap();
-                n += 1;
-                std::thread::sleep(Duration::from_millis(40));
-            }
-            while stage
-                .jog(axes.action_move(Action::ALL[(round * 2) % 8], step))
-                .unwrap()
-                .outcome
-                != Outcome::Moved
-            {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            std::thread::sleep(Duration::from_millis(half_step));
-            let s = stage.stop().unwrap().stop.unwrap();
+        let mut stage = open(&sim, feed, false);
+        let (mut dist, mut time, mut worst) =
+            (Vec::new(), Vec::new(), pushq_stage::Escalation::JogCancel);
+        for round in 0..20 {
+            let dx = if round % 2 == 0 { 20.0 } else { -20.0 };
+            assert_eq!(
+                stage
+                    .jog(AxisMap::default().to_machine(dx, 0.0))
+                    .unwrap()
+                    .outcome,
+                Outcome::Moved
+            );
+            sim.wait_for(WAIT, |s| s.feed_mm_min > feed - 1.0)
+                .expect("at full feed");
+            let ack = stage.stop().unwrap();
+            let s = ack.stop.expect("a verified stop");
+            assert!(s.escalation <= pushq_stage::Escalation::FeedHold, "{s:?}");
+            assert_eq!(s.alarm, None, "{s:?}");
             assert_stays_put(&sim);
-            escalations.push(s.escalation);
+            worst = worst.max(s.escalation);
             dist.push(s.distance_mm);
             time.push(s.duration.as_secs_f64() * 1000.0);
         }
+        let c = sim.counters();
+        assert!(c.alarms.is_empty() && c.soft_resets == 0, "{c:?}");
+        let v = feed / 60.0;
+        let (lo, hi) = (
+            v * 0.04 + v * v / (2.0 * accel),
+            v * 0.05 + v * v / (2.0 * accel),
+        );
         let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
-            "{name}: {n} jogs, 10 stops: distance mean {:.3} max {:.3} mm, time mean {:.0} max {:.0} ms, by {:?}",
+            "$120={accel}: 20 stops at F{feed}: distance mean {:.3} max {:.3} mm (segments + \
+             v²/2a: {lo:.3}-{hi:.3}), time mean {:.0} max {:.0} ms, worst {worst:?}",
             mean(&dist),
             max(&dist),
             mean(&time),
             max(&time),
-            escalations.iter().max()
         );
+        assert!(max(&dist) < hi + 0.3, "{dist:?}");
     }
 }

@@ -1,5 +1,5 @@
 //! GRBL 1.1's answers as pushq reads them: `ok`, `error:N`, `ALARM:N`, status reports
-//! (state, position, `Bf:`), the greeting and bracketed feedback, and the meaning of
+//! (state, position, `Bf:`, `FS:`; a 0.9-style report is told apart), the greeting and bracketed feedback, and the meaning of
 //! each alarm and error code for the one log line pushq prints.
 
 use pushq_world::Millimetres;
@@ -49,6 +49,9 @@ pub struct Status {
     pub free_blocks: Option<u32>,
     /// `Hold:0`: a feed hold has brought the machine to rest.
     pub hold_complete: bool,
+    /// `FS:feed,spindle`: the speed of the motion GRBL has prepared, mm/min (it leads
+    /// the steps by the segment buffer, and reads 0 while the last segments still run).
+    pub feed: Option<f64>,
 }
 
 /// One line from GRBL.
@@ -62,6 +65,8 @@ pub enum Reply {
     Greeting(String),
     /// `[MSG:...]`, `[GC:...]` and other bracketed feedback, `$N=V` settings, blanks.
     Info(String),
+    /// A status report in another dialect (GRBL 0.9's `<Idle,MPos:…,WPos:…>`).
+    Dialect(String),
     /// Anything else: not GRBL talking.
     Garbage(String),
 }
@@ -83,6 +88,11 @@ impl Reply {
                 .map_or_else(|_| Reply::Garbage(t.into()), Reply::Alarm);
         }
         if let Some(body) = t.strip_prefix('<').and_then(|b| b.strip_suffix('>')) {
+            // 1.1 separates fields with `|`; 0.9 put the state and positions behind commas.
+            let state = body.split('|').next().unwrap_or("");
+            if state.contains(",MPos:") || state.contains(",WPos:") {
+                return Reply::Dialect(t.into());
+            }
             return parse_status(body).map_or_else(|| Reply::Garbage(t.into()), Reply::Status);
         }
         if t.starts_with("Grbl ") {
@@ -107,9 +117,12 @@ fn parse_status(body: &str) -> Option<Status> {
     let hold_complete = first == "Hold:0";
     let mut position = None;
     let mut free_blocks = None;
+    let mut feed = None;
     for f in fields {
         let (key, value) = f.split_once(':')?;
-        if key == "Bf" {
+        if key == "FS" || key == "F" {
+            feed = Some(value.split(',').next()?.parse().ok()?);
+        } else if key == "Bf" {
             free_blocks = Some(value.split(',').next()?.parse().ok()?);
         } else if key == "MPos" || key == "WPos" {
             let v: Vec<f64> = value
@@ -131,6 +144,7 @@ fn parse_status(body: &str) -> Option<Status> {
         position,
         free_blocks,
         hold_complete,
+        feed,
     })
 }
 
@@ -206,6 +220,7 @@ mod tests {
                 }),
                 free_blocks: Some(14),
                 hold_complete: false,
+                feed: Some(600.0),
             })
         );
         assert!(matches!(
@@ -231,5 +246,9 @@ mod tests {
         ));
         assert!(matches!(Reply::parse("<Idle|MPos:x,y>"), Reply::Garbage(_)));
         assert!(matches!(Reply::parse("error:x"), Reply::Garbage(_)));
+        assert!(matches!(
+            Reply::parse("<Idle,MPos:0.000,0.000,0.000,WPos:0.000,0.000,0.000>"),
+            Reply::Dialect(_)
+        ));
     }
 }

@@ -1,7 +1,8 @@
 //! The controller's `$$` settings as pushq reads them at connect, and the check against
-//! what the loop needs: one step per frame period at the configured step and feed. Each
-//! step's time is GRBL's trapezoid from rest to rest (its planner blends consecutive
-//! jogs, so it is never slower than this).
+//! what the loop needs: one step per frame period at the configured step, whatever the
+//! actions. A reversal makes GRBL stop at the junction, so the step that must fit is
+//! the one from rest to rest; GRBL's junction blending (`$11`) makes straight runs and
+//! turns faster, and the check reports those times too.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -65,78 +66,143 @@ impl ControllerSettings {
 /// Time of a straight move of `length` mm from rest to rest at `feed` mm/s with
 /// `accel` mm/s²: `s/v + v/a` when it reaches the feed, `2·sqrt(s/a)` when it does not.
 pub fn move_time(length: f64, feed: f64, accel: f64) -> Duration {
+    move_time_between(length, feed, accel, 0.0)
+}
+
+/// Time of a move of `length` mm that enters and leaves at `junction` mm/s (GRBL's
+/// junction speed with the moves before and after it), at most `feed` mm/s, `accel`.
+pub fn move_time_between(length: f64, feed: f64, accel: f64, junction: f64) -> Duration {
     if length <= 0.0 {
         return Duration::ZERO;
     }
-    let secs = if length >= feed * feed / accel {
-        length / feed + feed / accel
+    let j = junction.min(feed);
+    // Distance to go from j to the peak and back.
+    let ramp = (feed * feed - j * j) / accel;
+    let secs = if length >= ramp {
+        2.0 * (feed - j) / accel + (length - ramp) / feed
     } else {
-        2.0 * (length / accel).sqrt()
+        let peak = (j * j + accel * length).sqrt();
+        2.0 * (peak - j) / accel
     };
     Duration::from_secs_f64(secs)
 }
 
-/// Lowest acceleration (mm/s²) with which `length` at `feed` (mm/s) takes at most `t`
-/// seconds; `None` when even an infinite acceleration cannot (the feed is too low).
-fn needed_accel(length: f64, feed: f64, t: f64) -> Option<f64> {
-    let cruise = length / feed;
+/// GRBL's junction speed (planner.c) between two moves at `angle_deg` to each other,
+/// with junction deviation `deviation` (`$11`, mm) and acceleration `accel` along the
+/// junction: 0 for a reversal, unlimited straight on.
+pub fn junction_speed(angle_deg: f64, deviation: f64, accel: f64) -> f64 {
+    let cos = -(angle_deg.to_radians()).cos();
+    if cos > 0.999_999 {
+        return 0.0;
+    }
+    if cos < -0.999_999 {
+        return f64::INFINITY;
+    }
+    let sin_half = (0.5 * (1.0 - cos)).sqrt();
+    (accel * deviation * sin_half / (1.0 - sin_half)).sqrt()
+}
+
+/// Share of a frame period a step may take: the rest leaves room for the command's
+/// arrival jitter, so a queue of jogs drains instead of growing.
+pub const STEP_SHARE: f64 = 0.9;
+
+/// Lowest axis speed (mm/s) with which `length` mm from rest to rest takes at most `t`
+/// at `accel`; `None` when no speed is fast enough (`accel < 4 length / t²`).
+fn speed_for(length: f64, accel: f64, t: f64) -> Option<f64> {
+    let disc = (accel * t).powi(2) - 4.0 * accel * length;
+    (disc >= 0.0).then(|| (accel * t - disc.sqrt()) / 2.0)
+}
+
+/// Lowest acceleration with which `length` mm from rest to rest at most `rate` mm/s
+/// takes at most `t`; `None` when even an infinite one cannot (`length / rate >= t`).
+fn accel_for(length: f64, rate: f64, t: f64) -> Option<f64> {
+    let triangle = 4.0 * length / (t * t);
+    let cruise = length / rate;
     if cruise >= t {
         return None;
     }
-    let a = feed / (t - cruise);
-    // Not reaching the feed at that acceleration: the triangle profile decides.
-    Some(if feed * feed / a > length {
-        4.0 * length / (t * t)
-    } else {
-        a
-    })
+    // Trapezoid at `rate`, unless the triangle that fits peaks below it.
+    Some((rate / (t - cruise)).max(triangle))
 }
 
-/// What a step costs on this controller.
+/// What a step costs on this controller, from its settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepBudget {
-    /// The feed pushq sends (mm/min): the requested one, or the max rate if lower.
+    /// The feed pushq sends along the path (mm/min): the requested one, raised (auto
+    /// feed) to what a step from rest needs, at most what GRBL lets a diagonal run
+    /// (sqrt 2 times the axes' max rate).
     pub feed: f64,
-    /// Longest step (a diagonal or a straight one) from rest to rest.
-    pub step_time: Duration,
-    /// Settings that would make a step fit the frame period: (`$110/$111`, `$120/$121`).
+    /// The longest step (diagonal or straight) from rest to rest: after a reversal,
+    /// where GRBL's junction speed is 0, and after the stage came to rest.
+    pub rest_to_rest: Duration,
+    /// A step in a straight run of steps (blended at full speed).
+    pub straight_run: Duration,
+    /// A step between two 90° turns, at GRBL's junction speed (`$11`).
+    pub turn_90: Duration,
+    pub junction_90_mm_s: f64,
+    /// What a step may take: [`STEP_SHARE`] of the frame period.
+    pub allowed: Duration,
+    /// Settings with which a step from rest fits: `$110/$111` (mm/min), `$120/$121`.
     pub needed_rate: f64,
-    pub needed_accel: Option<f64>,
-    /// Whether the settings as they are fit the loop.
+    pub needed_accel: f64,
+    /// Whether the settings as they are fit one step per frame whatever the actions.
     pub fits: bool,
 }
 
-/// Checks a step of `step` mm per axis (diagonals move it on both) at `feed` mm/min
-/// against the max rate and acceleration: a step, from rest to rest, must fit in
-/// `window` (pushq allows two frame periods: the two jogs it keeps in the controller;
-/// the default feed does a diagonal in exactly one period at full speed, so no finite
-/// acceleration fits a single period).
-pub fn budget(rate: f64, accel: f64, step: f64, feed: f64, window: Duration) -> StepBudget {
-    let t = window.as_secs_f64();
-    let sent = feed.min(rate);
-    let v = sent / 60.0;
-    // GRBL caps a diagonal at sqrt 2 times the axis limits (limit_value_by_axis_maximum).
-    let diagonal = move_time(
-        step * std::f64::consts::SQRT_2,
-        v.min(rate / 60.0 * std::f64::consts::SQRT_2),
-        accel * std::f64::consts::SQRT_2,
-    );
-    let straight = move_time(step, v.min(rate / 60.0), accel);
-    let step_time = diagonal.max(straight);
-    let want = feed / 60.0;
-    let needed_accel = match (
-        needed_accel(step, want, t),
-        needed_accel(step * std::f64::consts::SQRT_2, want, t),
-    ) {
-        (Some(a), Some(d)) => Some(a.max(d / std::f64::consts::SQRT_2)),
-        _ => None,
+/// Checks a step of `step` mm per axis (diagonals move it on both) against the slower
+/// axis' max rate `rate` (mm/min) and acceleration `accel` (mm/s²), junction deviation
+/// `deviation`: one step per `frame`, whatever the next action, needs a step from rest
+/// to rest within [`STEP_SHARE`] of it (a reversal stops GRBL at the junction; its
+/// junction blending makes every other sequence faster, figures alongside). `feed`
+/// (mm/min) is sent as asked, or with `auto` raised to the lowest feed that fits.
+pub fn budget(
+    rate: f64,
+    accel: f64,
+    deviation: f64,
+    step: f64,
+    feed: f64,
+    auto: bool,
+    frame: Duration,
+) -> StepBudget {
+    let t = frame.as_secs_f64() * STEP_SHARE;
+    let r = rate / 60.0;
+    let root2 = std::f64::consts::SQRT_2;
+    let wanted_axis = speed_for(step, accel, t).map_or(r, |v| v.min(r));
+    let feed = if auto {
+        feed.max(wanted_axis * root2 * 60.0)
+    } else {
+        feed
+    }
+    .min(rate * root2);
+    let v = feed / 60.0;
+    // Along a diagonal each axis runs at v/sqrt2, accelerates at accel; straight at
+    // min(v, r). Both limits are GRBL's limit_value_by_axis_maximum.
+    let diagonal = |j: f64| move_time_between(step * root2, v, accel * root2, j);
+    let straight = |j: f64| move_time_between(step, v.min(r), accel, j);
+    let rest_to_rest = diagonal(0.0).max(straight(0.0));
+    let straight_run = diagonal(f64::INFINITY).max(straight(f64::INFINITY));
+    let j90 = junction_speed(90.0, deviation, accel * root2);
+    let turn_90 = diagonal(j90).max(straight(j90));
+    // Enough acceleration for the triangle from rest is kept; less is raised to what
+    // the max rate allows, or to the triangle's minimum.
+    let least = 4.0 * step / (t * t);
+    let needed_accel = if accel >= least {
+        accel
+    } else {
+        accel_for(step, r, t).map_or(least, |a| a.max(least))
     };
+    let needed_rate = speed_for(step, needed_accel.max(accel), t).unwrap_or(r) * 60.0;
+    let allowed = Duration::from_secs_f64(t);
     StepBudget {
-        feed: sent,
-        step_time,
-        needed_rate: feed,
+        feed,
+        rest_to_rest,
+        straight_run,
+        turn_90,
+        junction_90_mm_s: j90,
+        allowed,
+        needed_rate,
         needed_accel,
-        fits: rate >= feed && step_time.as_secs_f64() <= t + 1e-9,
+        fits: rest_to_rest <= allowed + Duration::from_micros(1),
     }
 }
 
@@ -156,16 +222,76 @@ mod tests {
     }
 
     #[test]
+    fn junction_blending_and_the_rest_to_rest_step() {
+        // 90° at $11 = 0.01 mm and 1000 mm/s²: sqrt(1000 · 0.01 · 0.7071 / 0.2929).
+        assert!((junction_speed(90.0, 0.01, 1000.0) - 4.913).abs() < 1e-3);
+        assert_eq!(junction_speed(180.0, 0.01, 1000.0), 0.0);
+        assert!(junction_speed(0.0, 0.01, 1000.0).is_infinite());
+        // A blended move at full speed: s/v.
+        let t = move_time_between(2.0, 100.0, 1000.0, f64::INFINITY);
+        assert!((t.as_secs_f64() - 0.02).abs() < 1e-9);
+        assert_eq!(
+            move_time_between(2.0, 100.0, 1000.0, 0.0),
+            move_time(2.0, 100.0, 1000.0)
+        );
+    }
+
+    #[test]
     fn stock_grbl_cannot_step_per_frame_and_says_what_would() {
-        let frame = Duration::from_millis(80);
-        let b = budget(500.0, 10.0, 1.4647, 3107.0, frame);
+        let frame = Duration::from_millis(40);
+        let b = budget(500.0, 10.0, 0.01, 2.1969, 4661.0, true, frame);
         assert!(!b.fits);
-        assert_eq!(b.feed, 500.0);
-        // A diagonal at 10·sqrt2 mm/s²: 2 sqrt(2.071 / 14.14) = 0.765 s.
-        assert!((b.step_time.as_secs_f64() - 0.765).abs() < 0.005, "{b:?}");
-        let a = b.needed_accel.unwrap();
-        let tuned = budget(3107.0, a, 1.4647, 3107.0, frame);
+        // A diagonal at 707 mm/min (each axis at 500) and 10·sqrt2 mm/s²: a triangle,
+        // 2 sqrt(3.107 / 14.14) = 0.937 s.
+        assert!((b.feed - 707.1).abs() < 0.1, "{b:?}");
+        assert!(
+            (b.rest_to_rest.as_secs_f64() - 0.937).abs() < 0.005,
+            "{b:?}"
+        );
+        // What fits 36 ms from rest: 4 s / t² = 6781 mm/s², at its peak 122 mm/s.
+        assert!((b.needed_accel - 6781.0).abs() < 1.0, "{b:?}");
+        let tuned = budget(
+            b.needed_rate,
+            b.needed_accel,
+            0.01,
+            2.1969,
+            4661.0,
+            true,
+            frame,
+        );
         assert!(tuned.fits, "{tuned:?}");
-        assert!(!budget(3107.0, a * 0.9, 1.4647, 3107.0, frame).fits);
+        let short = budget(
+            b.needed_rate,
+            b.needed_accel * 0.95,
+            0.01,
+            2.1969,
+            4661.0,
+            true,
+            frame,
+        );
+        assert!(!short.fits, "{short:?}");
+    }
+
+    #[test]
+    fn recommended_settings_fit_with_the_auto_feed() {
+        let frame = Duration::from_millis(40);
+        let b = budget(6000.0, 10_000.0, 0.01, 2.1969, 4661.0, true, frame);
+        assert!(b.fits, "{b:?}");
+        // The lowest axis speed from rest in 36 ms at 10000 mm/s²: 77.9 mm/s.
+        assert!(
+            (b.feed - 77.9 * 60.0 * std::f64::consts::SQRT_2).abs() < 10.0,
+            "{b:?}"
+        );
+        assert!(
+            b.straight_run < b.turn_90 && b.turn_90 < b.rest_to_rest,
+            "{b:?}"
+        );
+        // The rig: 5000 mm/min, 1500 mm/s²: a step from rest takes 76 ms.
+        let rig = budget(5000.0, 1500.0, 0.01, 2.1969, 4661.0, false, frame);
+        assert!(!rig.fits);
+        assert!(
+            (rig.rest_to_rest.as_secs_f64() - 0.0765).abs() < 0.001,
+            "{rig:?}"
+        );
     }
 }
