@@ -711,6 +711,8 @@ fn at_camera_pace_each_step_waits_for_the_stage_to_finish_its_motion() {
         "no frame between rest positions in {} frames",
         magnets.len()
     );
+    // The supervisor checks that the domain's files are gone: close ours first.
+    drop((truths, node));
     p.stop(libc::SIGINT);
 }
 
@@ -786,5 +788,6 @@ fn commands_the_stage_did_not_execute_are_never_backed_up() {
         executed.not_executed <= base + 2,
         "executed commands counted as not executed: {executed:?} after {base}"
     );
+    drop((stats, reports, commands, node));
     p.stop(libc::SIGINT);
 }
