@@ -1,7 +1,9 @@
 //! pushq-view end to end: a real sim + tracker + learner, the view saving an `.rrd`, and
 //! the file read back with Rerun's own Python SDK (the venv `launch/test` creates) and
 //! compared with what the test itself received on `pushq/state` and with the table.
-//! Also the refusals of a domain with no pipeline (pushq-view, pushq-record).
+//! Also the refusals of a domain with no pipeline (pushq-view, pushq-record), and the web
+//! viewer pushq-view starts: on loopback unless `--web-bind` opens it, gone when pushq-view
+//! ends, however it ends (`ss -ltnp`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use pushq_e2e::{
-    DomainProcesses, command, eventually, run, spawn_in_domain, stderr, unique_domain,
+    DomainProcesses, command, eventually, run, signal, spawn_in_domain, stderr, unique_domain,
     wait_with_limit,
 };
 use pushq_messages::{Domain, StateReceiver};
@@ -28,6 +30,11 @@ fn python() -> PathBuf {
         py.display()
     );
     py
+}
+
+/// The venv's viewer binary (`rerun` of rerun-sdk 0.36.3, next to [`python`]).
+fn rerun_bin() -> PathBuf {
+    python().with_file_name("rerun")
 }
 
 /// Reads an .rrd with the Rerun SDK and prints, as JSON, what each entity holds per frame.
@@ -349,4 +356,144 @@ fn the_recorder_refuses_a_domain_with_no_pipeline() {
         d.leftovers()
     );
     let _ = d.remove_marker();
+}
+
+/// Listening TCP sockets (`ss -ltnpH`): (local address, port, pids holding it).
+fn listeners() -> Vec<(String, u16, Vec<u32>)> {
+    let o = run(Command::new("ss").args(["-ltnpH"]));
+    assert!(o.status.success(), "ss: {}", stderr(&o));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| {
+            let local = l.split_whitespace().nth(3)?;
+            let (addr, port) = local.rsplit_once(':')?;
+            let pids = l
+                .split("pid=")
+                .skip(1)
+                .filter_map(|p| p.split(',').next()?.parse().ok())
+                .collect();
+            Some((addr.to_string(), port.parse().ok()?, pids))
+        })
+        .collect()
+}
+
+/// The process group of `pid`, from /proc (None once it is gone).
+fn pgid_of(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command's `)`: state, ppid, pgrp.
+    stat.rsplit(") ").next()?.split(' ').nth(2)?.parse().ok()
+}
+
+/// Whether a process of group `pgid` is alive (zombies included until reaped).
+fn group_alive(pgid: u32) -> bool {
+    // SAFETY: kill(2) with signal 0 only checks for existence.
+    unsafe { libc::killpg(pgid as libc::pid_t, 0) == 0 }
+}
+
+/// Two free consecutive ports on loopback (the web page and the viewer's gRPC proxy).
+fn free_ports() -> u16 {
+    for _ in 0..100 {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let p = l.local_addr().unwrap().port();
+        if p < u16::MAX && std::net::TcpListener::bind(("0.0.0.0", p + 1)).is_ok() {
+            return p;
+        }
+    }
+    panic!("no two free consecutive ports");
+}
+
+/// The viewer's process group, from the line pushq-view logs when it starts it.
+fn viewer_pgid(log: &Path) -> Option<u32> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text.lines().find(|l| l.contains("web viewer on"))?;
+    line.split("pgid=")
+        .nth(1)?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+#[test]
+fn web_viewers_listen_on_loopback_and_end_with_the_view() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = |n: &str| dir.path().join(format!("{n}.log"));
+    let domain = unique_domain("viewweb");
+    let mut pipeline = DomainProcesses::new(&domain);
+    pipeline.push(spawn_in_domain(
+        "pushq-sim",
+        &domain,
+        &["--pace", "realtime", "--fps", "25"],
+        &log("sim"),
+    ));
+    wait_service(&domain, "pushq/frames");
+
+    // (how pushq-view ends, extra arguments, the address its viewer must listen on)
+    let rounds: [(libc::c_int, &[&str], &str); 4] = [
+        (libc::SIGINT, &[], "127.0.0.1"),
+        (libc::SIGTERM, &[], "127.0.0.1"),
+        // Killed outright: the viewer's parent-death signal ends it.
+        (libc::SIGKILL, &[], "127.0.0.1"),
+        // Opened on purpose.
+        (libc::SIGINT, &["--web-bind", "0.0.0.0"], "0.0.0.0"),
+    ];
+    for (n, (sig, extra, want)) in rounds.iter().enumerate() {
+        let port = free_ports();
+        let view_log = log(&format!("view{n}"));
+        let mut args = vec!["--web".to_string(), port.to_string()];
+        args.extend(["--viewer".to_string(), rerun_bin().display().to_string()]);
+        args.extend(["--table", "none"].map(String::from));
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let mut view = spawn_in_domain("pushq-view", &domain, &args, &view_log);
+        let text = || std::fs::read_to_string(&view_log).unwrap_or_default();
+        let mut pgid = None;
+        assert!(
+            eventually(Duration::from_secs(30), || {
+                pgid = pgid.or_else(|| viewer_pgid(&view_log));
+                let ports: Vec<u16> = listeners()
+                    .into_iter()
+                    .filter(|(_, _, pids)| {
+                        pids.iter().any(|p| pgid.is_some() && pgid_of(*p) == pgid)
+                    })
+                    .map(|(_, p, _)| p)
+                    .collect();
+                ports.contains(&port) && ports.contains(&(port + 1))
+            }),
+            "round {n}: the viewer never listened on {port} and {}: {}",
+            port + 1,
+            text()
+        );
+        let pgid = pgid.unwrap();
+        // Every socket the viewer's processes listen on, on the address asked for only.
+        let mine: Vec<(String, u16)> = listeners()
+            .into_iter()
+            .filter(|(_, _, pids)| pids.iter().any(|p| pgid_of(*p) == Some(pgid)))
+            .map(|(a, p, _)| (a, p))
+            .collect();
+        assert!(
+            mine.iter().all(|(a, _)| a == want),
+            "round {n}: listeners {mine:?}, expected all on {want}"
+        );
+        signal(&view, *sig);
+        let status = wait_with_limit(&mut view, Duration::from_secs(20));
+        if *sig != libc::SIGKILL {
+            assert!(
+                status.success(),
+                "round {n}: pushq-view {status}: {}",
+                text()
+            );
+        }
+        assert!(
+            eventually(Duration::from_secs(10), || !group_alive(pgid)),
+            "round {n}: the viewer (process group {pgid}) outlived pushq-view"
+        );
+        let left: Vec<_> = listeners()
+            .into_iter()
+            .filter(|(_, p, _)| *p == port || *p == port + 1)
+            .collect();
+        assert!(left.is_empty(), "round {n}: still listening: {left:?}");
+    }
+    let left = pipeline.stop();
+    assert!(left.is_empty(), "files of domain {domain} left: {left:?}");
 }

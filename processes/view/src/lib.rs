@@ -6,6 +6,7 @@
 mod collect;
 pub mod layout;
 mod log;
+pub mod viewer;
 
 use std::path::PathBuf;
 use std::time::Duration;

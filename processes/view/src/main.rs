@@ -1,6 +1,8 @@
 //! `pushq-view`: command line over [`pushq_view::run`]: picks the Rerun sinks (file,
-//! viewer, web viewer) and refuses a domain with no pipeline.
+//! viewer, web viewer), starts the viewer ([`pushq_view::viewer`]) and refuses a domain
+//! with no pipeline.
 
+use std::net::IpAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -8,6 +10,7 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::Parser;
 use pushq_messages::{DOMAIN_ENV, Domain, wait_for_pipeline};
+use pushq_view::viewer::{self, Viewer};
 use pushq_view::{ViewOptions, run};
 
 /// Logs a running pipeline to Rerun: the camera image with the tracked balls (labelled
@@ -31,6 +34,10 @@ struct Args {
     /// serves it; this process connects to it).
     #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "9090")]
     web: Option<u16>,
+    /// Address the viewer this process starts listens on (its web page and gRPC ports):
+    /// 0.0.0.0 (or ::) opens it to the network on purpose. The viewer ends with pushq-view.
+    #[arg(long, visible_alias = "web-bind", value_name = "ADDR", default_value_t = viewer::LOOPBACK)]
+    bind: IpAddr,
     /// The Rerun viewer binary (`pip install rerun-sdk==0.36.3` ships it) [default:
     /// target/pyenv/bin/rerun if it exists, else rerun from PATH].
     #[arg(long, value_name = "PATH", env = "PUSHQ_RERUN")]
@@ -84,7 +91,7 @@ fn real_main() -> anyhow::Result<()> {
     let domain = Domain::from_name(&args.domain)?;
     // Before this process's own node: none of its nodes counts yet.
     wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)), 0)?;
-    let rec = recording(&args, &domain)?;
+    let (rec, _viewer) = recording(&args, &domain)?;
     let opts = ViewOptions {
         max_rate: args.max_rate,
         image_every: args.image_every.max(1),
@@ -97,6 +104,7 @@ fn real_main() -> anyhow::Result<()> {
         arrow_px: 60.0,
         duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
     };
+    // `run` flushes the recording; the viewer (if started here) stops when `_viewer` drops.
     let s = run(&domain, rec, &opts).with_context(|| format!("domain {}", domain.name()))?;
     tracing::info!(
         frames = s.frames,
@@ -111,8 +119,11 @@ fn real_main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The recording with every sink asked for.
-fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStream> {
+/// The recording with every sink asked for, and the viewer started for it.
+fn recording(
+    args: &Args,
+    domain: &Domain,
+) -> anyhow::Result<(rerun::RecordingStream, Option<Viewer>)> {
     let builder = rerun::RecordingStreamBuilder::new("pushq")
         .recording_name(format!("pushq {}", domain.name()))
         .with_blueprint(pushq_view::layout::blueprint());
@@ -122,7 +133,7 @@ fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStr
             .with_context(|| format!("--save {}", path.display()))?;
         sinks.push(Box::new(sink));
     }
-    let viewer = args.viewer.clone().unwrap_or_else(|| {
+    let program = args.viewer.clone().unwrap_or_else(|| {
         let venv = PathBuf::from(VENV_RERUN);
         if venv.exists() {
             venv
@@ -130,21 +141,47 @@ fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStr
             PathBuf::from("rerun")
         }
     });
+    let bind = args.bind;
+    // This process reaches the viewer at its bind address, or loopback if it binds to all.
+    let reach = if bind.is_unspecified() {
+        viewer::LOOPBACK
+    } else {
+        bind
+    };
+    let host = match reach {
+        IpAddr::V6(a) => format!("[{a}]"),
+        IpAddr::V4(a) => a.to_string(),
+    };
     let mut url = args.connect.clone();
+    let mut started = None;
     if let Some(port) = args.web {
         // The viewer binary serves the web viewer and a gRPC proxy that this process
         // sends to; browsers opening the page get what it buffered.
         let grpc_port = port.checked_add(1).context("--web: port too large")?;
-        let child = std::process::Command::new(&viewer)
-            .args(["--serve-web", "--web-viewer-port", &port.to_string()])
-            .args(["--port", &grpc_port.to_string()])
-            .stdin(std::process::Stdio::null())
-            .spawn()
-            .with_context(|| format!("--web: start {}", viewer.display()))?;
-        tracing::info!(pid = child.id(), "web viewer on http://localhost:{port}");
-        url = Some(format!("rerun+http://127.0.0.1:{grpc_port}/proxy"));
+        let v = Viewer::spawn(&program, &viewer::web_args(port, grpc_port, bind))
+            .with_context(|| format!("--web: start {}", program.display()))?;
+        let open = if bind.is_loopback() {
+            String::new()
+        } else {
+            format!(" (bound to {bind}: open to the network)")
+        };
+        tracing::info!(pgid = v.pgid(), "web viewer on http://{host}:{port}{open}");
+        url = Some(format!("rerun+http://{host}:{grpc_port}/proxy"));
+        started = Some(v);
     } else if let Some(u) = &url {
-        spawn_viewer(&viewer, u)?;
+        let port = u
+            .rsplit(':')
+            .next()
+            .and_then(|t| t.split('/').next())
+            .and_then(|p| p.parse::<u16>().ok())
+            .with_context(|| format!("--connect {u}: expected rerun+http://HOST:PORT/proxy"))?;
+        // A viewer already listening gets the data; else one is started here.
+        if !viewer::listening(port) {
+            let v = Viewer::spawn(&program, &viewer::native_args(port, bind))
+                .with_context(|| format!("--connect: start {}", program.display()))?;
+            tracing::info!(pgid = v.pgid(), %bind, port, "viewer started");
+            started = Some(v);
+        }
     }
     if let Some(u) = url {
         let sink = rerun::sink::GrpcSink::new(
@@ -157,23 +194,5 @@ fn recording(args: &Args, domain: &Domain) -> anyhow::Result<rerun::RecordingStr
     let rec = builder
         .set_sinks(sinks)
         .context("rerun: recording stream")?;
-    Ok(rec)
-}
-
-/// Starts the viewer binary for `url` (Rerun's spawn does nothing when a viewer already
-/// listens on the port).
-fn spawn_viewer(viewer: &std::path::Path, url: &str) -> anyhow::Result<()> {
-    let port = url
-        .rsplit(':')
-        .next()
-        .and_then(|t| t.split('/').next())
-        .and_then(|p| p.parse::<u16>().ok())
-        .with_context(|| format!("--connect {url}: expected rerun+http://HOST:PORT/proxy"))?;
-    rerun::spawn(&rerun::SpawnOptions {
-        port,
-        executable_path: Some(viewer.to_string_lossy().into_owned()),
-        ..Default::default()
-    })
-    .with_context(|| format!("--connect: start {}", viewer.display()))?;
-    Ok(())
+    Ok((rec, started))
 }
