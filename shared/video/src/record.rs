@@ -612,12 +612,12 @@ impl Pace {
         );
         if capacity < rate {
             tracing::warn!(
-                "{said}: the recorder cannot keep up and will drop frames once its queue of {} is full; use --format ffv1, --png-level 0 or more --encoders",
+                "{said}: the recorder cannot keep up and will drop frames once its queue of {} is full; give it more --encoders, idle CPUs (--encoder-cpus) or a lower frame rate",
                 opts.queue
             );
         } else if capacity < HEADROOM * rate {
             tracing::warn!(
-                "{said}: under {HEADROOM}x the rate, frames will be dropped when the machine is busy; use --format ffv1, --png-level 0 or more --encoders"
+                "{said}: under {HEADROOM}x the rate, frames will be dropped when the machine is busy; give it more --encoders or idle CPUs (--encoder-cpus)"
             );
         } else {
             tracing::info!("{said}: keeps up");
