@@ -217,6 +217,7 @@ fn the_learners_number_flags_refuse_out_of_range_values_by_name() {
         ("--gamma", "1e-300"),
         ("--alpha", "1e-300"),
         ("--seed", "0"),
+        ("--settle-ms", "0"),
         ("--planning-steps", "0"),
         ("--planning-alpha", "1e-300"),
         ("--priority-threshold", "0"),
@@ -237,6 +238,8 @@ fn the_learners_number_flags_refuse_out_of_range_values_by_name() {
                 "--state-timeout-ms",
                 "--seed",
                 "--window",
+                "--settle-ms",
+                "--step-timeout-ms",
             ],
         ),
         (
@@ -307,6 +310,6 @@ fn the_learners_number_flags_refuse_out_of_range_values_by_name() {
             }
         }
     }
-    // 22 flags × 6 values; 21 of them in range (ε, the seed and the method's in both).
-    assert_eq!(refused, 22 * 6 - 21);
+    // 24 flags × 6 values; 22 of them in range (ε, the seed and the method's in both).
+    assert_eq!(refused, 24 * 6 - 22);
 }

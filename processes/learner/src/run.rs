@@ -68,11 +68,11 @@ pub struct RunArgs {
     state_timeout_ms: u64,
     /// A step's outcome is the first state captured this long after the motor reported
     /// its motion ended (for balls that slide on after a push).
-    #[arg(long, value_name = "MS", default_value_t = 0)]
+    #[arg(long, value_name = "MS", default_value_t = 0, value_parser = flags::whole(0, 10_000, "ms"))]
     settle_ms: u64,
     /// Give up on a command (no backup) when no report of it, or of the end of its
     /// motion, came within this time; then act again.
-    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    #[arg(long, value_name = "MS", default_value_t = 3000, value_parser = flags::whole(1, 600_000, "ms"))]
     step_timeout_ms: u64,
     #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
     seed: u64,
