@@ -378,7 +378,7 @@ fn a_method_parameter_the_method_lacks_is_refused_with_one_line() {
         ),
         (
             &["--method", "dyna", "--model-outcomes", "0"][..],
-            "expected 1 to 255 outcomes, got 0",
+            "'--model-outcomes <H>': expected a whole number of outcomes from 1 to 255",
         ),
     ] {
         let out = dir.path().join("x");
