@@ -59,8 +59,8 @@ pub struct Status {
     /// Balls in the interval's newest state; `None` when no state came in the interval
     /// (with no tracker, no count is known).
     pub balls: Option<u32>,
-    /// Since when no state came, if none came in the interval (`None`: never any).
-    pub no_state_for: Option<Duration>,
+    /// Age of the newest state at the end of the interval (`None`: never any).
+    pub state_age: Option<Duration>,
     /// The newest learning stats: `(avg_reward, window)`.
     pub reward: Option<(f64, u64)>,
     /// The newest stats' commands not executed and unanswered (since the learner started).
@@ -85,16 +85,21 @@ impl fmt::Display for Status {
         for down in &self.down {
             write!(f, "{down}, ")?;
         }
-        match (self.balls, self.no_state_for) {
-            (Some(n), _) => {
+        // A state older than a process's outage tells nothing of the pipeline now (the
+        // tracker died after it): no count from it.
+        let stale = self
+            .state_age
+            .is_some_and(|age| self.down.iter().any(|d| age >= d.down_for));
+        match (self.balls, self.state_age) {
+            (Some(n), _) if !stale => {
                 match self.frames_per_s {
                     Some(fps) => write!(f, "{fps:.1} frames/s")?,
                     None => write!(f, "- frames/s")?,
                 }
                 write!(f, ", {n} balls tracked")?
             }
-            (None, Some(d)) => write!(f, "no state for {:.1} s", d.as_secs_f64())?,
-            (None, None) => write!(f, "no state")?,
+            (_, Some(age)) => write!(f, "no state for {:.1} s", age.as_secs_f64())?,
+            (_, None) => write!(f, "no state")?,
         }
         match self.reward {
             // The learner reports NaN until its first window of steps has closed.
@@ -213,10 +218,7 @@ impl StatusWindow {
             down: Vec::new(),
             frames_per_s,
             balls: self.balls,
-            no_state_for: match self.balls {
-                Some(_) => None,
-                None => self.newest.map(|(_, t)| now.saturating_duration_since(t)),
-            },
+            state_age: self.newest.map(|(_, t)| now.saturating_duration_since(t)),
             reward: self.reward,
             not_executed: self.not_executed,
             unanswered: self.unanswered,

@@ -149,6 +149,26 @@ fn without_new_states_no_ball_count_is_shown_and_a_down_process_is_named() {
         s.to_string()
             .starts_with("tracker down for 2.9 s (restart 4 of 10 starting), ")
     );
+
+    // States in the interval, but none since the tracker died: no count either.
+    w.on_state(&state(80, 10), t0 + Duration::from_millis(6000));
+    let mut s = w.finish(t0 + Duration::from_millis(6500));
+    assert_eq!(s.balls, Some(10));
+    s.down.push(pushq_launch::DownProcess {
+        name: "tracker".into(),
+        down_for: Duration::from_millis(400),
+        restart_in: None,
+        restart: 5,
+        max_restarts: 10,
+    });
+    assert!(
+        s.to_string()
+            .starts_with("tracker down for 0.4 s (restart 5 of 10 starting), no state for 0.5 s, "),
+        "{s}"
+    );
+    // A process down whose outage the states outlived (not their source): counted.
+    s.down[0].down_for = Duration::from_secs(3);
+    assert!(s.to_string().contains(", 10 balls tracked, "), "{s}");
 }
 
 #[test]
