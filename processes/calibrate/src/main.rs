@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use pushq_camera::{CameraModel, fit_homography, read_reference_points, write_calibration};
+use pushq_process::values;
 use pushq_world::WorldConfig;
 use tracing::{info, warn};
 
@@ -41,7 +42,8 @@ enum Mode {
         #[arg(long, value_name = "SPEC", default_value = "0")]
         input: String,
         /// Frames to average (the noise falls as 1/√N).
-        #[arg(long, value_name = "N", default_value_t = 32)]
+        #[arg(long, value_name = "N", default_value_t = 32, allow_negative_numbers = true,
+              value_parser = values::count(1u64, 100_000, "frames"))]
         frames: u64,
         #[arg(long, default_value = "runs/reference.png")]
         out: PathBuf,
@@ -64,10 +66,12 @@ enum Mode {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Frame width in pixels (as `pushq-sim --width`).
-        #[arg(long, default_value_t = 768)]
+        #[arg(long, default_value_t = 768, allow_negative_numbers = true,
+              value_parser = values::count(1usize, 16_384, "pixels"))]
         width: usize,
         /// Frame height in pixels (as `pushq-sim --height`).
-        #[arg(long, default_value_t = 576)]
+        #[arg(long, default_value_t = 576, allow_negative_numbers = true,
+              value_parser = values::count(1usize, 16_384, "pixels"))]
         height: usize,
         #[arg(long, default_value = "runs/calibration.toml")]
         out: PathBuf,
@@ -79,7 +83,7 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    match Args::parse().mode {
+    match values::parse_args::<Args>().mode {
         Mode::Points { file, out } => {
             let points = read_reference_points(&file)?;
             let fit = fit_homography(&points).with_context(|| file.display().to_string())?;

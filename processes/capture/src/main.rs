@@ -6,6 +6,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain, PixelFormat};
+use pushq_process::values;
 use pushq_video::capture::{CaptureOptions, Pace, run};
 use pushq_video::{SourceSpec, VideoSource};
 
@@ -42,7 +43,8 @@ struct Args {
     #[arg(long, value_enum, default_value_t = PaceArg::Realtime)]
     pace: PaceArg,
     /// Frame rate with `--pace realtime` (default: the file's, else 25).
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "F", allow_negative_numbers = true,
+          value_parser = values::rate(0.01, 1000.0))]
     fps: Option<f64>,
     /// Start the file again at its end (seqs keep counting up).
     #[arg(long = "loop")]
@@ -50,10 +52,12 @@ struct Args {
     #[arg(long, value_enum, default_value_t = FormatArg::Grey8)]
     format: FormatArg,
     /// Stop after N frames (0 = the whole file, or until SIGINT/SIGTERM).
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0, allow_negative_numbers = true,
+          value_parser = values::count(0u64, 1_000_000_000_000, "frames"))]
     frames: u64,
     /// With `--pace lockstep`: how long to wait for the tracker's state of a frame.
-    #[arg(long, value_name = "MS", default_value_t = 2000)]
+    #[arg(long, value_name = "MS", default_value_t = 2000, allow_negative_numbers = true,
+          value_parser = values::count(1u64, 3_600_000, "ms"))]
     lockstep_timeout_ms: u64,
 }
 
@@ -62,7 +66,7 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args: Args = values::parse_args();
     let domain = Domain::from_name(&args.domain)?;
     let spec = SourceSpec::parse(&args.source);
     let source = VideoSource::open(&spec)?;

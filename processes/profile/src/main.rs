@@ -10,6 +10,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use pushq_latency::{ProfileOptions, TableOutput, plot, profile, read_csv};
 use pushq_messages::{DOMAIN_ENV, Domain, wait_for_pipeline};
+use pushq_process::values;
 
 /// Per-stage latency of a running pushq pipeline: a passive subscriber of pushq/state and
 /// pushq/motor (each motor report carries its command's stamps), polled every 2 ms. Without
@@ -39,7 +40,8 @@ struct RunArgs {
     #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
     domain: String,
     /// Stop after S seconds (default: until SIGINT / SIGTERM).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true,
+          value_parser = values::seconds(0.001, 1e7))]
     duration: Option<f64>,
     /// Folder for summary.json, samples.csv and latency.png (created if absent).
     #[arg(long, value_name = "DIR", default_value = "runs/profile")]
@@ -48,7 +50,8 @@ struct RunArgs {
     #[arg(long)]
     quiet: bool,
     /// Seconds to wait for a process of the domain before refusing it (nothing written).
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    #[arg(long, value_name = "S", default_value_t = 5.0, allow_negative_numbers = true,
+          value_parser = values::seconds(0.0, 3600.0))]
     wait_s: f64,
 }
 
@@ -63,7 +66,7 @@ struct PlotArgs {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = values::parse_args();
     pushq_process::run("pushq-profile", || match cli.command {
         Some(Command::Plot(args)) => redraw(&args),
         None => attach(&cli.run),
@@ -71,14 +74,11 @@ fn main() -> ExitCode {
 }
 
 fn attach(args: &RunArgs) -> anyhow::Result<()> {
-    let duration = match args.duration {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => anyhow::bail!("--duration: expected a positive number of seconds, got {s}"),
-        None => None,
-    };
+    // Both in range already (their value parsers).
+    let duration = args.duration.map(Duration::from_secs_f64);
     let domain = Domain::from_name(&args.domain)?;
     // Before the profiler's node: none of its own nodes counts yet.
-    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)), 0)?;
+    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s), 0)?;
     let table = if args.quiet {
         TableOutput::Off
     } else if std::io::stdout().is_terminal() {

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_process::values;
 use pushq_tracking::{
     CheckOptions, OfflineOptions, RunOptions, calibration_from_args, check, offline, parse_plane,
     run,
@@ -44,7 +45,8 @@ struct CheckArgs {
     #[arg(long, value_name = "SPEC")]
     input: String,
     /// Frames to look at.
-    #[arg(long, value_name = "N", default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = 10, allow_negative_numbers = true,
+          value_parser = values::count(1u64, 1_000_000, "frames"))]
     frames: u64,
     #[command(flatten)]
     calibration: CalibrationArgs,
@@ -59,14 +61,15 @@ struct CalibrationArgs {
     calibration: Option<PathBuf>,
     /// Plane size fitted exactly into each frame when there is no calibration file
     /// [default: the sim's default world, 141.34x106.005].
-    #[arg(long, value_name = "WxH", value_parser = parse_plane)]
+    #[arg(long, value_name = "WxH", value_parser = parse_plane, allow_hyphen_values = true)]
     plane_mm: Option<(f64, f64)>,
     /// An empty-slide reference frame (`pushq-calibrate reference`): contrasts are measured
     /// against it instead of each frame's own background estimate.
     #[arg(long, value_name = "PNG")]
     reference: Option<PathBuf>,
     /// OpenCV worker threads (0: OpenCV's default). One is fastest at these frame sizes.
-    #[arg(long, value_name = "N", default_value_t = 1)]
+    #[arg(long, value_name = "N", default_value_t = 1, allow_negative_numbers = true,
+          value_parser = values::count(0i32, 256, "threads"))]
     opencv_threads: i32,
 }
 
@@ -78,10 +81,12 @@ struct LiveArgs {
     #[command(flatten)]
     calibration: CalibrationArgs,
     /// Warn when no frame arrives for this long.
-    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    #[arg(long, value_name = "MS", default_value_t = 1000, allow_negative_numbers = true,
+          value_parser = values::count(1u64, 3_600_000, "ms"))]
     deadline_ms: u64,
     /// Stop after N frames (0 = until SIGINT/SIGTERM).
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0, allow_negative_numbers = true,
+          value_parser = values::count(0u64, 1_000_000_000_000, "frames"))]
     frames: u64,
 }
 
@@ -114,7 +119,7 @@ fn threads(n: i32) -> anyhow::Result<()> {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let cli: Cli = values::parse_args();
     match cli.command {
         None => live(cli.live),
         Some(Command::Live(args)) => live(args),

@@ -1,6 +1,9 @@
 //! What every pushq process binary does first: one logging convention for the whole
 //! tree (`tracing` to stderr, `RUST_LOG`, default `info`; error = failure, warn =
-//! degraded, info = lifecycle, debug = per frame) and a one-line error with exit 1.
+//! degraded, info = lifecycle, debug = per frame), a one-line error with exit 1, and
+//! numeric flag values checked by name before use (`values`).
+
+pub mod values;
 
 use pushq_messages::iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
 use std::io::IsTerminal;
