@@ -201,6 +201,137 @@ fn tracker_calibrate_and_profiler_print_an_io_cause_once() {
     assert_eq!(err.matches("Not a directory").count(), 1, "{err}");
 }
 
+/// Launch files out of range or unsafe, refused by `pushq-supervisor` when read: exit 2,
+/// one line naming the file, the field, the value and the range, nothing started and no
+/// file of a domain left.
+#[test]
+fn launch_file_values_out_of_range_are_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("started");
+    let first = format!(
+        "[[process]]\nname = \"first\"\nprogram = \"sh\"\nargs = [\"-c\", \"touch {}\"]\n",
+        marker.display()
+    );
+    let long = "s".repeat(300);
+    let cases: [(&str, String, &str); 6] = [
+        (
+            "backoff_ms",
+            "backoff_ms = 9223372036854775807\n".into(),
+            "process[1].backoff_ms: expected 0 to 60000 ms, found 9223372036854775807",
+        ),
+        (
+            "max_backoff_ms",
+            "max_backoff_ms = 1e3\n".into(),
+            "process[1].max_backoff_ms: ",
+        ),
+        (
+            "max_restarts",
+            "max_restarts = -1\n".into(),
+            "process[1].max_restarts: expected 0 to 1000 restarts, found -1",
+        ),
+        (
+            "healthy_after_s",
+            "healthy_after_s = inf\n".into(),
+            "process[1].healthy_after_s: expected a number of seconds from 0.01 to 86400, found inf",
+        ),
+        (
+            "ready",
+            format!("ready = [\"{long}\"]\n"),
+            "process[1].ready: expected a service name of at most 255 bytes",
+        ),
+        (
+            "program",
+            "".into(),
+            "a launch file may not start a supervisor",
+        ),
+    ];
+    for (what, extra, expected) in cases {
+        let program = if what == "program" {
+            "pushq-supervisor"
+        } else {
+            "sh"
+        };
+        let text = format!("{first}\n[[process]]\nname = \"x\"\nprogram = \"{program}\"\n{extra}");
+        let path = dir.path().join(format!("{what}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let (code, err) = run_in(dir.path(), "pushq-supervisor", &[path.to_str().unwrap()]);
+        assert_eq!(code, Some(2), "{what}: {err}");
+        assert_eq!(err.lines().count(), 1, "{what}: not one line: {err}");
+        assert!(
+            err.contains(&format!("{}:", path.display())),
+            "{what}: {err}"
+        );
+        assert!(err.contains(expected), "{what}: no {expected:?} in {err}");
+        assert!(!marker.exists(), "{what}: a process was started");
+    }
+    // The top-level interval: 1e-6 s would print 10^6 status lines a second.
+    let path = dir.path().join("interval.toml");
+    std::fs::write(&path, format!("status_interval_s = 1e-6\n{first}")).unwrap();
+    let (code, err) = run_in(dir.path(), "pushq-supervisor", &[path.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains(
+            "status_interval_s: expected a number of seconds from 0.1 to 3600, found 1e-6"
+        ),
+        "{err}"
+    );
+    assert!(!marker.exists());
+}
+
+/// Every numeric flag of pushq-capture, pushq-profile, pushq-calibrate and pushq-tracker
+/// with `-1`, `0`, `inf`, `nan`, `1e300` and `1e-300`: never a panic (exit 101), and a
+/// refusal is one line naming the flag and its range. The other arguments make a run
+/// that accepts the value end at once (a required argument left out, a domain name
+/// that is not one, a file that does not exist).
+#[test]
+fn numeric_flags_refuse_absurd_values_by_name_and_never_panic() {
+    let flags: [(&str, &[&str], &str); 12] = [
+        ("pushq-capture", &[], "--fps"),
+        ("pushq-capture", &[], "--frames"),
+        ("pushq-capture", &[], "--lockstep-timeout-ms"),
+        ("pushq-profile", &["--domain", "no.such"], "--duration"),
+        ("pushq-profile", &["--domain", "no.such"], "--wait-s"),
+        (
+            "pushq-calibrate",
+            &["reference", "--input", "none.png"],
+            "--frames",
+        ),
+        ("pushq-calibrate", &["sim", "--out", "sim.toml"], "--width"),
+        ("pushq-calibrate", &["sim", "--out", "sim.toml"], "--height"),
+        ("pushq-tracker", &["--domain", "no.such"], "--deadline-ms"),
+        ("pushq-tracker", &["--domain", "no.such"], "--frames"),
+        ("pushq-tracker", &["offline"], "--opencv-threads"),
+        ("pushq-tracker", &["check"], "--frames"),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let (mut refused, mut accepted) = (0, Vec::new());
+    for (bin, before, flag) in flags {
+        for value in ["-1", "0", "inf", "nan", "1e300", "1e-300"] {
+            let mut args = before.to_vec();
+            args.extend([flag, value]);
+            let (code, err) = run_in(dir.path(), bin, &args);
+            let what = format!("{bin} {}", args.join(" "));
+            assert_ne!(code, Some(101), "{what}: panicked: {err}");
+            assert_ne!(code, Some(0), "{what}: ran");
+            let last = err.lines().last().unwrap_or_default();
+            if err.contains(&format!("invalid value '{value}' for '{flag} ")) {
+                assert_eq!(code, Some(2), "{what}: {err}");
+                assert_eq!(err.lines().count(), 1, "{what}: not one line: {err}");
+                assert!(err.contains(" from "), "{what}: no range in {err}");
+                assert!(err.contains(&format!("found {value}")), "{what}: {err}");
+                refused += 1;
+            } else {
+                // In range, so the run went on and stopped at the other argument.
+                assert!(["0", "1e-300"].contains(&value), "{what}: accepted: {err}");
+                assert!(!last.is_empty(), "{what}: no error line");
+                accepted.push(what);
+            }
+        }
+    }
+    println!("{refused} of 72 refused by name; in range: {accepted:#?}");
+}
+
 /// Every number flag of `pushq-learner run` and `train`, given each of `-1`, `0`, `inf`,
 /// `nan`, `1e300`, `1e-300`: never a panic (101) nor clap's `unexpected argument '-1'`;
 /// one line, naming the flag, unless the value is in range (then the run goes on to the
