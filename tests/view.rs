@@ -402,6 +402,16 @@ fn free_ports() -> u16 {
     panic!("no two free consecutive ports");
 }
 
+/// A child killed and reaped if the test fails while it runs (its viewer then ends with it).
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// The viewer's process group, from the line pushq-view logs when it starts it.
 fn viewer_pgid(log: &Path) -> Option<u32> {
     let text = std::fs::read_to_string(log).ok()?;
@@ -445,7 +455,7 @@ fn web_viewers_listen_on_loopback_and_end_with_the_view() {
         args.extend(["--table", "none"].map(String::from));
         args.extend(extra.iter().map(|s| s.to_string()));
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let mut view = spawn_in_domain("pushq-view", &domain, &args, &view_log);
+        let mut view = KillOnDrop(spawn_in_domain("pushq-view", &domain, &args, &view_log));
         let text = || std::fs::read_to_string(&view_log).unwrap_or_default();
         let mut pgid = None;
         assert!(
@@ -475,8 +485,8 @@ fn web_viewers_listen_on_loopback_and_end_with_the_view() {
             mine.iter().all(|(a, _)| a == want),
             "round {n}: listeners {mine:?}, expected all on {want}"
         );
-        signal(&view, *sig);
-        let status = wait_with_limit(&mut view, Duration::from_secs(20));
+        signal(&view.0, *sig);
+        let status = wait_with_limit(&mut view.0, Duration::from_secs(20));
         if *sig != libc::SIGKILL {
             assert!(
                 status.success(),
