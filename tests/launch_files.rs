@@ -221,13 +221,14 @@ fn sim_toml_with_a_tracker_dying_every_1_5_s_ends_by_its_budget() {
 /// paused, flowing again within 1 s of SIGCONT.
 #[test]
 fn sigtstp_pauses_each_process_of_sim_toml_and_sigcont_resumes_it() {
-    use pushq_messages::{Domain, StateReceiver, StatsReceiver};
+    use pushq_messages::{Domain, MotorReportReceiver, StateReceiver};
     let run = SimRun::start(true);
     run.wait_for("[supervisor] status every ", Duration::from_secs(60));
     let domain = Domain::from_name(&run.domain()).unwrap();
     let node = domain.node("e2e-pause").unwrap();
     let states = StateReceiver::new(&node).unwrap();
-    let stats = StatsReceiver::new(&node).unwrap();
+    // The sim reports every command it applied: the learner's flow, 25 a second.
+    let stats = MotorReportReceiver::new(&node).unwrap();
     let flowing = |what: &str, limit: Duration| {
         let new = |n: usize| n > 0;
         let ok = pushq_e2e::eventually(limit, || match what {
@@ -258,6 +259,15 @@ fn sigtstp_pauses_each_process_of_sim_toml_and_sigcont_resumes_it() {
         std::thread::sleep(Duration::from_millis(500));
         assert_eq!(proc_state(*pid), 'T', "{name}");
         let _ = (states.drain(|_| {}), stats.drain(|_| {}));
+        std::thread::sleep(Duration::from_millis(200));
+        // Its flow stopped: states for the sim and tracker, the learner's command reports.
+        let (n_states, n_reports) = (states.drain(|_| {}).unwrap(), stats.drain(|_| {}).unwrap());
+        let during = if name == "learner" {
+            n_reports
+        } else {
+            n_states
+        };
+        assert_eq!(during, 0, "{name}: still flowing while paused");
         // SAFETY: as above.
         unsafe { libc::kill(*pid as libc::pid_t, libc::SIGCONT) };
         let resumed = Instant::now();
@@ -278,6 +288,10 @@ fn sigtstp_pauses_each_process_of_sim_toml_and_sigcont_resumes_it() {
     );
     std::thread::sleep(Duration::from_millis(500));
     let _ = (states.drain(|_| {}), stats.drain(|_| {}));
+    // Paused: nothing flows.
+    std::thread::sleep(Duration::from_millis(300));
+    let still = (states.drain(|_| {}).unwrap(), stats.drain(|_| {}).unwrap());
+    assert_eq!(still, (0, 0), "states and reports while paused");
     run.signal(libc::SIGCONT);
     let resumed = Instant::now();
     flowing("pipeline", Duration::from_secs(1));
