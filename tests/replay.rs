@@ -95,7 +95,10 @@ fn record(dir: &Path, table: &Path) -> std::path::PathBuf {
     let sim = spawn_in_domain(
         "pushq-sim",
         &domain,
-        &["--pace", "realtime", "--fps", "25"],
+        // The replay's dry-run motor ends each step at once (DryRun), so the recorded
+        // run must step every frame too, to compare command for command: an instant
+        // stage (the GRBL stage, the default, takes a step about every other frame).
+        &["--pace", "realtime", "--fps", "25", "--stage", "instant"],
         &log("sim"),
     );
     let status = wait_with_limit(&mut recorder, Duration::from_secs(120));

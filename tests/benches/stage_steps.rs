@@ -110,6 +110,8 @@ fn main() {
         }
     }
     let elapsed = started.map_or(0.0, |s| s.elapsed().as_secs_f64());
+    // The supervisor checks at exit that the domain's files are gone: close ours first.
+    drop((truths, reports, stats, node));
     signal(&sup, libc::SIGINT);
     let status = wait_with_limit(&mut sup, Duration::from_secs(20));
     let _ = std::fs::remove_file(&copy);

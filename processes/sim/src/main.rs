@@ -73,11 +73,12 @@ struct Args {
     /// whole step when the command arrives; the only one in lock-step).
     #[arg(long, value_enum)]
     stage: Option<StageArg>,
-    /// With `--stage grbl`: jog feed, mm/min (pushq-motor's default for the default step).
+    /// With `--stage grbl`: jog feed, mm/min (pushq-motor's automatic feed at the recommended
+    /// settings: the lowest at which a step from rest fits 90 % of a frame).
     #[arg(
         long,
         value_name = "MM_PER_MIN",
-        default_value_t = 4661.0,
+        default_value_t = 4673.0,
         allow_negative_numbers = true
     )]
     stage_feed: f64,
@@ -86,8 +87,8 @@ struct Args {
     #[arg(long, value_name = "PATH", default_value = "/tmp/pushq-grbl")]
     grbl_link: PathBuf,
     /// With `--stage grbl` or `grbl-pty`: a GRBL setting, e.g. `--stage-set 120=1500` (repeatable);
-    /// the stage starts from docs/hardware.md's recommended $110/$111 = 5000 mm/min,
-    /// $120/$121 = 1500 mm/s².
+    /// the stage starts from docs/hardware.md's recommended $110/$111 = 6000 mm/min,
+    /// $120/$121 = 10000 mm/s², $10 = 3, $1 = 255.
     #[arg(long, value_name = "N=V")]
     stage_set: Vec<String>,
     /// Publish nothing on pushq/motor: a real pushq-motor reports the commands instead.

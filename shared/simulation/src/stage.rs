@@ -33,14 +33,17 @@ impl StageModel {
     /// GRBL's planner holds 16 blocks, one always free (`BLOCK_BUFFER_SIZE - 1`).
     pub const PLANNER_BLOCKS: usize = 15;
 
-    /// GRBL 1.1h's stock settings with docs/hardware.md's recommended rates and
-    /// accelerations.
+    /// GRBL 1.1h's stock settings with docs/hardware.md's recommendation for the default
+    /// step at 25 frames/s: `$110/$111 = 6000` mm/min, `$120/$121 = 10000` mm/s², `$10 = 3`
+    /// (machine positions and `Bf:` in status reports), `$1 = 255` (no idle delay).
     pub fn recommended_settings() -> Settings {
         Settings::stock()
-            .with(110, 5000.0)
-            .with(111, 5000.0)
-            .with(120, 1500.0)
-            .with(121, 1500.0)
+            .with(110, 6000.0)
+            .with(111, 6000.0)
+            .with(120, 10000.0)
+            .with(121, 10000.0)
+            .with(10, 3.0)
+            .with(1, 255.0)
     }
 }
 
@@ -286,7 +289,13 @@ mod tests {
     const MS: u64 = 1_000_000;
 
     fn recommended() -> (Settings, f64) {
-        (StageModel::recommended_settings(), 4661.0)
+        // A slow stage, where a step from rest takes two frames.
+        let s = Settings::stock()
+            .with(110, 5000.0)
+            .with(111, 5000.0)
+            .with(120, 1500.0)
+            .with(121, 1500.0);
+        (s, 4661.0)
     }
 
     #[test]
