@@ -3,13 +3,13 @@
 //! offline tracker over the same images, bad sources, and launch/replay.toml end to end.
 
 use pushq_e2e::{
-    bin, command, eventually, pids_in_domain, signal, spawn_in_domain, unique_domain,
-    wait_with_limit,
+    bin, command, eventually, pids_in_domain, signal, spawn_in_domain, spawn_supervisor,
+    unique_domain, wait_with_limit,
 };
 use pushq_messages::{Domain, StateReceiver, TrackedBall, TrackedState};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Output, Stdio};
+use std::process::{Child, Output};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
@@ -583,15 +583,7 @@ fn launch_replay_toml_runs_to_the_end_of_the_recording() {
     let file = dir.path().join("replay.toml");
     std::fs::write(&file, &text).unwrap();
     let log = dir.path().join("supervisor.log");
-    let out = std::fs::File::create(&log).unwrap();
-    let mut sup = command("pushq-supervisor")
-        .arg(&file)
-        .env("RUST_LOG", "info")
-        .stdout(out.try_clone().unwrap())
-        .stderr(out)
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut sup = spawn_supervisor(&file, &log);
     let status = wait_with_limit(&mut sup, Duration::from_secs(180));
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(status.success(), "supervisor exit {status}; log:\n{text}");

@@ -1,14 +1,17 @@
 //! The closed sim loop as a user starts it: `pushq-supervisor` with a launch file runs
 //! the real sim, tracker and learner processes over iceoryx2 in a domain of its own.
 
-use pushq_e2e::{bin, command, eventually, pids_in_domain, signal, unique_domain, wait_with_limit};
+use pushq_e2e::{
+    bin, command, eventually, pids_in_domain, signal, spawn_supervisor, unique_domain,
+    wait_with_limit,
+};
 use pushq_messages::{
     CommandReceiver, Domain, GroundTruth, LearningStats, MotorOutcome, MotorReport,
     MotorReportReceiver, MotorReportSender, Receiver, StateReceiver, TrackedState,
 };
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 struct Pipeline {
@@ -73,15 +76,7 @@ args = [{}]
     let file = dir.path().join("launch.toml");
     std::fs::write(&file, launch).unwrap();
     let log = dir.path().join("supervisor.log");
-    let out = std::fs::File::create(&log).unwrap();
-    let child = command("pushq-supervisor")
-        .arg(&file)
-        .env("RUST_LOG", "info")
-        .stdout(out.try_clone().unwrap())
-        .stderr(out)
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = spawn_supervisor(&file, &log);
     Pipeline {
         domain,
         child,

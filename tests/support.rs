@@ -40,6 +40,20 @@ pub fn spawn_in_domain(name: &str, domain: &str, args: &[&str], log: &std::path:
         .unwrap_or_else(|e| panic!("start {name}: {e}"))
 }
 
+/// Starts `pushq-supervisor` on launch file `file`, its stdout and stderr (info level)
+/// to the file `log`, stdin closed.
+pub fn spawn_supervisor(file: &std::path::Path, log: &std::path::Path) -> Child {
+    let out = std::fs::File::create(log).expect("create log file");
+    command("pushq-supervisor")
+        .arg(file)
+        .env("RUST_LOG", "info")
+        .stdout(out.try_clone().expect("clone log file"))
+        .stderr(out)
+        .stdin(std::process::Stdio::null())
+        .spawn()
+        .expect("start pushq-supervisor")
+}
+
 /// Runs to completion, returning the output; panics with stderr if it cannot start.
 pub fn run(cmd: &mut Command) -> Output {
     cmd.output().expect("start process")

@@ -10,10 +10,9 @@
 //! the right edge).
 
 use std::collections::BTreeMap;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use pushq_e2e::{command, signal, unique_domain, wait_with_limit};
+use pushq_e2e::{signal, spawn_supervisor, unique_domain, wait_with_limit};
 use pushq_learning::left_over_edge;
 use pushq_messages::{
     Domain, GroundTruth, LearningStats, MotorReport, MotorReportReceiver, Receiver,
@@ -46,15 +45,7 @@ fn main() {
     let copy = std::path::Path::new(file).with_file_name(format!(".{domain}.toml"));
     std::fs::write(&copy, launch).unwrap();
     let log = std::env::temp_dir().join(format!("{domain}.log"));
-    let out = std::fs::File::create(&log).unwrap();
-    let mut sup = command("pushq-supervisor")
-        .arg(&copy)
-        .env("RUST_LOG", "info")
-        .stdout(out.try_clone().unwrap())
-        .stderr(out)
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut sup = spawn_supervisor(&copy, &log);
 
     let d = Domain::from_name(&domain).unwrap();
     let node = d.node("stage-steps-bench").unwrap();
