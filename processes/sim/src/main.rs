@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_process::values;
 use pushq_simulation::{Pace, RunOptions, SimSettings, Simulator, StageModel, run};
 use pushq_world::WorldConfig;
 
@@ -41,31 +42,42 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Number of balls (overrides the config).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true,
+          value_parser = values::count(0usize, pushq_messages::MAX_BALLS, "balls"))]
     objects: Option<usize>,
     /// Seed of the world's layout, re-placements and sensor noise.
-    #[arg(long, value_name = "S", default_value_t = 1)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 1,
+        allow_negative_numbers = true
+    )]
     seed: u64,
     /// The camera: `realistic` (uneven light, blur, sensor noise), `flat` (pushq's original
     /// even look) or a TOML file (`profile = "realistic"` plus any `pushq_camera::RenderConfig`
     /// field; see docs/hardware.md).
     #[arg(long, value_name = "PROFILE|FILE", default_value = "realistic")]
     camera: String,
-    #[arg(long, default_value_t = 768)]
+    #[arg(long, default_value_t = 768, allow_negative_numbers = true,
+          value_parser = values::count(1u32, 16_384, "pixels"))]
     width: u32,
-    #[arg(long, default_value_t = 576)]
+    #[arg(long, default_value_t = 576, allow_negative_numbers = true,
+          value_parser = values::count(1u32, 16_384, "pixels"))]
     height: u32,
     #[arg(long, value_enum, default_value_t = PaceArg::Realtime)]
     pace: PaceArg,
     /// Frames per second with `--pace realtime`.
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true,
+          value_parser = values::rate(0.01, 10_000.0))]
     fps: f64,
     /// With `--pace lockstep`: republish the unchanged world when no command answers
     /// a frame within this time.
-    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    #[arg(long, value_name = "MS", default_value_t = 1000, allow_negative_numbers = true,
+          value_parser = values::count(1u64, 3_600_000, "ms"))]
     command_timeout_ms: u64,
     /// Stop after N frames (0 = until SIGINT/SIGTERM).
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0, allow_negative_numbers = true,
+          value_parser = values::count(0u64, 1_000_000_000_000, "frames"))]
     frames: u64,
     /// How the stage moves the magnet: `grbl` (the default at `--pace realtime`: GRBL's
     /// planner in real time, so a step takes the stage's time and frames catch it midway),
@@ -102,7 +114,7 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args: Args = values::parse_args();
     let domain = Domain::from_name(&args.domain)?;
     let mut world = match &args.config {
         Some(path) => pushq_learning::Config::load(path)?.world,
@@ -182,7 +194,7 @@ fn stage_model(args: &Args) -> anyhow::Result<StageModel> {
     }
     if !(args.stage_feed.is_finite() && args.stage_feed > 0.0) {
         anyhow::bail!(
-            "--stage-feed {}: expected a positive feed in mm/min, e.g. 4661",
+            "--stage-feed {}: expected a positive feed in mm/min, e.g. 4673",
             args.stage_feed
         );
     }

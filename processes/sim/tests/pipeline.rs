@@ -283,7 +283,7 @@ fn the_sim_reports_every_command_as_the_motor_would_unless_told_not_to() {
         driver.commands.send(stop).unwrap();
         let f2 = driver.next();
         driver.answer(&f2, Action::North);
-        let got = reports_of(&reports, 4);
+        let got = reports_of(&reports, 6);
         signal(&sim, libc::SIGINT);
         let (status, stderr) = wait_exit(sim);
         assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
@@ -295,10 +295,13 @@ fn the_sim_reports_every_command_as_the_motor_would_unless_told_not_to() {
         assert_eq!(
             summary,
             [
+                // The instant stage ends a move's motion as it makes it.
                 (0, 0, Some(MotorOutcome::Moved)),
+                (0, 0, Some(MotorOutcome::Completed)),
                 (1, 99, Some(MotorOutcome::Skipped)),
                 (2, 1, Some(MotorOutcome::Stopped)),
                 (3, 2, Some(MotorOutcome::Moved)),
+                (3, 2, Some(MotorOutcome::Completed)),
             ]
         );
         for r in &got {
@@ -414,7 +417,7 @@ fn bad_arguments_fail_with_one_line() {
     assert!(!out.status.success());
     let stderr = String::from_utf8(out.stderr).unwrap();
     assert!(
-        stderr.contains("world.objects") && stderr.lines().count() == 1,
+        stderr.contains("--objects") && stderr.contains("0 to 64") && stderr.lines().count() == 1,
         "{stderr}"
     );
 }
