@@ -295,9 +295,10 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     let frames = p.sim["frames"];
     let reports = p.sim["reports"];
     assert_eq!(frames, 400);
+    // One report per command, and a second (Completed) per move the sim made.
     assert_eq!(
         reports,
-        p.sim["commands"] + p.sim["stale"] + p.sim["invalid"]
+        p.sim["commands"] + p.sim["stale"] + p.sim["invalid"] + p.sim["completed"]
     );
 
     // Every stage measured, none beyond what the sim published.
@@ -309,13 +310,15 @@ fn figures_agree_with_the_sim_and_between_json_and_csv() {
     let drops = &s["drops"];
     let tracker_dropped = drops["tracker_dropped_frames"].as_u64().unwrap();
     assert!(chains + tracker_dropped <= frames, "{s}");
-    // Reports: all the sim sent, less gaps, less the few it sent just before exiting
-    // that the profiler had not read yet (a publisher's unread samples go with it).
+    // Reports: all the sim sent but its Completed ones (which the profiler skips), less
+    // gaps, less the few it sent just before exiting that the profiler had not read yet
+    // (a publisher's unread samples go with it).
     let received = &s["received"];
     let got_reports = received["motor_reports"].as_u64().unwrap();
     let lost = drops["commands_lost_before_motor"].as_u64().unwrap();
-    assert!(got_reports + lost <= reports, "{s}");
-    assert!(got_reports + lost + 16 >= reports, "{s}\n{logs}");
+    let first_reports = reports - p.sim["completed"];
+    assert!(got_reports + lost <= first_reports, "{s}");
+    assert!(got_reports + lost + 16 >= first_reports, "{s}\n{logs}");
     assert!(received["states"].as_u64().unwrap() <= frames);
     // The sim's reports are commanded (no watchdog), and the profiler reads no commands.
     assert_eq!(received["watchdog_stops"], 0, "{s}");
@@ -491,7 +494,8 @@ fn a_duration_ends_the_profiler_by_itself_and_bad_input_is_one_line() {
         .args(["--duration=0"])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    // A refused flag value: one line naming it, exit 2 (pushq_process::values).
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--duration"));
     assert!(bin("pushq-profile").exists());
 }

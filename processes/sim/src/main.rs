@@ -171,6 +171,7 @@ fn real_main() -> anyhow::Result<()> {
         timeouts = summary.timeouts,
         reports = summary.reports,
         busy = summary.busy,
+        completed = summary.completions,
         mean_loop_us = summary.mean_loop_ns / 1000,
         max_loop_us = summary.max_loop_ns / 1000,
         stop = ?summary.stop,

@@ -65,6 +65,8 @@ pub struct RunSummary {
     pub reports: u64,
     /// Commands skipped because the GRBL stage's planner was full or stopping.
     pub busy: u64,
+    /// Of the reports, the `Completed` ones (a moved command's end of motion).
+    pub completions: u64,
     /// Mean and worst time from a frame's capture to its command reaching the sim.
     pub mean_loop_ns: u64,
     pub max_loop_ns: u64,
@@ -110,6 +112,7 @@ struct Loop<'a> {
     timeouts: u64,
     reports: u64,
     busy: u64,
+    completions: u64,
     loop_ns_sum: u64,
     loop_ns_max: u64,
 }
@@ -262,7 +265,10 @@ impl Loop<'_> {
         report.position_y_mm = magnet.y;
         // Safe overflow: only a broken service fails here, and monitors are optional.
         match motor.send(report) {
-            Ok(()) => self.reports += 1,
+            Ok(()) => {
+                self.reports += 1;
+                self.completions += u64::from(report.is_completion());
+            }
             Err(e) => tracing::warn!(command_seq, "motor report: {e}"),
         }
     }
@@ -323,6 +329,7 @@ impl Loop<'_> {
             timeouts: self.timeouts,
             reports: self.reports,
             busy: self.busy,
+            completions: self.completions,
             mean_loop_ns: self.loop_ns_sum.checked_div(self.applied).unwrap_or(0),
             max_loop_ns: self.loop_ns_max,
             stop,
@@ -404,6 +411,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         timeouts: 0,
         reports: 0,
         busy: 0,
+        completions: 0,
         loop_ns_sum: 0,
         loop_ns_max: 0,
     };
