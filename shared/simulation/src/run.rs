@@ -101,6 +101,8 @@ struct Loop<'a> {
     motion: Option<GrblMotion<MotorCommand>>,
     /// The simulated controller pushq-motor drives, which the magnet follows.
     followed: Option<FollowedGrbl>,
+    /// What the last integration saw, kept so that the stage tick allocates nothing.
+    events: Vec<Event<MotorCommand>>,
     /// Seq of the last published frame.
     seq: u64,
     published: u64,
@@ -151,11 +153,11 @@ impl Loop<'_> {
         let Some(motion) = self.motion.as_mut() else {
             return;
         };
-        let mut events = Vec::new();
+        let mut events = std::mem::take(&mut self.events);
         motion.advance_to(now_ns, |e| events.push(e));
         let at = motion.position();
         self.sim.move_magnet_to(at);
-        for e in events {
+        for e in events.drain(..) {
             let (c, outcome) = match e {
                 Event::Ended(c) => (c, MotorOutcome::Completed),
                 Event::Stopped(c) => (c, MotorOutcome::Stopped),
@@ -164,6 +166,7 @@ impl Loop<'_> {
             stamps.acknowledged = c.at_ns;
             self.report(&c.token, stamps, outcome);
         }
+        self.events = events;
     }
 
     /// Plays the motor for one command: stamps it, moves the magnet (or plans its
@@ -401,6 +404,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         motor: motor.as_ref(),
         motion: None,
         followed,
+        events: Vec::new(),
         seq: 0,
         published: 0,
         published_at: Instant::now(),
