@@ -1,7 +1,7 @@
 //! World parameters: one struct, loadable from the `[world]` table of a TOML file.
 //! Every default is the paper's value where it gives one, and a stated choice where not.
 
-use crate::Millimetres;
+use crate::{Millimetres, RigDynamics};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -79,6 +79,11 @@ pub struct WorldConfig {
     pub objects: usize,
     /// When a ball is put back: when its disc reaches an edge (the paper's rule).
     pub edge_rule: EdgeRule,
+    /// A world closer to a rig (`[world.rig]`): friction, lag, overshoot, per-axis gain
+    /// and backlash, sliding balls. None (the default) is the paper's world, stepped
+    /// exactly as before these options existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rig: Option<RigDynamics>,
 }
 
 impl Default for WorldConfig {
@@ -93,6 +98,7 @@ impl Default for WorldConfig {
             dead_zone: Millimetres(3.0 * width / 193.0),
             objects: 10,
             edge_rule: EdgeRule::Disc,
+            rig: None,
         }
     }
 }
@@ -208,6 +214,9 @@ impl WorldConfig {
                 expected: "discs covering at most 30 % of the plane".into(),
                 got: self.objects.to_string(),
             });
+        }
+        if let Some(rig) = &self.rig {
+            rig.validate(self.step.0, self.dead_zone.0)?;
         }
         Ok(())
     }
