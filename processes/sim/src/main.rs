@@ -8,7 +8,9 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain};
 use pushq_process::values;
-use pushq_simulation::{Pace, RunOptions, SimSettings, Simulator, StageModel, run};
+use pushq_simulation::{
+    Latency, MAX_LATENCY, Pace, RunOptions, SimSettings, Simulator, StageModel, run,
+};
 use pushq_world::WorldConfig;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -103,6 +105,20 @@ struct Args {
     /// $120/$121 = 10000 mm/s², $10 = 3, $1 = 255.
     #[arg(long, value_name = "N=V")]
     stage_set: Vec<String>,
+    /// A camera this late: each frame shows the world as it was this long before its
+    /// `captured` stamp (exposure and transfer until the host has the frame; 0 = none).
+    #[arg(long, value_name = "MS", default_value_t = 0, allow_negative_numbers = true,
+          value_parser = values::count(0u64, MAX_LATENCY.as_millis() as u64, "ms"))]
+    camera_latency_ms: u64,
+    /// Commands reach the stage this long after the sim receives them: pushq-motor and
+    /// the serial line until GRBL's `ok` (0 = at once).
+    #[arg(long, value_name = "MS", allow_negative_numbers = true,
+          value_parser = values::count(0u64, MAX_LATENCY.as_millis() as u64, "ms"))]
+    command_latency_ms: Option<u64>,
+    /// The command latency a rig's `pushq-profile` measured: the medians of its
+    /// `motor_compute` and `serial_transit` in FILE (a summary.json).
+    #[arg(long, value_name = "FILE", conflicts_with = "command_latency_ms")]
+    latency_from: Option<PathBuf>,
     /// Publish nothing on pushq/motor: a real pushq-motor reports the commands instead.
     /// By default the sim, playing the motor, reports every command it receives.
     #[arg(long)]
@@ -140,6 +156,15 @@ fn real_main() -> anyhow::Result<()> {
         },
     };
     let stage = stage_model(&args)?;
+    let latency = Latency {
+        camera: Duration::from_millis(args.camera_latency_ms),
+        command: match &args.latency_from {
+            Some(path) => {
+                Latency::command_from_profile(path).with_context(|| "--latency-from".to_string())?
+            }
+            None => Duration::from_millis(args.command_latency_ms.unwrap_or(0)),
+        },
+    };
     tracing::info!(
         domain = domain.name(),
         ?pace,
@@ -149,6 +174,8 @@ fn real_main() -> anyhow::Result<()> {
         seed = args.seed,
         camera = %args.camera,
         stage = ?stage,
+        camera_latency_ms = latency.camera.as_secs_f64() * 1e3,
+        command_latency_ms = latency.command.as_secs_f64() * 1e3,
         motor_reports = !args.no_motor_report,
         "pushq-sim starting"
     );
@@ -160,6 +187,7 @@ fn real_main() -> anyhow::Result<()> {
             frames: args.frames,
             motor_reports: !args.no_motor_report,
             stage,
+            latency,
         },
     )
     .with_context(|| format!("domain {}", domain.name()))?;

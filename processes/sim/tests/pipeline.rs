@@ -421,3 +421,115 @@ fn bad_arguments_fail_with_one_line() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_late_camera_shows_the_stage_late_and_a_late_command_reaches_it_late() {
+    const CAMERA_MS: u64 = 200;
+    const COMMAND_MS: u64 = 100;
+    let domain = unique_domain("latency");
+    {
+        let node = domain.node("test-driver").unwrap();
+        let mut driver = Driver::new(&node);
+        let reports = MotorReportReceiver::new(&node).unwrap();
+        let sim = spawn_sim(
+            &domain,
+            &[
+                "--pace",
+                "realtime",
+                "--stage",
+                "instant",
+                "--camera-latency-ms",
+                &CAMERA_MS.to_string(),
+                "--command-latency-ms",
+                &COMMAND_MS.to_string(),
+            ],
+        );
+        // Past the camera's latency, so the frames show a world that has existed.
+        let mut f0 = driver.next();
+        while driver.next().seq < f0.seq + 10 {}
+        f0 = driver.next();
+        let action = if f0.truth.magnet_mm[0] < 70.0 {
+            Action::East
+        } else {
+            Action::West
+        };
+        driver.answer(&f0, action);
+        let got = reports_of(&reports, 2);
+        let ack = got[0].stamps.acknowledged;
+        let mut seen = Vec::new();
+        loop {
+            let s = driver.next();
+            let captured = s.truth.stamps.captured;
+            seen.push((captured, s.truth.magnet_mm));
+            if captured > ack + 2 * CAMERA_MS * 1_000_000 {
+                break;
+            }
+        }
+        signal(&sim, libc::SIGINT);
+        let (status, stderr) = wait_exit(sim);
+        assert!(status.success(), "pushq-sim exit {status:?}: {stderr}");
+
+        let outcomes: Vec<_> = got.iter().map(|r| r.outcome()).collect();
+        assert_eq!(
+            outcomes,
+            [Some(MotorOutcome::Moved), Some(MotorOutcome::Completed)]
+        );
+        let s = got[0].stamps;
+        assert!(
+            s.acknowledged >= s.motor_received + COMMAND_MS * 1_000_000,
+            "the command reached the stage {} ms after it was received",
+            (s.acknowledged - s.motor_received) as f64 / 1e6
+        );
+        let moved_to = [got[0].position_x_mm, got[0].position_y_mm];
+        assert_ne!(moved_to, f0.truth.magnet_mm);
+        let shown_ms = |c: u64| (c as f64 - ack as f64) / 1e6;
+        for (captured, magnet) in &seen {
+            if *captured < ack + CAMERA_MS * 1_000_000 {
+                assert_eq!(
+                    *magnet,
+                    f0.truth.magnet_mm,
+                    "a frame captured {} ms after the move shows it",
+                    shown_ms(*captured)
+                );
+            }
+        }
+        let first = seen.iter().find(|(_, m)| *m == moved_to);
+        let Some((captured, _)) = first else {
+            panic!("no frame shows the move: {seen:?}");
+        };
+        assert!(
+            shown_ms(*captured) >= CAMERA_MS as f64,
+            "{}",
+            shown_ms(*captured)
+        );
+    }
+    assert_clean(&domain);
+}
+
+#[test]
+fn latencies_need_real_time_and_a_summary_that_measured_the_motor() {
+    let run = |extra: &[&str]| {
+        let out = Command::new(SIM)
+            .args(["--domain", "latency-refused", "--frames", "1"])
+            .args(extra)
+            .env("RUST_LOG", "error")
+            .output()
+            .unwrap();
+        assert!(
+            matches!(out.status.code(), Some(1 | 2)),
+            "{extra:?}: {out:?}"
+        );
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(stderr.lines().count(), 1, "{extra:?}: {stderr}");
+        stderr
+    };
+    let e = run(&["--pace", "lockstep", "--camera-latency-ms", "40"]);
+    assert!(e.contains("need --pace realtime"), "{e}");
+    let e = run(&["--camera-latency-ms", "2001"]);
+    assert!(
+        e.contains("--camera-latency-ms") && e.contains("0 to 2000"),
+        "{e}"
+    );
+    let e = run(&["--latency-from", "/nonexistent/summary.json"]);
+    assert!(e.contains("/nonexistent/summary.json"), "{e}");
+}

@@ -4,6 +4,7 @@
 //! `Completed` when its motion ended). Returns on `--frames`, SIGINT or SIGTERM with
 //! every port dropped.
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{WaitSet, ipc};
@@ -13,7 +14,8 @@ use pushq_messages::{
     signal_pending, waitset,
 };
 
-use crate::sim::{SimError, Simulator};
+use crate::latency::Latency;
+use crate::sim::{SimError, Simulator, Snapshot};
 use crate::stage::{Event, FollowError, FollowedGrbl, GrblMotion, Refused, StageModel};
 
 /// How often a moving GRBL stage is integrated between frames, so that a command's end
@@ -41,6 +43,8 @@ pub struct RunOptions {
     pub motor_reports: bool,
     /// How the magnet moves; lock-step takes only [`StageModel::Instant`].
     pub stage: StageModel,
+    /// How late frames show the world and commands reach the stage (real time only).
+    pub latency: Latency,
 }
 
 /// Why [`run`] returned.
@@ -87,8 +91,58 @@ pub enum RunError {
     BadFps(f64),
     #[error("--stage grbl and grbl-pty: need --pace realtime (lock-step has no time to move in)")]
     StageNeedsRealtime,
+    #[error(
+        "--camera-latency-ms and --command-latency-ms: need --pace realtime (lock-step has no time)"
+    )]
+    LatencyNeedsRealtime,
+    #[error(
+        "--command-latency-ms with --stage grbl-pty: the real pushq-motor and the pty are the serial leg; only --camera-latency-ms applies"
+    )]
+    CommandLatencyWithPty,
     #[error(transparent)]
     Follow(#[from] FollowError),
+}
+
+/// A camera `latency` late: the world's recent states, so that a frame shows the one of
+/// `latency` ago. Recorded at every stage tick, so the state shown is at most one tick
+/// older than asked for.
+struct DelayedCamera {
+    latency_ns: u64,
+    /// Oldest first; the front is the state a frame taken now would show.
+    states: VecDeque<(u64, Snapshot)>,
+    /// Snapshots no longer needed, kept so that recording allocates nothing.
+    spare: Vec<Snapshot>,
+}
+
+impl DelayedCamera {
+    fn new(latency: Duration, sim: &mut Simulator, now_ns: u64) -> DelayedCamera {
+        let mut first = Snapshot::default();
+        sim.snapshot(&mut first);
+        DelayedCamera {
+            latency_ns: latency.as_nanos() as u64,
+            states: VecDeque::from([(now_ns, first)]),
+            spare: Vec::new(),
+        }
+    }
+
+    /// Records the world as it is at `now_ns` and forgets states no frame can show any
+    /// more; a forgotten state's re-placed balls pass to the next, so none goes unreported.
+    fn record(&mut self, sim: &mut Simulator, now_ns: u64) {
+        let mut s = self.spare.pop().unwrap_or_default();
+        sim.snapshot(&mut s);
+        self.states.push_back((now_ns, s));
+        let shown_at = now_ns.saturating_sub(self.latency_ns);
+        while self.states.len() >= 2 && self.states[1].0 <= shown_at {
+            let (_, old) = self.states.pop_front().expect("two states");
+            self.states[0].1.replaced |= old.replaced;
+            self.spare.push(old);
+        }
+    }
+
+    /// The state a frame taken now shows; its re-placed balls are reported once.
+    fn shown(&mut self) -> &mut Snapshot {
+        &mut self.states[0].1
+    }
 }
 
 /// The sim's state across WaitSet callbacks.
@@ -103,6 +157,12 @@ struct Loop<'a> {
     followed: Option<FollowedGrbl>,
     /// What the last integration saw, kept so that the stage tick allocates nothing.
     events: Vec<Event<MotorCommand>>,
+    /// With a camera latency: the states its frames show.
+    camera: Option<DelayedCamera>,
+    /// With a command latency: how long a command takes to reach the stage.
+    command_latency_ns: u64,
+    /// Commands received and not yet at the stage: (received, due, command).
+    in_transit: VecDeque<(u64, u64, MotorCommand)>,
     /// Seq of the last published frame.
     seq: u64,
     published: u64,
@@ -121,16 +181,29 @@ struct Loop<'a> {
 
 impl Loop<'_> {
     fn publish(&mut self) -> Result<(), RunError> {
-        // The frame shows the stage where it is now.
+        // The frame shows the stage where it is now (or, with a camera latency, was).
         self.advance(monotonic_ns());
         let seq = self.published;
         let mut loan = self.frames.loan_frame(self.sim.header(seq))?;
-        self.sim.render(loan.pixels_mut())?;
-        // The image is complete now: that is when a camera's exposure would end.
-        let stamps = pushq_messages::Timestamps::captured_at(monotonic_ns());
-        loan.header_mut().stamps = stamps;
+        let truth = match self.camera.as_mut() {
+            Some(camera) => {
+                let shown = camera.shown();
+                self.sim.render_snapshot(shown, loan.pixels_mut())?;
+                let stamps = pushq_messages::Timestamps::captured_at(monotonic_ns());
+                let truth = self.sim.snapshot_truth(shown, seq, stamps);
+                shown.replaced = 0;
+                truth
+            }
+            None => {
+                self.sim.render(loan.pixels_mut())?;
+                // The image is complete now: that is when a camera's exposure would end.
+                let stamps = pushq_messages::Timestamps::captured_at(monotonic_ns());
+                self.sim.truth(seq, stamps)
+            }
+        };
+        loan.header_mut().stamps = truth.stamps;
         loan.send()?;
-        self.truth.send(self.sim.truth(seq, stamps))?;
+        self.truth.send(truth)?;
         tracing::debug!(seq, "frame published");
         self.seq = seq;
         self.published += 1;
@@ -142,9 +215,38 @@ impl Loop<'_> {
         self.limit != 0 && self.published >= self.limit
     }
 
+    /// Brings the stage up to `now_ns`: hands it the commands whose latency has passed,
+    /// integrates its motion, and records the state for a delayed camera.
+    fn advance(&mut self, now_ns: u64) {
+        while let Some(&(received, due, cmd)) = self.in_transit.front() {
+            if due > now_ns {
+                break;
+            }
+            self.in_transit.pop_front();
+            self.move_stage(due);
+            self.apply(&cmd, received, due);
+        }
+        self.move_stage(now_ns);
+        if let Some(camera) = self.camera.as_mut() {
+            camera.record(&mut self.sim, now_ns);
+        }
+    }
+
+    /// A command as it arrives: at the stage at once, or after the command latency.
+    fn receive(&mut self, cmd: &MotorCommand) {
+        let now = monotonic_ns();
+        if self.command_latency_ns == 0 {
+            self.advance(now);
+            self.apply(cmd, now, now);
+            return;
+        }
+        self.in_transit
+            .push_back((now, now + self.command_latency_ns, *cmd));
+    }
+
     /// Integrates the GRBL stage's motion up to `now_ns`, moves the world's magnet
     /// along, and reports the commands whose motion ended (and a stop that came to rest).
-    fn advance(&mut self, now_ns: u64) {
+    fn move_stage(&mut self, now_ns: u64) {
         if let Some(f) = &self.followed {
             let at = f.position();
             self.sim.move_magnet_to(at);
@@ -169,11 +271,12 @@ impl Loop<'_> {
         self.events = events;
     }
 
-    /// Plays the motor for one command: stamps it, moves the magnet (or plans its
-    /// motion), reports it.
-    fn apply(&mut self, cmd: &MotorCommand) {
+    /// Plays the motor for one command received at `received_ns` and reaching the stage
+    /// at `at_ns`: stamps it, moves
+    /// the magnet (or plans its motion), reports it.
+    fn apply(&mut self, cmd: &MotorCommand, received_ns: u64, at_ns: u64) {
         let mut stamps = cmd.stamps;
-        stamps.motor_received = monotonic_ns();
+        stamps.motor_received = received_ns;
         match cmd.action() {
             Ok(action) => {
                 if let Some(ns) = Timestamps::span(stamps.captured, stamps.motor_received) {
@@ -186,10 +289,10 @@ impl Loop<'_> {
                     ?action,
                     "command received"
                 );
-                // The simulated controller takes the line at once: written and
-                // acknowledged when received.
+                // Written when received; acknowledged when it reached the stage (at
+                // once, or after the command latency).
                 stamps.serial_written = stamps.motor_received;
-                stamps.acknowledged = stamps.motor_received;
+                stamps.acknowledged = at_ns;
                 let cmd = MotorCommand { stamps, ..*cmd };
                 if self.motion.is_some() {
                     self.plan(&cmd, action);
@@ -302,7 +405,8 @@ impl Loop<'_> {
         }
         match answer {
             Some(c) => {
-                self.apply(&c);
+                let now = monotonic_ns();
+                self.apply(&c, now, now);
                 Ok(true)
             }
             None => Ok(false),
@@ -355,6 +459,13 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         }
         _ => {}
     }
+    let realtime = matches!(opts.pace, Pace::Realtime { .. });
+    if !realtime && !opts.latency.is_zero() {
+        return Err(RunError::LatencyNeedsRealtime);
+    }
+    if matches!(opts.stage, StageModel::GrblPty { .. }) && !opts.latency.command.is_zero() {
+        return Err(RunError::CommandLatencyWithPty);
+    }
     let grbl = match (&opts.stage, opts.pace) {
         (StageModel::Instant | StageModel::GrblPty { .. }, _) => None,
         (StageModel::Grbl { .. }, Pace::Lockstep { .. }) => {
@@ -405,6 +516,9 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         motion: None,
         followed,
         events: Vec::new(),
+        camera: None,
+        command_latency_ns: opts.latency.command.as_nanos() as u64,
+        in_transit: VecDeque::new(),
         seq: 0,
         published: 0,
         published_at: Instant::now(),
@@ -452,16 +566,25 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
             let tick = ws
                 .attach_interval(period)
                 .map_err(|e| MessagesError::WaitSet(format!("attach interval: {e:?}")))?;
-            let stage_tick = match grbl {
-                Some((settings, feed)) => {
-                    let start = lp.sim.world().magnet();
-                    lp.motion = Some(GrblMotion::new(settings, feed, start, monotonic_ns()));
+            if let Some((settings, feed)) = grbl {
+                let start = lp.sim.world().magnet();
+                lp.motion = Some(GrblMotion::new(settings, feed, start, monotonic_ns()));
+            }
+            if !opts.latency.camera.is_zero() {
+                let camera = DelayedCamera::new(opts.latency.camera, &mut lp.sim, monotonic_ns());
+                lp.camera = Some(camera);
+            }
+            // The stage ticks whenever something happens between frames: a motion, a
+            // command in transit, or a state a delayed camera must keep.
+            let ticking = lp.motion.is_some() || !opts.latency.is_zero();
+            let stage_tick =
+                if ticking {
                     Some(ws.attach_interval(STAGE_TICK).map_err(|e| {
                         MessagesError::WaitSet(format!("attach stage interval: {e:?}"))
                     })?)
-                }
-                None => None,
-            };
+                } else {
+                    None
+                };
             if let Some(stop) = early_stop(&ws) {
                 return Ok(lp.summary(stop));
             }
@@ -473,10 +596,7 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
                         // empty, so that the learner's sends never fail on it.
                         commands.drain(|_| {})?;
                     } else {
-                        commands.drain(|c| {
-                            lp.advance(monotonic_ns());
-                            lp.apply(c)
-                        })?;
+                        commands.drain(|c| lp.receive(c))?;
                     }
                 } else if stage_tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
                     lp.advance(monotonic_ns());

@@ -41,6 +41,37 @@ pub enum SimError {
 /// shared-memory reservation sane).
 const MAX_SIDE: u32 = 16_384;
 
+/// The world at one instant, as a delayed camera later shows it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Snapshot {
+    pub magnet: Point2<f64>,
+    pub tool: Point2<f64>,
+    pub balls: Vec<Point2<f64>>,
+    /// Balls re-placed since the snapshot before, one bit per ball.
+    pub replaced: u64,
+}
+
+fn render_scene(
+    renderer: &mut Renderer,
+    camera: &CameraModel,
+    layout: FrameLayout,
+    cfg: &WorldConfig,
+    tool: Point2<f64>,
+    balls: &[Point2<f64>],
+    pixels: &mut [u8],
+) -> Result<(), SimError> {
+    let scene = Scene {
+        tool: Some(Disc {
+            centre: tool,
+            radius: Millimetres(cfg.tool_radius()),
+        }),
+        balls,
+        ball_radius: Millimetres(cfg.ball_radius()),
+    };
+    renderer.render(camera, &scene, pixels, layout)?;
+    Ok(())
+}
+
 pub struct Simulator {
     world: World,
     rng: Pcg64Mcg,
@@ -118,37 +149,95 @@ impl Simulator {
     /// Draws the current world into `pixels` (`frame_bytes()` long, e.g. a loaned
     /// shared-memory slice): dark tool, light balls, noisy grey background.
     pub fn render(&mut self, pixels: &mut [u8]) -> Result<(), SimError> {
-        let cfg = self.world.config();
-        let scene = Scene {
-            tool: Some(Disc {
-                centre: self.world.tool(),
-                radius: Millimetres(cfg.tool_radius()),
-            }),
-            balls: self.world.balls(),
-            ball_radius: Millimetres(cfg.ball_radius()),
-        };
-        self.renderer
-            .render(&self.camera, &scene, pixels, self.layout)?;
-        Ok(())
+        let tool = self.world.tool();
+        let balls = self.world.balls();
+        render_scene(
+            &mut self.renderer,
+            &self.camera,
+            self.layout,
+            self.world.config(),
+            tool,
+            balls,
+            pixels,
+        )
+    }
+
+    /// Draws `snapshot` (an earlier state of this world) as [`Simulator::render`] draws
+    /// the current one.
+    pub fn render_snapshot(
+        &mut self,
+        snapshot: &Snapshot,
+        pixels: &mut [u8],
+    ) -> Result<(), SimError> {
+        render_scene(
+            &mut self.renderer,
+            &self.camera,
+            self.layout,
+            self.world.config(),
+            snapshot.tool,
+            &snapshot.balls,
+            pixels,
+        )
     }
 
     /// Ground truth of the current world for frame `seq`; the next truth reports only
     /// the balls re-placed after this one.
     pub fn truth(&mut self, seq: u64, stamps: Timestamps) -> GroundTruth {
+        let replaced = std::mem::take(&mut self.replaced);
+        self.truth_of(
+            self.world.magnet(),
+            self.world.tool(),
+            self.world.balls(),
+            replaced,
+            seq,
+            stamps,
+        )
+    }
+
+    /// Ground truth of `snapshot` for frame `seq`, with the balls it says were re-placed.
+    pub fn snapshot_truth(&self, snapshot: &Snapshot, seq: u64, stamps: Timestamps) -> GroundTruth {
+        self.truth_of(
+            snapshot.magnet,
+            snapshot.tool,
+            &snapshot.balls,
+            snapshot.replaced,
+            seq,
+            stamps,
+        )
+    }
+
+    fn truth_of(
+        &self,
+        magnet: Point2<f64>,
+        tool: Point2<f64>,
+        balls: &[Point2<f64>],
+        replaced: u64,
+        seq: u64,
+        stamps: Timestamps,
+    ) -> GroundTruth {
         let mut t = GroundTruth::empty(seq, stamps);
         let xy = |p: Point2<f64>| [p.x, p.y];
-        t.magnet_mm = xy(self.world.magnet());
-        t.tool_mm = xy(self.world.tool());
-        t.tool_px = xy(self.camera.plane_to_pixel(self.world.tool()));
-        let balls = self.world.balls();
+        t.magnet_mm = xy(magnet);
+        t.tool_mm = xy(tool);
+        t.tool_px = xy(self.camera.plane_to_pixel(tool));
         // `new` refused more than MAX_BALLS balls.
         t.ball_count = balls.len() as u32;
         for (i, b) in balls.iter().enumerate() {
             t.balls_mm[i] = xy(*b);
             t.balls_px[i] = xy(self.camera.plane_to_pixel(*b));
         }
-        t.replaced = std::mem::take(&mut self.replaced);
+        t.replaced = replaced;
         t
+    }
+
+    /// Copies the current world into `into` (reusing its allocation), with the balls
+    /// re-placed since the last snapshot or truth taken.
+    pub fn snapshot(&mut self, into: &mut Snapshot) {
+        into.magnet = self.world.magnet();
+        into.tool = self.world.tool();
+        into.balls.clear();
+        into.balls.extend_from_slice(self.world.balls());
+        into.replaced = std::mem::take(&mut self.replaced);
     }
 
     /// Moves the magnet by `action` at once (`None` = STOP: nothing moves).
