@@ -1,0 +1,295 @@
+//! What a bridge mirrors and how it reaches its peer: the services going out and coming
+//! in, the Zenoh endpoints (checked: loopback unless said otherwise in so many words), and
+//! the Zenoh configuration built from them (peer mode, no scouting, short lease).
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use pushq_messages::{COMMAND, MOTOR, STATE, STATS, TRUTH};
+
+/// The pushq services a bridge can carry (frames are not bridged yet).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Service {
+    State,
+    Command,
+    Motor,
+    Stats,
+    Truth,
+}
+
+impl Service {
+    pub const ALL: [Service; 5] = [
+        Service::State,
+        Service::Command,
+        Service::Motor,
+        Service::Stats,
+        Service::Truth,
+    ];
+
+    /// The iceoryx2 service name (`pushq/state`, ...).
+    pub fn iceoryx2_name(self) -> &'static str {
+        match self {
+            Service::State => STATE,
+            Service::Command => COMMAND,
+            Service::Motor => MOTOR,
+            Service::Stats => STATS,
+            Service::Truth => TRUTH,
+        }
+    }
+
+    /// The last part of its names: `state`, `command`, `motor`, `stats`, `truth`.
+    pub fn short(self) -> &'static str {
+        let name = self.iceoryx2_name();
+        name.strip_prefix("pushq/").unwrap_or(name)
+    }
+
+    /// Its Zenoh key expression for rig `rig`: `pushq/<rig>/<service>`.
+    pub fn key(self, rig: &str) -> String {
+        format!("pushq/{rig}/{}", self.short())
+    }
+
+    pub fn parse(s: &str) -> Result<Service, ConfigError> {
+        Service::ALL
+            .into_iter()
+            .find(|svc| svc.short() == s || svc.iceoryx2_name() == s)
+            .ok_or_else(|| ConfigError::UnknownService(s.to_string()))
+    }
+}
+
+/// Zenoh user-password authentication: this bridge's own user and password, and the
+/// peers it accepts (a `user:password` line each).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UserPassword {
+    pub user: String,
+    pub password: String,
+    pub dictionary: PathBuf,
+}
+
+/// Everything one bridge needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BridgeConfig {
+    /// The rig's name: the middle part of every key (`pushq/<rig>/state`).
+    pub rig: String,
+    /// Read from the local iceoryx2 domain, put on Zenoh.
+    pub outgoing: Vec<Service>,
+    /// Taken from Zenoh, published into the local iceoryx2 domain.
+    pub incoming: Vec<Service>,
+    /// Zenoh endpoints this bridge listens on (`tcp/127.0.0.1:7447`).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints this bridge connects to (and reconnects to, for ever).
+    pub connect: Vec<String>,
+    /// Plain TCP off loopback is allowed (anyone on that network can then publish
+    /// commands that move the stage).
+    pub insecure: bool,
+    /// Zenoh lease: a link silent this long is closed, and the connecting side dials again.
+    pub lease: Duration,
+    /// Incoming commands for a frame captured longer ago than this (on this host's clock)
+    /// are refused as stale.
+    pub max_command_age: Duration,
+    /// One status line this often.
+    pub status_interval: Duration,
+    pub auth: Option<UserPassword>,
+}
+
+/// The default endpoint when none is given: loopback only.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+/// A refused configuration, naming the flag or value.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ConfigError {
+    #[error(
+        "service {0:?}: expected one of state, command, motor, stats, truth (frames are not bridged)"
+    )]
+    UnknownService(String),
+    #[error("--rig {0:?}: expected 1-32 characters of A-Z a-z 0-9 _ -")]
+    BadRig(String),
+    #[error("service {0}: both outgoing and incoming (a bridge would echo its own messages)")]
+    BothWays(&'static str),
+    #[error("no service to bridge: give --out and/or --in")]
+    Nothing,
+    #[error("endpoint {0:?}: expected tcp/<IP address>:<port>, e.g. tcp/127.0.0.1:7447")]
+    BadEndpoint(String),
+    #[error(
+        "endpoint {0}: plain TCP off loopback lets anyone on that network move the stage; \
+         refused unless --insecure (TLS is not available yet, see docs/bridge.md)"
+    )]
+    Insecure(String),
+    #[error("--lease-ms {0}: expected 100 to 60000")]
+    BadLease(u128),
+    #[error("zenoh configuration {key}: {detail}")]
+    Zenoh { key: &'static str, detail: String },
+}
+
+fn check_endpoint(endpoint: &str, insecure: bool) -> Result<(), ConfigError> {
+    let bad = || ConfigError::BadEndpoint(endpoint.to_string());
+    let addr = endpoint.strip_prefix("tcp/").ok_or_else(bad)?;
+    let addr: SocketAddr = addr.parse().map_err(|_| bad())?;
+    if addr.port() == 0 {
+        return Err(bad());
+    }
+    let loopback = match addr.ip() {
+        IpAddr::V4(ip) => ip.is_loopback(),
+        IpAddr::V6(ip) => ip.is_loopback(),
+    };
+    if !loopback && !insecure {
+        return Err(ConfigError::Insecure(endpoint.to_string()));
+    }
+    Ok(())
+}
+
+fn json_list(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+impl BridgeConfig {
+    /// Checks names, directions and endpoints. No endpoint at all = listen on loopback.
+    pub fn check(mut self) -> Result<BridgeConfig, ConfigError> {
+        let rig_ok = (1..=32).contains(&self.rig.len())
+            && self
+                .rig
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !rig_ok {
+            return Err(ConfigError::BadRig(self.rig));
+        }
+        self.outgoing.sort();
+        self.outgoing.dedup();
+        self.incoming.sort();
+        self.incoming.dedup();
+        if let Some(s) = self.outgoing.iter().find(|s| self.incoming.contains(s)) {
+            return Err(ConfigError::BothWays(s.iceoryx2_name()));
+        }
+        if self.outgoing.is_empty() && self.incoming.is_empty() {
+            return Err(ConfigError::Nothing);
+        }
+        if self.listen.is_empty() && self.connect.is_empty() {
+            self.listen.push(DEFAULT_LISTEN.to_string());
+        }
+        for e in self.listen.iter().chain(&self.connect) {
+            check_endpoint(e, self.insecure)?;
+        }
+        let ms = self.lease.as_millis();
+        if !(100..=60_000).contains(&ms) {
+            return Err(ConfigError::BadLease(ms));
+        }
+        Ok(self)
+    }
+
+    /// The Zenoh configuration: peer mode, exactly these endpoints (a peer otherwise
+    /// listens on every interface), no multicast or gossip scouting, a lease of
+    /// [`BridgeConfig::lease`] and connection attempts bounded to a lease each and
+    /// retried within a quarter of it, so the link is back soon after the network.
+    pub fn zenoh(&self) -> Result<zenoh::Config, ConfigError> {
+        let lease = self.lease.as_millis() as u64;
+        let mut settings: Vec<(&'static str, String)> = vec![
+            ("mode", "\"peer\"".into()),
+            ("listen/endpoints", json_list(&self.listen)),
+            ("connect/endpoints", json_list(&self.connect)),
+            ("scouting/multicast/enabled", "false".into()),
+            ("scouting/gossip/enabled", "false".into()),
+            ("transport/link/tx/lease", lease.to_string()),
+            ("transport/link/tx/keep_alive", "4".into()),
+            ("transport/unicast/open_timeout", lease.to_string()),
+            ("transport/unicast/accept_timeout", lease.to_string()),
+            (
+                "connect/retry",
+                format!(
+                    "{{period_init_ms: {}, period_max_ms: {}, period_increase_factor: 2}}",
+                    (lease / 10).max(10),
+                    (lease / 4).max(10)
+                ),
+            ),
+        ];
+        if let Some(auth) = &self.auth {
+            settings.extend([
+                ("transport/auth/usrpwd/user", format!("{:?}", auth.user)),
+                ("transport/auth/usrpwd/password", format!("{:?}", auth.password)),
+                (
+                    "transport/auth/usrpwd/dictionary_file",
+                    format!("{:?}", auth.dictionary.display().to_string()),
+                ),
+            ]);
+        }
+        let mut config = zenoh::Config::default();
+        for (key, value) in settings {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| ConfigError::Zenoh {
+                    key,
+                    detail: e.to_string(),
+                })?;
+        }
+        Ok(config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> BridgeConfig {
+        BridgeConfig {
+            rig: "rig1".into(),
+            outgoing: vec![Service::State, Service::Motor],
+            incoming: vec![Service::Command],
+            listen: vec![],
+            connect: vec![],
+            insecure: false,
+            lease: Duration::from_secs(1),
+            max_command_age: Duration::from_millis(500),
+            status_interval: Duration::from_secs(5),
+            auth: None,
+        }
+    }
+
+    #[test]
+    fn no_endpoint_means_loopback_only_and_keys_carry_the_rig() {
+        let c = config().check().unwrap();
+        assert_eq!(c.listen, vec![DEFAULT_LISTEN.to_string()]);
+        assert!(c.connect.is_empty());
+        assert_eq!(Service::State.key(&c.rig), "pushq/rig1/state");
+        assert_eq!(Service::parse("pushq/motor"), Ok(Service::Motor));
+        c.zenoh().unwrap();
+    }
+
+    #[test]
+    fn plain_tcp_off_loopback_needs_insecure_in_so_many_words() {
+        let mut c = config();
+        c.connect = vec!["tcp/10.77.0.1:7447".into()];
+        assert_eq!(
+            c.clone().check().unwrap_err(),
+            ConfigError::Insecure("tcp/10.77.0.1:7447".into())
+        );
+        c.insecure = true;
+        c.check().unwrap();
+        let mut c = config();
+        c.listen = vec!["tcp/[::1]:7447".into()];
+        c.check().unwrap();
+    }
+
+    #[test]
+    fn bad_input_is_named() {
+        for (e, expected) in [
+            ("udp/127.0.0.1:7447", "endpoint \"udp/127.0.0.1:7447\": expected"),
+            ("tcp/localhost:7447", "endpoint \"tcp/localhost:7447\": expected"),
+            ("tcp/127.0.0.1:0", "endpoint \"tcp/127.0.0.1:0\": expected"),
+        ] {
+            let mut c = config();
+            c.listen = vec![e.into()];
+            let msg = c.check().unwrap_err().to_string();
+            assert!(msg.starts_with(expected), "{msg}");
+        }
+        let mut c = config();
+        c.rig = "a/b".into();
+        assert_eq!(c.check().unwrap_err(), ConfigError::BadRig("a/b".into()));
+        let mut c = config();
+        c.incoming.push(Service::State);
+        assert_eq!(c.check().unwrap_err(), ConfigError::BothWays("pushq/state"));
+        assert_eq!(
+            Service::parse("frames"),
+            Err(ConfigError::UnknownService("frames".into()))
+        );
+    }
+}
