@@ -185,6 +185,14 @@ impl Audit {
         }
     }
 
+    /// At the end of a run: the steps since the last report, so a run shorter than a
+    /// report's steps is audited too.
+    pub fn finish(&self) {
+        if self.counts.steps > 0 {
+            info!(counts = ?self.counts, "audit: online backups vs the truth's (the run's last steps)");
+        }
+    }
+
     fn compare(
         &mut self,
         last: u64,

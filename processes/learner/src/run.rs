@@ -384,6 +384,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         Default::default(),
         None,
     ));
+    if let Some(a) = audit.as_ref() {
+        a.finish();
+    }
     let l = learner.into_inner();
     if l.is_learning() {
         save(&l, &mut checkpoint, score.take()).context("final checkpoint")?;
