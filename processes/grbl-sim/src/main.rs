@@ -5,9 +5,10 @@ use std::process::ExitCode;
 use std::sync::mpsc;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Parser;
 use pushq_grbl_sim::{Behaviour, GrblSim, Settings, SimOptions};
+use pushq_process::values;
 
 /// Prints the slave path of a fresh pty and answers on it as GRBL 1.1 until SIGINT/SIGTERM.
 #[derive(Debug, Parser)]
@@ -20,33 +21,44 @@ struct Args {
     #[arg(long, conflicts_with_all = ["error_every_jog", "delay_ok_ms"])]
     garbage: bool,
     /// Answer every jog line with error:N.
-    #[arg(long, value_name = "N", conflicts_with = "delay_ok_ms")]
+    #[arg(long, allow_negative_numbers = true, value_name = "N", conflicts_with = "delay_ok_ms",
+          value_parser = values::count(1u32, 255, "error codes"))]
     error_every_jog: Option<u32>,
     /// Answer every line this much later.
-    #[arg(long, value_name = "MS")]
+    #[arg(long, allow_negative_numbers = true, value_name = "MS",
+          value_parser = values::count(1u64, 60_000, "ms"))]
     delay_ok_ms: Option<u64>,
     /// Change a setting from GRBL 1.1h's stock value before start, e.g. `--set 110=5000`
     /// (repeatable).
-    #[arg(long = "set", value_name = "N=V")]
-    set: Vec<String>,
+    #[arg(long = "set", allow_negative_numbers = true, value_name = "N=V",
+          value_parser = setting)]
+    set: Vec<(u32, f64)>,
     /// Test mode: every Nth jog runs in GRBL's `Run` state (the Jog/Run race).
-    #[arg(long, value_name = "N")]
+    #[arg(long, allow_negative_numbers = true, value_name = "N",
+          value_parser = values::count(1u64, 1_000_000, "jogs"))]
     run_race_every: Option<u64>,
     /// Serial speed the simulated line keeps: every byte in and out takes 10 bit times.
-    #[arg(long, default_value_t = 115_200)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 115_200,
+          value_parser = values::count(300u32, 4_000_000, "bit/s"))]
     baud: u32,
     /// Play a GRBL 0.9 controller (its greeting, status reports and `$I`).
     #[arg(long, conflicts_with_all = ["silent", "garbage", "error_every_jog", "delay_ok_ms"])]
     grbl_0_9: bool,
 }
 
-/// `N=V` of `--set`.
-fn setting(spec: &str) -> anyhow::Result<(u32, f64)> {
+/// `N=V` of `--set`: a setting number and a finite value from 0 to 1e6 (GRBL's own
+/// check, whether the setting exists, follows at start).
+fn setting(spec: &str) -> Result<(u32, f64), String> {
     let parse = || -> Option<(u32, f64)> {
         let (n, v) = spec.split_once('=')?;
-        Some((n.trim().parse().ok()?, v.trim().parse().ok()?))
+        let v: f64 = v.trim().parse().ok()?;
+        (0.0..=1e6)
+            .contains(&v)
+            .then_some((n.trim().parse().ok()?, v))
     };
-    parse().with_context(|| format!("--set {spec:?}: expected N=V, e.g. 110=5000"))
+    parse().ok_or_else(|| {
+        format!("expected N=V with V from 0 to 1000000, e.g. 110=5000, found {spec}")
+    })
 }
 
 fn main() -> ExitCode {
@@ -54,10 +66,7 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    if args.baud == 0 {
-        bail!("--baud 0: expected a serial speed such as 115200");
-    }
+    let args: Args = values::parse_args();
     let behaviour = if args.silent {
         Behaviour::Silent
     } else if args.garbage {
@@ -76,11 +85,10 @@ fn real_main() -> anyhow::Result<()> {
         let _ = tx.send(());
     })?;
     let mut settings = Settings::stock();
-    for spec in &args.set {
-        let (n, v) = setting(spec)?;
+    for &(n, v) in &args.set {
         if settings.store(n, v).is_err() {
             bail!(
-                "--set {spec:?}: GRBL 1.1h refuses ${n}={v} (unknown setting, negative value, or $20=1 without $22=1)"
+                "--set {n}={v}: GRBL 1.1h refuses ${n}={v} (unknown setting, or $20=1 without $22=1)"
             );
         }
     }

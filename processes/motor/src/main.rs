@@ -4,11 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::bail;
 use clap::Parser;
 use pushq_messages::{DOMAIN_ENV, Domain};
+use pushq_process::values;
 use pushq_stage::grbl::{Bounds, SettingsPolicy};
-use pushq_stage::motor::{MotorOptions, run};
+use pushq_stage::motor::{MotorOptions, node, run};
 use pushq_stage::{AxisMap, MmPerMin, Protocol, StageSpec};
 use pushq_world::Millimetres;
 
@@ -28,21 +28,27 @@ struct Args {
     /// Controller language: `grbl` (GRBL 1.1 jog mode) or `line` (see pushq-stage's line module).
     #[arg(long, default_value = "grbl")]
     protocol: Protocol,
-    #[arg(long, default_value_t = 115_200)]
+    /// Serial speed of the port.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 115_200,
+          value_parser = values::count(300u32, 4_000_000, "bit/s"))]
     baud: u32,
     /// Move per axis of one action (diagonals move this on both axes); default: the
     /// world's step, the one the tables are trained with (`[world] step`).
-    #[arg(long, value_name = "MM", default_value_t = pushq_world::WorldConfig::default().step.0)]
+    #[arg(long, allow_negative_numbers = true, value_name = "MM",
+          default_value_t = pushq_world::WorldConfig::default().step.0,
+          value_parser = real(0.001, 100.0, "mm"))]
     step_mm: f64,
     /// Jog feed rate along the path; default (GRBL): the lowest with which a step from
     /// rest to rest fits 90 % of a frame period at the controller's acceleration, at
     /// least a diagonal step (sqrt 2 x step: GRBL's F is along the path) per frame, at
     /// most what the max rates allow a diagonal.
-    #[arg(long, value_name = "F")]
+    #[arg(long, allow_negative_numbers = true, value_name = "F",
+          value_parser = real(1.0, 100_000.0, "mm/min"))]
     feed_mm_min: Option<f64>,
     /// Commands per second the loop sends (the camera's frame rate): a step must fit in
     /// one period.
-    #[arg(long, value_name = "HZ", default_value_t = 25.0)]
+    #[arg(long, allow_negative_numbers = true, value_name = "HZ", default_value_t = 25.0,
+          value_parser = values::rate(0.01, 10_000.0))]
     fps: f64,
     /// GRBL settings too slow for one step per frame: lower the feed to the max rate and
     /// warn once (the default).
@@ -59,22 +65,53 @@ struct Args {
     /// Travel bounds in machine coordinates (mm, as GRBL's MPos): jogs never leave them.
     #[arg(long, value_name = "XMIN,XMAX,YMIN,YMAX", allow_hyphen_values = true)]
     bounds: Option<Bounds>,
-    /// Stop the stage when no command arrived for this long.
-    #[arg(long, value_name = "MS", default_value_t = 200)]
+    /// Stop a stage that may be moving when neither a command nor the end of a jog's
+    /// motion came for this long (keep it above the longest step).
+    #[arg(long, allow_negative_numbers = true, value_name = "MS", default_value_t = 200,
+          value_parser = values::count(1u64, 3_600_000, "ms"))]
     deadline_ms: u64,
     /// Unlock after an alarm: `$X` (after a soft reset for GRBL's critical limit alarms);
     /// otherwise commands report Alarm and nothing is sent until someone clears it.
     #[arg(long)]
     unlock_on_alarm: bool,
-    /// GRBL `?` status polls per second between commands (0 = none).
-    #[arg(long, value_name = "HZ", default_value_t = 5.0)]
+    /// GRBL `?` status polls per second between commands (0 = none; GRBL asks for at most
+    /// 5-10 a second).
+    #[arg(long, allow_negative_numbers = true, value_name = "HZ", default_value_t = 5.0,
+          value_parser = status_rate)]
     status_hz: f64,
     /// Longest wait for any controller answer.
-    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    #[arg(long, allow_negative_numbers = true, value_name = "MS", default_value_t = 1000,
+          value_parser = values::count(1u64, 600_000, "ms"))]
     ack_timeout_ms: u64,
     /// Machine axes as plane axes (plane y points down the image): `x,-y` = machine Y up.
     #[arg(long, value_name = "MX,MY", default_value = "x,-y")]
     axes: AxisMap,
+}
+
+/// A finite number of `unit` from `min` to `max` (lengths and feeds, which
+/// `pushq_process::values` has no parser for), refused like its parsers.
+fn real(
+    min: f64,
+    max: f64,
+    unit: &'static str,
+) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+    move |text| {
+        let value: f64 = text.trim().parse().unwrap_or(f64::NAN);
+        // NaN (also what is no number at all) fails both comparisons.
+        if !(value >= min && value <= max) {
+            return Err(format!("expected {unit} from {min} to {max}, found {text}"));
+        }
+        Ok(value)
+    }
+}
+
+/// `--status-hz`: 0 (no polls) or 0.1 to 10 a second (a rate near 0 would make a period
+/// no `Duration` holds).
+fn status_rate(text: &str) -> Result<f64, String> {
+    if text.trim().parse::<f64>() == Ok(0.0) {
+        return Ok(0.0);
+    }
+    values::rate(0.1, 10.0)(text).map_err(|e| e.replacen("expected", "expected 0 (no polls) or", 1))
 }
 
 fn main() -> ExitCode {
@@ -82,33 +119,15 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args: Args = values::parse_args();
     let domain = Domain::from_name(&args.domain)?;
-    if !(args.step_mm.is_finite() && args.step_mm > 0.0) {
-        bail!(
-            "--step-mm {}: expected a positive length in mm",
-            args.step_mm
-        );
-    }
-    if !(args.fps.is_finite() && args.fps > 0.0) {
-        bail!("--fps {}: expected a positive frame rate", args.fps);
-    }
+    // Before the port opens: a Ctrl-C during the handshake is caught, not fatal.
+    let node = node(&domain)?;
+    // Both in range (their parsers): the feed is finite and positive.
     let frame_period = 1.0 / args.fps;
     let feed = args
         .feed_mm_min
         .unwrap_or(args.step_mm * std::f64::consts::SQRT_2 / frame_period * 60.0);
-    if !(feed.is_finite() && feed > 0.0) {
-        bail!("--feed-mm-min {feed}: expected a positive feed in mm/min");
-    }
-    if !(args.status_hz.is_finite() && args.status_hz >= 0.0 && args.status_hz <= 10.0) {
-        bail!(
-            "--status-hz {}: expected 0 to 10 (GRBL asks for at most 5-10 status queries a second)",
-            args.status_hz
-        );
-    }
-    if args.deadline_ms == 0 || args.ack_timeout_ms == 0 {
-        bail!("--deadline-ms and --ack-timeout-ms: expected at least 1 ms");
-    }
     let spec = StageSpec {
         port: if args.dry_run { None } else { args.port },
         protocol: args.protocol,
@@ -135,6 +154,6 @@ fn real_main() -> anyhow::Result<()> {
         status_interval: (args.status_hz > 0.0)
             .then(|| Duration::from_secs_f64(1.0 / args.status_hz)),
     };
-    run(&domain, stage.as_mut(), options)?;
+    run(&domain, node, stage.as_mut(), options)?;
     Ok(())
 }

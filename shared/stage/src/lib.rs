@@ -292,6 +292,10 @@ pub enum StageError {
     LineTooLong(f64, f64),
 }
 
+/// Asks whether SIGINT/SIGTERM came (true once it has, from then on): lets a driver end
+/// a long wait of its own early instead of holding the process past Ctrl-C.
+pub type Interrupt = Box<dyn FnMut() -> bool>;
+
 /// The one interface of every stage driver.
 pub trait Stage {
     /// The device path, or `dry-run`.
@@ -322,6 +326,8 @@ pub trait Stage {
     fn take_motion_events(&mut self) -> Vec<MotionEvent> {
         Vec::new()
     }
+    /// Where the driver asks whether to give up a long wait (drivers without one ignore it).
+    fn set_interrupt(&mut self, _interrupt: Interrupt) {}
 }
 
 /// Everything needed to open a stage.

@@ -2,19 +2,24 @@
 //! watchdog), a status interval and, while jogs run, a fast poll for their end; each
 //! command becomes a stage move or stop and a `MotorReport` on `pushq/motor`, and each
 //! moved one a second report, `Completed`, once the stage is seen at rest after it. The
-//! stage is stopped when commands stop coming, on a STOP command, on SIGINT/SIGTERM, and
-//! (best effort) when the stage fails.
+//! stage is stopped when neither a command nor an end of motion came for the deadline
+//! while it may be moving, on a STOP command, on SIGINT/SIGTERM (also one that comes
+//! during a driver's own wait), and (best effort) when the stage fails.
 
+use std::cell::Cell;
 use std::collections::VecDeque;
+use std::rc::Rc;
 use std::time::Duration;
 
+use pushq_messages::iceoryx2::node::NodeWaitFailure;
+use pushq_messages::iceoryx2::prelude::{Node, ipc};
 use pushq_messages::{
     CommandReceiver, Domain, DomainError, MessagesError, MotorCommand, MotorOutcome, MotorReport,
     MotorReportSender, Timestamps, monotonic_ns, waitset,
 };
 use pushq_world::Millimetres;
 
-use crate::{Ack, AxisMap, Escalation, MotionEvent, Outcome, Stage, StageError};
+use crate::{Ack, AxisMap, Escalation, Interrupt, MotionEvent, Outcome, Stage, StageError};
 
 /// Status polling while a jog runs, to see its end: a report costs ~4.5 ms of byte time
 /// at 115200 baud, so this keeps the line half free and the end seen within ~15 ms.
@@ -26,8 +31,10 @@ pub struct MotorOptions {
     /// Move per axis of one action.
     pub step: Millimetres,
     pub axes: AxisMap,
-    /// Stop the stage when no command arrived for this long (the publisher stalled or
-    /// died: iceoryx2 has no peer-death event, the silence is the signal).
+    /// Stop a stage that may be moving when neither a command nor the end of a jog's
+    /// motion came for this long (the publisher stalled or died: iceoryx2 has no
+    /// peer-death event, the silence is the signal). A learner that waits out each
+    /// motion sends nothing while the stage moves, so the end of motion counts too.
     pub deadline: Duration,
     /// Status polling period (GRBL `?`); `None` = never between commands.
     pub status_interval: Option<Duration>,
@@ -113,8 +120,14 @@ struct Loop<'a> {
     options: MotorOptions,
     reports: MotorReportSender,
     summary: Summary,
-    /// Moved since the last stop: the watchdog stops once, not every period.
+    /// Moved since the last stop or the last end of all motion: the watchdog stops a
+    /// stage that may be moving, once, not every period, and never one seen at rest.
     moving: bool,
+    /// The later of the last command's arrival and the last `Completed`
+    /// (`monotonic_ns`): the watchdog's silence counts from here.
+    last_activity_ns: u64,
+    /// SIGINT/SIGTERM seen by the stage's own check (which consumes it): end the loop.
+    interrupted: Rc<Cell<bool>>,
     last: Option<(u64, u64)>,
     /// Moved commands, oldest first, not yet seen finished.
     unfinished: VecDeque<Unfinished>,
@@ -165,6 +178,7 @@ impl Loop<'_> {
                         let mut stamps = u.stamps;
                         let acked = stamps.acknowledged;
                         stamps.acknowledged = at_ns;
+                        self.last_activity_ns = self.last_activity_ns.max(at_ns);
                         let mut r = MotorReport::new(
                             u.frame_seq,
                             u.command_seq,
@@ -193,6 +207,11 @@ impl Loop<'_> {
                         }
                     }
                 }
+            }
+            // Every jog seen ended (at rest, or cut short by a stop or an alarm): the
+            // stage is not moving, and a silence from here needs no stop.
+            if self.unfinished.is_empty() && self.stage.unfinished_jogs() == 0 {
+                self.moving = false;
             }
         }
         Ok(())
@@ -235,6 +254,7 @@ impl Loop<'_> {
 
     fn command(&mut self, c: &MotorCommand, received: u64) -> Result<(), MotorError> {
         self.summary.commands += 1;
+        self.last_activity_ns = self.last_activity_ns.max(received);
         if let Some((_, prev)) = self.last
             && c.command_seq != prev.wrapping_add(1)
         {
@@ -304,14 +324,22 @@ impl Loop<'_> {
         }
     }
 
-    /// Stops a moving stage after a silence; reported as `Stopped` under the last
-    /// command's sequence numbers with only the serial stamps set.
+    /// Whether the stage may be moving and neither a command nor an end of motion came
+    /// for the deadline.
+    fn silent(&self) -> bool {
+        let quiet = monotonic_ns().saturating_sub(self.last_activity_ns);
+        self.moving && u128::from(quiet) >= self.options.deadline.as_nanos()
+    }
+
+    /// Stops a stage that may be moving after a silence ([`Self::silent`]); reported as
+    /// `Stopped` under the last command's sequence numbers with only the serial stamps set.
     fn watchdog(&mut self) -> Result<(), MotorError> {
-        if !self.moving {
+        if !self.silent() {
             return Ok(());
         }
         tracing::warn!(
-            "no command for {} ms (publisher stalled or gone): stopping the stage",
+            "no command for {} ms, nor an end of motion (publisher stalled or gone): stopping \
+             the stage",
             self.options.deadline.as_millis()
         );
         let ack = self.stage.stop()?;
@@ -336,14 +364,41 @@ impl Loop<'_> {
     }
 }
 
+/// The stage's own check for SIGINT/SIGTERM: asking iceoryx2 consumes the request, so
+/// once seen it is kept in `flag`, which ends the motor's loop too.
+fn termination_check(node: &Rc<Node<ipc::Service>>, flag: &Rc<Cell<bool>>) -> Interrupt {
+    let (node, flag) = (node.clone(), flag.clone());
+    Box::new(move || {
+        if !flag.get()
+            && matches!(
+                node.wait(Duration::ZERO),
+                Err(NodeWaitFailure::TerminationRequest)
+            )
+        {
+            flag.set(true);
+        }
+        flag.get()
+    })
+}
+
+/// The motor's iceoryx2 node. Made before the stage is opened: from then on SIGINT and
+/// SIGTERM are caught, so one during the controller's handshake ends the run as soon as
+/// it starts (the stage stopped first) instead of killing the process without a word.
+pub fn node(domain: &Domain) -> Result<Node<ipc::Service>, MotorError> {
+    Ok(domain.node("pushq-motor")?)
+}
+
 /// Runs until SIGINT/SIGTERM (stopping the stage before returning) or a failure (after
-/// a best-effort stop).
+/// a best-effort stop). `node` is [`node`]'s.
 pub fn run(
     domain: &Domain,
+    node: Node<ipc::Service>,
     stage: &mut dyn Stage,
     options: MotorOptions,
 ) -> Result<Summary, MotorError> {
-    let node = domain.node("pushq-motor")?;
+    let node = Rc::new(node);
+    let interrupted = Rc::new(Cell::new(false));
+    stage.set_interrupt(termination_check(&node, &interrupted));
     let commands = CommandReceiver::new(&node)?;
     let reports = MotorReportSender::new(&node)?;
     let ws = waitset()?;
@@ -376,6 +431,8 @@ pub fn run(
         reports,
         summary: Summary::default(),
         moving: false,
+        last_activity_ns: monotonic_ns(),
+        interrupted,
         last: None,
         unfinished: VecDeque::new(),
     };
@@ -389,10 +446,11 @@ pub fn run(
             batch.clear();
             commands.drain(|c| batch.push((*c, monotonic_ns())))?;
             for (c, received) in &batch {
+                // A stop on SIGINT ends the run: no later command moves the stage.
+                if lp.interrupted.get() {
+                    break;
+                }
                 lp.command(c, *received)?;
-            }
-            if silence && batch.is_empty() {
-                lp.watchdog()?;
             }
         } else if let Some(g) = &rest_guard
             && id.has_event_from(g)
@@ -405,7 +463,10 @@ pub fn run(
             lp.stage.poll_status()?;
             lp.motion_events()?;
         }
-        Ok(true)
+        // On every wake-up, the 10 ms rest poll's too: the silence may have begun at an
+        // end of motion, after the command deadline was last due.
+        lp.watchdog()?;
+        Ok(!lp.interrupted.get())
     });
     let result = match result {
         Err(MotorError::Messages(e)) => Err(e),
@@ -423,6 +484,11 @@ pub fn run(
         lp.count_stop(ack);
     }
     let _ = lp.motion_events();
+    // The check holds the node: let it go with the run.
+    lp.stage.set_interrupt(Box::new(|| false));
+    if lp.interrupted.get() {
+        tracing::info!("pushq-motor: SIGINT/SIGTERM during a wait of the stage's own");
+    }
     result?;
     stop?;
     let s = lp.summary;

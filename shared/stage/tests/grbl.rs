@@ -273,6 +273,19 @@ fn travel_exceeded_is_reported_and_the_run_continues() {
 }
 
 #[test]
+fn error_9_without_an_alarm_is_a_refusal_not_an_alarm_and_the_run_continues() {
+    // Issue 24: error:9 (G-code lock) was reported as Alarm(0), logged at DEBUG only.
+    let sim = sim(Behaviour::ErrorEveryJog(9));
+    let mut stage = open(&sim, 6000.0, false);
+    let mv = AxisMap::default().action_move(Action::East, STEP);
+    for _ in 0..3 {
+        assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Rejected(9));
+    }
+    sim.set_behaviour(Behaviour::Normal);
+    assert_eq!(stage.jog(mv).unwrap().outcome, Outcome::Moved);
+}
+
+#[test]
 fn many_commands_never_overflow_the_receive_buffer_nor_wait_for_the_planner() {
     let sim = sim(Behaviour::Normal);
     let mut stage = open(&sim, 60_000.0, false);

@@ -137,12 +137,22 @@ impl GrblStage {
     }
 
     /// After `error:8` to a jog: the controller is not Idle (a jog running in Run, a
-    /// hold). Waits until it is, or locked; the jog is not retried (it is stale).
+    /// hold). Waits until it is, or locked; the jog is not retried (it is stale). SIGINT or
+    /// SIGTERM ends the wait at the next poll: the caller's stop then halts the stage.
     pub(super) fn wait_idle(&mut self, line: &str) -> Result<Outcome, StageError> {
         let limit = self.options.ack_timeout + self.stop_budget() * 4;
         let start = Instant::now();
         let mut last = None;
         while start.elapsed() < limit {
+            if self.interrupted() {
+                tracing::warn!(
+                    "port {}: `{line}` refused with error:8; SIGINT/SIGTERM after {} ms of the \
+                     wait for Idle: jog dropped, stopping the stage",
+                    self.device(),
+                    start.elapsed().as_millis()
+                );
+                return Ok(Outcome::Rejected(8));
+            }
             let s = self.refresh()?;
             match s.state {
                 State::Idle => {

@@ -20,8 +20,8 @@ pub use reply::{Reply, State, Status, alarm_meaning, error_meaning};
 use settings::ControllerSettings;
 
 use crate::{
-    Ack, MachineMove, MachinePosition, MmPerMin, MotionEvent, Outcome, SerialLines, Stage,
-    StageError, three_decimals,
+    Ack, Interrupt, MachineMove, MachinePosition, MmPerMin, MotionEvent, Outcome, SerialLines,
+    Stage, StageError, three_decimals,
 };
 use pushq_world::Millimetres;
 use queue::Queue;
@@ -144,6 +144,8 @@ pub struct GrblStage {
     planned_end: Option<MachinePosition>,
     bounds: Option<Bounds>,
     busy_logged: bool,
+    /// SIGINT/SIGTERM, asked during the wait for Idle after `error:8`.
+    interrupt: Option<Interrupt>,
 }
 
 impl GrblStage {
@@ -167,6 +169,7 @@ impl GrblStage {
             planned_end: None,
             bounds: options.bounds,
             busy_logged: false,
+            interrupt: None,
         };
         match stage.handshake() {
             Ok(()) => {}
@@ -408,6 +411,11 @@ impl GrblStage {
         Ok(())
     }
 
+    /// Whether SIGINT/SIGTERM came (never, without an [`Interrupt`]).
+    fn interrupted(&mut self) -> bool {
+        self.interrupt.as_mut().is_some_and(|check| check())
+    }
+
     fn limit(&self) -> usize {
         MAX_JOGS_IN_CONTROLLER.min(self.planner_blocks).max(1)
     }
@@ -588,6 +596,10 @@ impl Stage for GrblStage {
 
     fn take_motion_events(&mut self) -> Vec<MotionEvent> {
         self.queue.take_events()
+    }
+
+    fn set_interrupt(&mut self, interrupt: Interrupt) {
+        self.interrupt = Some(interrupt);
     }
 }
 

@@ -5,7 +5,11 @@
 //!
 //! A block leaves GRBL's planner (and `Bf:` frees it) when its last step segment is
 //! *prepared*, up to 5 × 10 ms before those steps run: `Bf:` tells the room for the
-//! next line, not the end of a motion. Only `Idle` says the steps have ended.
+//! next line, not the end of a motion. Only `Idle` says the steps have ended, and only for
+//! jogs already acknowledged: GRBL enters `Jog` before it answers a jog line's `ok`, and
+//! pushq sends no `?` while a line waits for its answer, so a report read after an `ok`
+//! was made after it. An `Idle` whose `Bf:` still shows planned blocks (no firmware sends
+//! one) ends nothing.
 
 use pushq_messages::monotonic_ns;
 
@@ -34,7 +38,8 @@ impl Queue {
         if let Some(free) = s.free_blocks {
             self.blocks = capacity.saturating_sub(free as usize);
         }
-        if s.state == State::Idle {
+        let planner_empty = s.free_blocks.is_none_or(|free| free as usize >= capacity);
+        if s.state == State::Idle && planner_empty {
             self.blocks = 0;
             if self.unfinished > 0 {
                 self.events.push(MotionEvent::AtRest {
@@ -110,5 +115,32 @@ mod tests {
             [MotionEvent::Abandoned { jogs: 1 }]
         ));
         assert_eq!(q.blocks(), 0);
+    }
+
+    #[test]
+    fn no_jog_is_completed_before_its_ok_nor_by_an_idle_with_blocks_planned() {
+        let mut q = Queue::default();
+        q.acknowledged();
+        // Idle read while the second jog's line waits for its ok: only the first ended.
+        q.status(&status(State::Idle, Some(15)), 15);
+        assert!(matches!(
+            q.take_events()[..],
+            [MotionEvent::AtRest { jogs: 1, .. }]
+        ));
+        q.acknowledged();
+        assert_eq!((q.blocks(), q.unfinished()), (1, 1));
+        // An Idle that still counts a planned block is no end of motion.
+        q.status(&status(State::Idle, Some(14)), 15);
+        assert!(q.take_events().is_empty());
+        assert_eq!(q.unfinished(), 1);
+        // Nor is a Jog report with every block free (the last one's steps still run).
+        q.status(&status(State::Jog, Some(15)), 15);
+        assert!(q.take_events().is_empty());
+        q.status(&status(State::Idle, None), 15);
+        assert!(matches!(
+            q.take_events()[..],
+            [MotionEvent::AtRest { jogs: 1, .. }]
+        ));
+        assert_eq!(q.unfinished(), 0);
     }
 }

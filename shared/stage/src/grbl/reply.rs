@@ -18,13 +18,14 @@ pub enum State {
     Check,
     Home,
     Sleep,
-    Other(String),
 }
 
 impl State {
-    fn parse(s: &str) -> State {
+    /// GRBL 1.1's nine states; anything else (an empty or cut state on a noisy line) is
+    /// no state, and its report a garbled one.
+    fn parse(s: &str) -> Option<State> {
         // "Hold:0", "Door:1": the sub-state does not matter here.
-        match s.split(':').next().unwrap_or("") {
+        Some(match s.split(':').next().unwrap_or("") {
             "Idle" => State::Idle,
             "Run" => State::Run,
             "Hold" => State::Hold,
@@ -34,8 +35,8 @@ impl State {
             "Check" => State::Check,
             "Home" => State::Home,
             "Sleep" => State::Sleep,
-            other => State::Other(other.to_string()),
-        }
+            _ => return None,
+        })
     }
 }
 
@@ -113,7 +114,7 @@ impl Reply {
 fn parse_status(body: &str) -> Option<Status> {
     let mut fields = body.split('|');
     let first = fields.next()?;
-    let state = State::parse(first);
+    let state = State::parse(first)?;
     let hold_complete = first == "Hold:0";
     let mut position = None;
     let mut free_blocks = None;
@@ -245,6 +246,15 @@ mod tests {
             Reply::Garbage(_)
         ));
         assert!(matches!(Reply::parse("<Idle|MPos:x,y>"), Reply::Garbage(_)));
+        // A cut or empty state is a garbled report (asked again), not a state of its own.
+        assert!(matches!(
+            Reply::parse("<|MPos:0.000,0.000,0.000>"),
+            Reply::Garbage(_)
+        ));
+        assert!(matches!(
+            Reply::parse("<Jo|MPos:0.000,0.000,0.000>"),
+            Reply::Garbage(_)
+        ));
         assert!(matches!(Reply::parse("error:x"), Reply::Garbage(_)));
         assert!(matches!(
             Reply::parse("<Idle,MPos:0.000,0.000,0.000,WPos:0.000,0.000,0.000>"),
