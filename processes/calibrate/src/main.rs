@@ -1,5 +1,6 @@
 //! `pushq-calibrate`: writes the `[camera]` table the tracker reads with `--calibration`,
-//! either fitted to reference points clicked in a camera image or the sim's exact geometry.
+//! either fitted to reference points clicked in a camera image or the sim's exact geometry;
+//! and (`world`) the `[world]` table fitted to a recording by [`pushq_identify`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -76,14 +77,115 @@ enum Mode {
         #[arg(long, default_value = "runs/calibration.toml")]
         out: PathBuf,
     },
+    /// Fits the world's step per axis, dead zone and motion delay to a pushq-record
+    /// recording of random or greedy motion (a few minutes), prints each with its
+    /// uncertainty and writes a `[world]` config for `pushq-learner train --config`.
+    World {
+        /// The recording's folder (frames.csv, commands.csv).
+        #[arg(long, value_name = "DIR")]
+        recording: PathBuf,
+        /// Experiment TOML whose `[world]` gives what is not fitted (plane, tool and ball
+        /// sizes, balls) [default: the default world].
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Where to write the fitted world.
+        #[arg(long, value_name = "FILE", default_value = "runs/world.toml")]
+        out: PathBuf,
+        /// The camera's frame rate during the recording (for the delay in ms).
+        #[arg(long, default_value_t = 25.0, allow_negative_numbers = true,
+              value_parser = values::rate(0.01, 10_000.0))]
+        fps: f64,
+        /// Bootstrap resamples for the uncertainties.
+        #[arg(long, value_name = "N", default_value_t = 40, allow_negative_numbers = true,
+              value_parser = values::count(2usize, 10_000, "resamples"))]
+        bootstrap: usize,
+        /// Use only the recording's first S seconds (at `--fps`): how much would have done.
+        #[arg(long, value_name = "S", allow_negative_numbers = true,
+              value_parser = values::seconds(1.0, 1e7))]
+        first_s: Option<f64>,
+        /// Fit to the sim's true tool positions instead of the tracked ones (a sim
+        /// recording only: tells the fit's error from the tracker's).
+        #[arg(long)]
+        truth: bool,
+    },
 }
 
 fn main() -> ExitCode {
-    pushq_process::run("pushq-calibrate", real_main)
+    let bad_recording = std::cell::Cell::new(false);
+    let code = pushq_process::run("pushq-calibrate", || {
+        let r = real_main();
+        if let Err(e) = &r {
+            bad_recording.set(e.downcast_ref::<pushq_identify::RecordingError>().is_some());
+        }
+        r
+    });
+    // A recording that is not one is bad input, as a bad flag is (clap's exit 2).
+    if bad_recording.get() {
+        ExitCode::from(2)
+    } else {
+        code
+    }
+}
+
+/// `pushq-calibrate world`: the fit, its lines on stdout, the config written.
+fn world(
+    recording: &std::path::Path,
+    config: Option<&std::path::Path>,
+    out: &std::path::Path,
+    first_frames: Option<u64>,
+    opts: pushq_identify::FitOptions,
+) -> anyhow::Result<()> {
+    let base = match config {
+        Some(path) => pushq_learning::Config::load(path)?.world,
+        None => WorldConfig::default(),
+    };
+    let mut rec = pushq_identify::Recording::load(recording)?;
+    if let Some(n) = first_frames {
+        rec = rec.first(n);
+    }
+    let id = pushq_identify::identify(
+        &rec,
+        &pushq_identify::FitOptions { base, ..opts },
+        recording,
+    )?;
+    for e in &id.estimates {
+        println!("{e}");
+    }
+    println!(
+        "{} executed steps, replay residual {:.3} mm RMS",
+        id.steps, id.rms_mm
+    );
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+    }
+    std::fs::write(out, id.to_toml(&recording.display().to_string()))
+        .with_context(|| out.display().to_string())?;
+    println!("{}", out.display());
+    Ok(())
 }
 
 fn real_main() -> anyhow::Result<()> {
     match values::parse_args::<Args>().mode {
+        Mode::World {
+            recording,
+            config,
+            out,
+            fps,
+            bootstrap,
+            truth,
+            first_s,
+        } => world(
+            &recording,
+            config.as_deref(),
+            &out,
+            first_s.map(|s| (s * fps).round() as u64),
+            pushq_identify::FitOptions {
+                fps,
+                bootstrap,
+                truth,
+                ..pushq_identify::FitOptions::default()
+            },
+        )?,
         Mode::Points { file, out } => {
             let points = read_reference_points(&file)?;
             let fit = fit_homography(&points).with_context(|| file.display().to_string())?;
