@@ -269,10 +269,11 @@ fn publisher_child() {
 #[test]
 fn a_killed_publisher_stops_the_stage() {
     let sim = sim(Behaviour::Normal);
-    // 1000 mm/min: a step takes ~90 ms, commands come every 40 ms, so GRBL's planner
-    // fills up and keeps moving after the publisher is gone unless the motor cancels.
-    // A 1 s watchdog: a publisher starved by a loaded machine must not trip it early.
-    let m = Motor::with_sim(&sim, &["--feed-mm-min", "1000", "--deadline-ms", "1000"]);
+    // 60 mm/min: a step takes ~1.5 s, commands come every 40 ms, so GRBL's planner holds
+    // pushq's two jogs and keeps moving after the publisher is gone unless the motor
+    // cancels. A 1 s watchdog: a publisher starved by a loaded machine must not trip it
+    // early.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "60", "--deadline-ms", "1000"]);
     // Reports queue up while the publisher runs (64 deep, the oldest dropped first).
     let node = m.domain().node("e2e-test").unwrap();
     let rx = MotorReportReceiver::new(&node).unwrap();
@@ -285,10 +286,14 @@ fn a_killed_publisher_stops_the_stage() {
         .spawn()
         .unwrap();
     assert!(
-        eventually(LONG, || sim.counters().jogs_accepted >= 20),
+        eventually(LONG, || sim.counters().jogs_accepted >= 3),
         "the publisher's commands did not reach the stage; log:\n{}",
         m.log()
     );
+    // Killed right after a jog was accepted: ~1.5 s of it are left when the watchdog is
+    // due (a stage that finished its jogs by itself would need no stop).
+    let accepted = sim.counters().jogs_accepted;
+    assert!(eventually(LONG, || sim.counters().jogs_accepted > accepted));
     let before = sim.counters();
     let stops = |c: &pushq_grbl_sim::Counters| c.jog_cancels + c.jog_cancels_ignored;
     publisher.kill().unwrap();
@@ -534,11 +539,14 @@ fn publish(
             .unwrap();
         let tx = CommandSender::new(&node).unwrap();
         let mut seq = 0;
+        // A fixed schedule, as a camera keeps: sending time does not add up into drift.
+        let t0 = Instant::now();
         while !stop.load(std::sync::atomic::Ordering::SeqCst) {
             // A full motor queue is the motor's to report: not an error here.
             let _ = tx.send(command_msg(seq, action(seq)));
             seq += 1;
-            std::thread::sleep(period);
+            let next = t0 + period * seq as u32;
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
         }
         seq
     })
@@ -937,8 +945,8 @@ fn on_a_one_block_planner_no_line_waits_and_the_watchdog_stop_shows_in_the_profi
         settings: Settings::fast().with(10, 3.0),
         ..SimOptions::default()
     });
-    // 1500 mm/min: a step takes ~90 ms, commands come every 40 ms.
-    let m = Motor::with_sim(&sim, &["--feed-mm-min", "1500", "--deadline-ms", "200"]);
+    // 200 mm/min: a step takes ~440 ms, commands come every 40 ms.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "200", "--deadline-ms", "200"]);
     let dir = tempfile::tempdir().unwrap();
     let (out, plog) = (dir.path().join("profile"), dir.path().join("profile.log"));
     let out_arg = out.display().to_string();
@@ -963,10 +971,14 @@ fn on_a_one_block_planner_no_line_waits_and_the_watchdog_stop_shows_in_the_profi
     });
     let mut reports = Vec::new();
     let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(3) {
+    while start.elapsed() < Duration::from_secs(6) {
         std::thread::sleep(Duration::from_millis(100));
         reports.extend(drain(&rx));
     }
+    // Stopped right after a jog was accepted: most of its 440 ms are left when the
+    // watchdog is due (a stage that finished its jog by itself would need no stop).
+    let accepted = sim.counters().jogs_accepted;
+    assert!(eventually(LONG, || sim.counters().jogs_accepted > accepted));
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     publisher.join().unwrap();
     let r = loop {
@@ -1174,6 +1186,16 @@ fn a_stopped_jog_gets_no_completed() {
     assert!(log.contains("completed 0, cut short 1"), "{log}");
 }
 
+/// How long the one-command-per-frame stream runs: `PUSHQ_MOTOR_STREAM_S` seconds, 10 by
+/// default (CI); issue 24 asks for 60 (docs/hardware.md has that run's figures).
+fn stream_duration() -> Duration {
+    let s = std::env::var("PUSHQ_MOTOR_STREAM_S").map_or(10, |v| {
+        v.parse()
+            .expect("PUSHQ_MOTOR_STREAM_S: a whole number of seconds")
+    });
+    Duration::from_secs(s)
+}
+
 #[test]
 fn one_command_per_frame_moves_nearly_all_at_the_recommended_settings() {
     let sim = sim_with(SimOptions {
@@ -1192,12 +1214,14 @@ fn one_command_per_frame_moves_nearly_all_at_the_recommended_settings() {
     });
     let mut reports = Vec::new();
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(10) {
+    let duration = stream_duration();
+    while t0.elapsed() < duration {
         std::thread::sleep(Duration::from_millis(100));
         reports.extend(drain(&rx));
     }
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let sent = publisher.join().unwrap();
+    let rate = sent as f64 / t0.elapsed().as_secs_f64();
     let end = idle(&sim);
     std::thread::sleep(Duration::from_millis(300));
     reports.extend(drain(&rx));
@@ -1212,10 +1236,22 @@ fn one_command_per_frame_moves_nearly_all_at_the_recommended_settings() {
         .count();
     let completed = reports.iter().filter(|r| r.is_completion()).count();
     println!(
-        "{sent} sent, {} answered: {} moved, {skipped} skipped, {completed} completed",
+        "{:.0} s at {rate:.2} commands/s: {sent} sent, {} answered: {} moved, {skipped} \
+         skipped, {completed} completed",
+        duration.as_secs_f64(),
         answers.len(),
         moved.len()
     );
+    assert_eq!(answers.len() as u64, sent, "every command answered");
+    // A skip only for a controller holding pushq's maximum of jogs (the code is how
+    // many the fresh status report showed), never for one with room.
+    for r in answers
+        .iter()
+        .filter(|r| r.outcome() == Some(MotorOutcome::Skipped))
+    {
+        assert!(r.code >= 2, "skipped with {} jogs queued: {r:?}", r.code);
+    }
+    assert_eq!(completed, moved.len(), "every moved jog completed");
     assert!(
         moved.len() * 100 >= answers.len() * 95,
         "{} of {} moved; log:\n{}",
@@ -1317,4 +1353,240 @@ fn after_a_limit_alarm_the_reset_follows_the_message_and_jogs_resume_within_a_se
     drop((tx, rx, node));
     let log = m.interrupt();
     assert!(log.contains("ms after ALARM:1"), "{log}");
+}
+
+#[test]
+fn sigint_while_waiting_for_idle_after_error_8_stops_the_stage_and_exits_at_once() {
+    // Every jog runs in Run: the next jog line meets error:8 and the motor waits for Idle
+    // while the first one runs (10 mm/min: ~9 s), up to the ack timeout and more.
+    let sim = sim_with(SimOptions {
+        settings: Settings::fast(),
+        run_race_every: Some(1),
+        ..SimOptions::default()
+    });
+    let mut m = Motor::with_sim(
+        &sim,
+        &[
+            "--feed-mm-min",
+            "10",
+            "--deadline-ms",
+            "60000",
+            "--ack-timeout-ms",
+            "10000",
+        ],
+    );
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    tx.send(command_msg(0, 0)).unwrap();
+    assert_eq!(next_report(&rx, &m).outcome(), Some(MotorOutcome::Moved));
+    assert_eq!(sim.snapshot().state, MachineState::Run);
+    tx.send(command_msg(1, 4)).unwrap();
+    assert!(
+        eventually(LONG, || sim.counters().errors.contains(&8)),
+        "{:?}",
+        sim.counters()
+    );
+    // Well inside the wait for Idle.
+    std::thread::sleep(Duration::from_millis(300));
+    let t0 = Instant::now();
+    signal(&m.child, libc::SIGINT);
+    let status = wait_with_limit(&mut m.child, LONG);
+    let took = t0.elapsed();
+    let log = m.log();
+    println!("SIGINT during the wait for Idle -> exit: {took:?}");
+    assert!(status.success(), "exit {status}; log:\n{log}");
+    assert!(took < Duration::from_secs(1), "{took:?}; log:\n{log}");
+    assert!(log.contains("SIGINT/SIGTERM after"), "{log}");
+    assert!(log.contains("stage stopped"), "{log}");
+    // Stopped verifiably (the hold in Run, then a reset at rest), not left running.
+    let s = sim.snapshot();
+    assert_eq!(s.state, MachineState::Idle, "{s:?}; log:\n{log}");
+    assert!(s.mpos[0] < step_mm() - 0.1, "cut short: {s:?}");
+    let c = sim.counters();
+    assert!(c.feed_holds >= 1, "{c:?}");
+    assert!(c.alarms.is_empty(), "{c:?}");
+    std::thread::sleep(Duration::from_millis(400));
+    assert_eq!(sim.snapshot().mpos, s.mpos, "moved after the stop on exit");
+    let reports = drain(&rx);
+    assert!(
+        reports.iter().any(|r| r.command_seq == 1
+            && r.outcome() == Some(MotorOutcome::Rejected)
+            && r.code == 8),
+        "the refused jog is reported: {reports:?}"
+    );
+}
+
+#[test]
+fn the_watchdog_counts_from_the_end_of_motion_and_leaves_a_stage_at_rest_alone() {
+    let sim = sim_with(SimOptions {
+        settings: recommended(),
+        ..SimOptions::default()
+    });
+    // 900 mm/min: a 2.197 mm step takes ~150 ms; with the learner's wait after it (120 ms here)
+    // commands come ~290 ms apart, more than the 200 ms deadline, but never 200 ms after
+    // an end of motion.
+    let m = Motor::with_sim(&sim, &["--feed-mm-min", "900", "--deadline-ms", "200"]);
+    let node = m.domain().node("e2e-test").unwrap();
+    let tx = CommandSender::new(&node).unwrap();
+    let rx = MotorReportReceiver::new(&node).unwrap();
+    let start = idle(&sim);
+    let mut sent_at = Vec::new();
+    for seq in 0..8u64 {
+        let action = if seq % 2 == 0 { 0 } else { 4 };
+        sent_at.push(Instant::now());
+        tx.send(command_msg(seq, action)).unwrap();
+        let moved = next_any_report(&rx, &m);
+        assert_eq!(
+            moved.outcome(),
+            Some(MotorOutcome::Moved),
+            "{moved:?}; log:\n{}",
+            m.log()
+        );
+        let done = next_any_report(&rx, &m);
+        assert_eq!(
+            done.outcome(),
+            Some(MotorOutcome::Completed),
+            "{done:?}; log:\n{}",
+            m.log()
+        );
+        std::thread::sleep(Duration::from_millis(120));
+    }
+    let gaps: Vec<_> = sent_at.windows(2).map(|w| w[1] - w[0]).collect();
+    println!("command gaps: {gaps:?}");
+    assert!(
+        gaps.iter().all(|g| *g > Duration::from_millis(200)),
+        "{gaps:?}"
+    );
+    // At rest with no command for 5 deadlines: nothing to stop.
+    std::thread::sleep(Duration::from_millis(1000));
+    let after = drain(&rx);
+    assert!(after.is_empty(), "no stop of a stage at rest: {after:?}");
+    let c = sim.counters();
+    assert_eq!(
+        c.jog_cancels + c.jog_cancels_ignored + c.feed_holds,
+        0,
+        "{c:?}"
+    );
+    assert!(
+        (idle(&sim)[0] - start[0]).abs() < 1e-3,
+        "four steps each way"
+    );
+    let log = m.interrupt();
+    assert!(!log.contains("no command for"), "{log}");
+    assert!(
+        log.contains("completed 8,") && log.contains("0 watchdog stops"),
+        "{log}"
+    );
+}
+
+/// Every numeric flag of pushq-motor and pushq-grbl-sim with `-1`, `0`, `inf`, `nan`,
+/// `1e300` and `1e-300` (issue 25 item 5): never a panic (101); a refusal is exit 2 and
+/// one line naming the flag and its range. A value in range meets the other arguments,
+/// which end the run at once (a domain name that is not one, an unknown setting).
+#[test]
+fn numeric_flags_of_the_motor_and_the_grbl_sim_refuse_absurd_values_by_name() {
+    let flags: [(&str, &[&str], &str); 13] = [
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--baud",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--step-mm",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--feed-mm-min",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--fps",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--deadline-ms",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--status-hz",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--ack-timeout-ms",
+        ),
+        (
+            "pushq-motor",
+            &["--dry-run", "--domain", "no.such"],
+            "--bounds",
+        ),
+        ("pushq-grbl-sim", &["--set", "999=1"], "--error-every-jog"),
+        ("pushq-grbl-sim", &["--set", "999=1"], "--delay-ok-ms"),
+        ("pushq-grbl-sim", &["--set", "999=1"], "--run-race-every"),
+        ("pushq-grbl-sim", &["--set", "999=1"], "--baud"),
+        ("pushq-grbl-sim", &[], "--set"),
+    ];
+    let (mut refused, mut accepted) = (0, Vec::new());
+    for (bin, before, flag) in flags {
+        for value in ["-1", "0", "inf", "nan", "1e300", "1e-300"] {
+            let mut args = before.to_vec();
+            args.extend([flag, value]);
+            let out = command(bin)
+                .args(&args)
+                .stdin(Stdio::null())
+                .output()
+                .unwrap();
+            let (code, err) = (out.status.code(), stderr(&out));
+            let what = format!("{bin} {}", args.join(" "));
+            assert_ne!(code, Some(101), "{what}: panicked: {err}");
+            assert_ne!(code, Some(0), "{what}: ran");
+            assert_eq!(err.lines().count(), 1, "{what}: not one line: {err}");
+            if err.contains(&format!("invalid value '{value}' for '{flag} ")) {
+                assert_eq!(code, Some(2), "{what}: {err}");
+                // --bounds names its form, the number flags their range.
+                assert!(
+                    err.contains(" from ") || err.contains("XMIN,XMAX,YMIN,YMAX"),
+                    "{what}: no range in {err}"
+                );
+                refused += 1;
+            } else {
+                // In range (--status-hz 0: no polls), so the run went on and stopped at
+                // the other argument.
+                assert_eq!(
+                    (flag, value),
+                    ("--status-hz", "0"),
+                    "{what}: accepted: {err}"
+                );
+                accepted.push(what);
+            }
+        }
+    }
+    println!("{refused} of 78 refused by name; in range: {accepted:#?}");
+    assert_eq!(refused, 77);
+}
+
+#[test]
+fn sigint_during_the_handshake_is_not_fatal_and_the_exit_says_why() {
+    // A silent device: the handshake polls `?` through a board's 2.5 s boot window.
+    let sim = sim_with(SimOptions {
+        behaviour: Behaviour::Silent,
+        ..SimOptions::default()
+    });
+    let domain = unique_domain("motor-hs");
+    let port = sim.path().display().to_string();
+    let mut m = Motor::start(&domain, &["--port", &port]);
+    std::thread::sleep(Duration::from_millis(500));
+    signal(&m.child, libc::SIGINT);
+    let status = wait_with_limit(&mut m.child, LONG);
+    let log = m.log();
+    // Caught (exit code, not death by signal 2) and one error line naming the device.
+    assert!(status.code().is_some(), "killed by {status}; log:\n{log}");
+    assert_one_error_line(&log, &port, "no answer");
 }
