@@ -68,11 +68,16 @@ impl Config {
         let config: Config = toml::from_str(&text).map_err(|e| {
             let offset = e.span().map_or(0, |s| s.start);
             let before = &text[..offset.min(text.len())];
+            let message = e.message().replace('\n', " ");
             ConfigFileError::Parse {
                 path: path.into(),
                 line: before.matches('\n').count() + 1,
                 column: before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1,
-                message: e.message().replace('\n', " "),
+                // toml's "invalid type: …" does not say whose value it was: name the field.
+                message: match e.span().and_then(|_| field_at(&text, offset)) {
+                    Some(field) => format!("{field}: {message}"),
+                    None => message,
+                },
             }
         })?;
         config
@@ -121,6 +126,28 @@ impl Config {
     }
 }
 
+/// The dotted name (`world.objects`) of the `key = value` line holding byte `offset` of
+/// `text`, under the last `[table]` header before it; `None` off such a line.
+fn field_at(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next().unwrap_or_default();
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+        return None;
+    }
+    let table = text[..start].lines().rev().map(str::trim).find_map(|l| {
+        l.strip_prefix('[')
+            .and_then(|l| l.split(']').next())
+            .map(|t| t.trim().trim_matches('[').to_string())
+    });
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
 /// Refuses a grid whose Q table (states × actions × 8 bytes) is more than half of
 /// `memory` bytes (or overflows), before anything allocates it: an allocation that
 /// large aborts the process with a backtrace instead of an error.
@@ -162,6 +189,15 @@ fn memory_bytes() -> Option<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_of_the_wrong_type_is_named_by_its_field() {
+        let text = "[agent]\nalpha = 0.1\n\n[world]\nobjects = -1\n";
+        let at = text.find("-1").unwrap();
+        assert_eq!(field_at(text, at).as_deref(), Some("world.objects"));
+        assert_eq!(field_at("width = 3", 8).as_deref(), Some("width"));
+        assert_eq!(field_at("[world\n", 3), None);
+    }
 
     #[test]
     fn a_table_larger_than_memory_is_refused_with_its_size() {

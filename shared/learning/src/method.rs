@@ -10,6 +10,13 @@ use serde::{Deserialize, Serialize};
 
 /// K of `dyna` and `ps` when none is given.
 pub const DEFAULT_PLANNING_STEPS: usize = 100;
+/// K accepted at most: more planning backups than this would stall each step for seconds.
+pub const MAX_PLANNING_STEPS: usize = 100_000;
+/// Queue capacity accepted at most (the queue never holds more pairs than the table has).
+pub const MAX_QUEUE: usize = 1_000_000_000;
+/// A priority is a relative change, in [0, 2] ([`Model::priority`]): a threshold above 2
+/// would queue nothing.
+pub const MAX_THRESHOLD: f64 = 2.0;
 
 /// Which method learns, with its parameters: `[method]` of a config file, recorded in
 /// `meta.toml`.
@@ -105,15 +112,30 @@ impl MethodConfig {
 
     /// The first parameter outside its range, as `(name, what was expected)`.
     pub fn invalid(&self) -> Option<(&'static str, String)> {
-        let (model, sweep) = match self {
+        let (model, planning_steps, sweep) = match self {
             MethodConfig::Q => return None,
-            MethodConfig::Dyna { model, .. } => (model, None),
-            MethodConfig::Ps { model, sweep, .. } => (model, Some(sweep)),
+            MethodConfig::Dyna {
+                model,
+                planning_steps,
+            } => (model, *planning_steps, None),
+            MethodConfig::Ps {
+                model,
+                planning_steps,
+                sweep,
+            } => (model, *planning_steps, Some(sweep)),
         };
         if !(1..=usize::from(u8::MAX)).contains(&model.outcomes) {
             return Some((
                 "outcomes",
                 format!("expected 1 to 255 outcomes, got {}", model.outcomes),
+            ));
+        }
+        if planning_steps > MAX_PLANNING_STEPS {
+            return Some((
+                "planning_steps",
+                format!(
+                    "expected 0 to {MAX_PLANNING_STEPS} planning backups a step, got {planning_steps}"
+                ),
             ));
         }
         if !(model.planning_alpha > 0.0 && model.planning_alpha <= 1.0) {
@@ -123,13 +145,23 @@ impl MethodConfig {
             ));
         }
         if let Some(sweep) = sweep {
-            if sweep.queue_capacity == 0 {
-                return Some(("queue_capacity", "expected at least 1 pair".into()));
+            if !(1..=MAX_QUEUE).contains(&sweep.queue_capacity) {
+                return Some((
+                    "queue_capacity",
+                    format!(
+                        "expected 1 to {MAX_QUEUE} pairs, got {}",
+                        sweep.queue_capacity
+                    ),
+                ));
             }
-            if sweep.threshold.is_nan() || sweep.threshold < 0.0 {
+            // NaN fails the comparison too.
+            if !(sweep.threshold >= 0.0 && sweep.threshold <= MAX_THRESHOLD) {
                 return Some((
                     "threshold",
-                    format!("expected a priority ≥ 0, got {}", sweep.threshold),
+                    format!(
+                        "expected a relative priority from 0 to {MAX_THRESHOLD}, got {}",
+                        sweep.threshold
+                    ),
                 ));
             }
         }
