@@ -36,14 +36,14 @@ struct Args {
     /// world's step, the one the tables are trained with (`[world] step`).
     #[arg(long, allow_negative_numbers = true, value_name = "MM",
           default_value_t = pushq_world::WorldConfig::default().step.0,
-          value_parser = real(0.001, 100.0, "mm"))]
+          value_parser = values::number(0.001, 100.0, "mm"))]
     step_mm: f64,
     /// Jog feed rate along the path; default (GRBL): the lowest with which a step from
     /// rest to rest fits 90 % of a frame period at the controller's acceleration, at
     /// least a diagonal step (sqrt 2 x step: GRBL's F is along the path) per frame, at
     /// most what the max rates allow a diagonal.
     #[arg(long, allow_negative_numbers = true, value_name = "F",
-          value_parser = real(1.0, 100_000.0, "mm/min"))]
+          value_parser = values::number(1.0, 100_000.0, "mm/min"))]
     feed_mm_min: Option<f64>,
     /// Commands per second the loop sends (the camera's frame rate): a step must fit in
     /// one period.
@@ -86,23 +86,6 @@ struct Args {
     /// Machine axes as plane axes (plane y points down the image): `x,-y` = machine Y up.
     #[arg(long, value_name = "MX,MY", default_value = "x,-y")]
     axes: AxisMap,
-}
-
-/// A finite number of `unit` from `min` to `max` (lengths and feeds, which
-/// `pushq_process::values` has no parser for), refused like its parsers.
-fn real(
-    min: f64,
-    max: f64,
-    unit: &'static str,
-) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
-    move |text| {
-        let value: f64 = text.trim().parse().unwrap_or(f64::NAN);
-        // NaN (also what is no number at all) fails both comparisons.
-        if !(value >= min && value <= max) {
-            return Err(format!("expected {unit} from {min} to {max}, found {text}"));
-        }
-        Ok(value)
-    }
 }
 
 /// `--status-hz`: 0 (no polls) or 0.1 to 10 a second (a rate near 0 would make a period
