@@ -11,8 +11,7 @@ mod run;
 mod step;
 mod train;
 
-use clap::error::ErrorKind;
-use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -37,7 +36,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = parse();
+    // Negative numbers reach the flags' range checks (`--steps -1` is a bad number of
+    // steps, not an unknown flag); a refused value is one line naming the flag and range.
+    let cli: Cli = pushq_process::values::parse_args();
     pushq_process::run("pushq-learner", || match cli.command {
         Command::Train(args) => train::run(args),
         Command::Reproduce(args) => reproduce::run(args),
@@ -45,38 +46,4 @@ fn main() -> ExitCode {
         Command::Restore(args) => restore::run(args),
         Command::Policy(args) => policy::run(args),
     })
-}
-
-/// The command line. Negative numbers reach the flags' range checks (`--steps -1` is a
-/// bad number of steps, not an unknown flag), and a refused value is one line naming the
-/// flag, the value and the range, without clap's usage hint.
-fn parse() -> Cli {
-    let command = Cli::command().mut_subcommands(|sub| {
-        sub.mut_args(|arg| {
-            let takes_value = arg.get_action().takes_values();
-            arg.allow_negative_numbers(takes_value)
-        })
-    });
-    match command
-        .try_get_matches()
-        .and_then(|m| Cli::from_arg_matches(&m))
-    {
-        Ok(cli) => cli,
-        Err(e)
-            if matches!(
-                e.kind(),
-                ErrorKind::ValueValidation | ErrorKind::InvalidValue
-            ) =>
-        {
-            let text = e.render().to_string();
-            let line: Vec<&str> = text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
-                .collect();
-            eprintln!("pushq-learner: {}", line.join(" "));
-            std::process::exit(2)
-        }
-        Err(e) => e.exit(),
-    }
 }

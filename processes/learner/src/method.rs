@@ -4,7 +4,9 @@
 use crate::flags;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
+use pushq_learning::method::{MAX_PLANNING_STEPS, MAX_QUEUE};
 use pushq_learning::{MethodConfig, ModelParams, SweepParams};
+use pushq_process::values;
 
 #[derive(Args, Debug)]
 pub struct MethodArgs {
@@ -13,28 +15,21 @@ pub struct MethodArgs {
     #[arg(long, value_enum)]
     method: Option<MethodKind>,
     /// dyna, ps: outcomes h kept per (state, action) pair.
-    #[arg(long, value_name = "H", value_parser = flags::count(1, u8::MAX.into(), "outcomes"))]
+    #[arg(long, value_name = "H", value_parser = values::count(1usize, u8::MAX.into(), "outcomes"))]
     model_outcomes: Option<usize>,
     /// dyna, ps: planning backups K after each real step (ps: at most K).
-    #[arg(long, value_name = "K", value_parser = flags::count(0, MAX_PLANNING_STEPS, "planning backups"))]
+    #[arg(long, value_name = "K", value_parser = values::count(0usize, MAX_PLANNING_STEPS, "planning backups"))]
     planning_steps: Option<usize>,
     /// dyna, ps: step size of a planning backup towards the model's mean target.
     #[arg(long, value_parser = flags::number)]
     planning_alpha: Option<f64>,
     /// ps: pairs queued at most.
-    #[arg(long, value_name = "PAIRS", value_parser = flags::count(1, MAX_QUEUE, "pairs"))]
+    #[arg(long, value_name = "PAIRS", value_parser = values::count(1usize, MAX_QUEUE, "pairs"))]
     queue_capacity: Option<usize>,
     /// ps: smallest relative priority |δ| / max(|target|, |q|) that is queued.
     #[arg(long, value_parser = flags::number)]
     priority_threshold: Option<f64>,
 }
-
-/// Planning backups per step `--planning-steps` accepts at most (100 is the default; more
-/// than this would stall each step for seconds).
-const MAX_PLANNING_STEPS: usize = 100_000;
-/// Pairs `--queue-capacity` accepts at most (the queue never holds more pairs than the
-/// table has anyway).
-const MAX_QUEUE: usize = 1_000_000_000;
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 enum MethodKind {

@@ -17,7 +17,8 @@ pub struct PolicyArgs {
     #[arg(long, value_name = "FILE", default_value = "policy.png")]
     out: PathBuf,
     /// Relative cells drawn in the greedy field: -R..=R on both axes.
-    #[arg(long, value_name = "R", default_value_t = 12)]
+    #[arg(long, value_name = "R", default_value_t = 12,
+          value_parser = pushq_process::values::count(1i32, 100, "cells"))]
     radius: i32,
 }
 
@@ -26,12 +27,6 @@ const CELL_PX: i32 = 24;
 const MARGIN: i32 = 40;
 
 pub fn run(args: PolicyArgs) -> Result<()> {
-    if !(1..=100).contains(&args.radius) {
-        return Err(anyhow!(
-            "--radius: expected 1 to 100 cells, got {}",
-            args.radius
-        ));
-    }
     let p = policy::load(&args.table, args.radius)
         .with_context(|| format!("{}: reading the table", args.table.display()))?;
     pushq_reproduce::plot::load_font()?;

@@ -25,7 +25,8 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     figures: Vec<String>,
     /// Seeds of every figure, comma-separated (default 1,2,3; --quick: 1,2 and 1).
-    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    #[arg(long, value_name = "LIST", value_delimiter = ',',
+          value_parser = pushq_process::values::count(0u64, u64::MAX, "seed"))]
     seeds: Vec<u64>,
     /// No progress bar.
     #[arg(long)]

@@ -19,6 +19,7 @@ use pushq_messages::{
     StateReceiver, StatsSender, TrackedState, TruthReceiver, monotonic_ns, waitset,
 };
 use pushq_process::Throttle;
+use pushq_process::values;
 use pushq_world::Point;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
@@ -43,7 +44,7 @@ pub struct RunArgs {
     #[arg(long)]
     force: bool,
     /// Checkpoints kept in --out/checkpoints/ besides the current table and best/.
-    #[arg(long, default_value_t = 5, value_parser = flags::count(1, 1000, "checkpoints"))]
+    #[arg(long, default_value_t = 5, value_parser = values::count(1usize, 1000, "checkpoints"))]
     keep: usize,
     /// Act on the table without changing it (no checkpoints).
     #[arg(long)]
@@ -61,27 +62,27 @@ pub struct RunArgs {
     out: PathBuf,
     /// Seconds between checkpoints. A checkpoint that cannot be written (a full or
     /// read-only disk) is a warning, retried at the next one.
-    #[arg(long, default_value_t = 5.0, value_parser = flags::seconds(0.1, 86_400.0))]
+    #[arg(long, default_value_t = 5.0, value_parser = values::seconds(0.1, 86_400.0))]
     checkpoint_s: f64,
     /// Warn when no tracked state arrives for this long.
-    #[arg(long, default_value_t = 1000, value_parser = flags::whole(1, 3_600_000, "ms"))]
+    #[arg(long, default_value_t = 1000, value_parser = values::count(1u64, 3_600_000, "ms"))]
     state_timeout_ms: u64,
     /// A step's outcome is the first state captured this long after the motor reported
     /// its motion ended (for balls that slide on after a push).
-    #[arg(long, value_name = "MS", default_value_t = 0, value_parser = flags::whole(0, 10_000, "ms"))]
+    #[arg(long, value_name = "MS", default_value_t = 0, value_parser = values::count(0u64, 10_000, "ms"))]
     settle_ms: u64,
     /// Give up on a command (no backup) when no report of it, or of the end of its
     /// motion, came within this time; then act again.
-    #[arg(long, value_name = "MS", default_value_t = 3000, value_parser = flags::whole(1, 600_000, "ms"))]
+    #[arg(long, value_name = "MS", default_value_t = 3000, value_parser = values::count(1u64, 600_000, "ms"))]
     step_timeout_ms: u64,
-    #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
+    #[arg(long, default_value_t = 1, value_parser = values::count(0u64, u64::MAX, "seed"))]
     seed: u64,
     /// Steps per windowed average reward: 250 is 10 s at the camera's 25 frames/s.
-    #[arg(long, default_value_t = 250, value_parser = flags::whole(1, 1_000_000_000, "steps"))]
+    #[arg(long, default_value_t = 250, value_parser = values::count(1u64, 1_000_000_000, "steps"))]
     window: u64,
     /// Tests only: sleep this many µs between receiving a state and publishing its
     /// command, so that a profiler must see the learner's compute stage slow down.
-    #[arg(long, hide = true, value_name = "US", default_value_t = 0, value_parser = flags::whole(0, 10_000_000, "µs"))]
+    #[arg(long, hide = true, value_name = "US", default_value_t = 0, value_parser = values::count(0u64, 10_000_000, "µs"))]
     test_delay_us: u64,
     /// Sim only: also read the sim's ground truth and log, per 10,000 steps, how the
     /// online backups differ from the ones the truth gives (rewards paid but not earned,

@@ -9,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pushq_learning::table_file::{self, TableMeta, write_atomic};
 use pushq_learning::train::curve_csv;
 use pushq_learning::{Config, Trainer};
+use pushq_process::values;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,10 +18,10 @@ use std::time::Instant;
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Number of balls (overrides [world] objects).
-    #[arg(long, value_parser = flags::count(1, MAX_OBJECTS, "balls"))]
+    #[arg(long, value_parser = values::count(1usize, MAX_OBJECTS, "balls"))]
     objects: Option<usize>,
     /// Steps to train.
-    #[arg(long, default_value_t = 2_000_000, value_parser = flags::whole(1, MAX_STEPS, "steps"))]
+    #[arg(long, default_value_t = 2_000_000, value_parser = values::count(1u64, MAX_STEPS, "steps"))]
     steps: u64,
     /// Learning rate α (overrides [agent] alpha).
     #[arg(long, value_parser = flags::number)]
@@ -33,7 +34,7 @@ pub struct TrainArgs {
     epsilon: Option<f64>,
     #[command(flatten)]
     method: MethodArgs,
-    #[arg(long, default_value_t = 1, value_parser = flags::whole(0, u64::MAX, "seed"))]
+    #[arg(long, default_value_t = 1, value_parser = values::count(0u64, u64::MAX, "seed"))]
     seed: u64,
     /// TOML file with [world], [grid], [agent], [reward], [training] tables.
     #[arg(long, value_name = "FILE")]

@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use pushq_messages::{DOMAIN_ENV, Domain, NoPipeline, wait_for_pipeline};
+use pushq_process::values;
 use pushq_video::compare::{self, Recorded};
 use pushq_video::record::{RecordFormat, RecordOptions, run};
 
@@ -57,7 +58,7 @@ struct CompareArgs {
     #[arg(long, value_name = "DIR", default_value = "runs/replay")]
     out: PathBuf,
     /// Seconds to wait for another process of the domain before refusing it.
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    #[arg(long, value_name = "S", default_value_t = 5.0, value_parser = values::seconds(0.0, MAX_WAIT_S))]
     wait_s: f64,
 }
 
@@ -72,32 +73,40 @@ struct Args {
     #[arg(long, value_enum, default_value_t = FormatArg::Png)]
     format: FormatArg,
     /// Stop after N recorded frames (0 = until SIGINT/SIGTERM).
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0,
+          value_parser = values::count(0u64, 1_000_000_000_000, "frames"))]
     frames: u64,
     /// Frame rate written into an FFV1 file.
-    #[arg(long, value_name = "F", default_value_t = 25.0)]
+    #[arg(long, value_name = "F", default_value_t = 25.0, value_parser = values::rate(0.01, 10_000.0))]
     fps: f64,
     /// zlib level of the PNG files (1 = OpenCV's speed settings; 9 = smallest, slowest).
-    #[arg(long, value_name = "0-9", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=9))]
+    #[arg(long, value_name = "0-9", default_value_t = 1, value_parser = values::count(0u8, 9, "zlib level"))]
     png_level: u8,
     /// PNG encoder threads (each encodes and writes whole frames; FFV1 has one).
-    #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
-    encoders: u64,
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = values::count(1usize, 64, "threads"))]
+    encoders: usize,
     /// CPUs the encoder threads run on, e.g. `1` or `2,3` (default: any): the CPUs the
     /// pipeline's launch file leaves free with its `cpus`.
-    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    #[arg(long, value_name = "LIST", value_delimiter = ',',
+          value_parser = values::count(0usize, MAX_CPU, "CPU"))]
     encoder_cpus: Vec<usize>,
     /// Frames waiting for the encoders before new ones are dropped (and counted).
-    #[arg(long, value_name = "N", default_value_t = 250)]
+    #[arg(long, value_name = "N", default_value_t = 250,
+          value_parser = values::count(1usize, 100_000, "frames"))]
     queue: usize,
     /// Seconds to wait for another process of the domain before refusing it (the
     /// recorder listens meanwhile, so it may start before the pipeline).
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    #[arg(long, value_name = "S", default_value_t = 5.0, value_parser = values::seconds(0.0, MAX_WAIT_S))]
     wait_s: f64,
 }
 
+/// The longest wait for a pipeline accepted (an hour).
+const MAX_WAIT_S: f64 = 3_600.0;
+/// The highest CPU number `--encoder-cpus` accepts (Linux's CPU_SETSIZE − 1).
+const MAX_CPU: usize = 1023;
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = values::parse_args();
     pushq_process::run("pushq-record", || match cli.command {
         Some(Command::Compare(args)) => compare_replay(&args),
         None => record(cli.record),
@@ -108,7 +117,7 @@ fn compare_replay(args: &CompareArgs) -> anyhow::Result<()> {
     let domain = Domain::from_name(&args.domain)?;
     // Read first: a wrong folder fails before the replay starts.
     let recorded = Recorded::load(&args.recording)?;
-    let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)));
+    let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s));
     let replayed = compare::listen(&domain).with_context(|| format!("domain {}", domain.name()));
     if let Some(refusal) = watch.finish() {
         bail!(refusal);
@@ -131,10 +140,10 @@ fn record(args: Args) -> anyhow::Result<()> {
     opts.fps = args.fps;
     opts.queue = args.queue;
     opts.png_level = args.png_level;
-    opts.encoders = args.encoders as usize;
+    opts.encoders = args.encoders;
     opts.encoder_cpus = args.encoder_cpus;
     let created = !opts.out.exists();
-    let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)));
+    let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s));
     let s = run(&domain, &opts).with_context(|| format!("domain {}", domain.name()));
     if let Some(refusal) = watch.finish() {
         // Nothing was recorded: leave no empty recording behind.

@@ -48,12 +48,8 @@ struct Args {
           value_parser = values::count(0usize, pushq_messages::MAX_BALLS, "balls"))]
     objects: Option<usize>,
     /// Seed of the world's layout, re-placements and sensor noise.
-    #[arg(
-        long,
-        value_name = "S",
-        default_value_t = 1,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_name = "S", default_value_t = 1, allow_negative_numbers = true,
+          value_parser = values::count(0u64, u64::MAX, "seed"))]
     seed: u64,
     /// The camera: `realistic` (uneven light, blur, sensor noise), `flat` (pushq's original
     /// even look) or a TOML file (`profile = "realistic"` plus any `pushq_camera::RenderConfig`
@@ -89,12 +85,8 @@ struct Args {
     stage: Option<StageArg>,
     /// With `--stage grbl`: jog feed, mm/min (pushq-motor's automatic feed at the recommended
     /// settings: the lowest at which a step from rest fits 90 % of a frame).
-    #[arg(
-        long,
-        value_name = "MM_PER_MIN",
-        default_value_t = 4673.0,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_name = "MM_PER_MIN", default_value_t = 4673.0, allow_negative_numbers = true,
+          value_parser = values::number(1.0, 100_000.0, "mm/min"))]
     stage_feed: f64,
     /// With `--stage grbl-pty`: where to link the simulated controller's pseudo-terminal
     /// (pushq-motor's `--port`).
@@ -220,12 +212,6 @@ fn stage_model(args: &Args) -> anyhow::Result<StageModel> {
         Some(StageArg::Instant) => return Ok(StageModel::Instant),
         None if lockstep => return Ok(StageModel::Instant),
         _ => {}
-    }
-    if !(args.stage_feed.is_finite() && args.stage_feed > 0.0) {
-        anyhow::bail!(
-            "--stage-feed {}: expected a positive feed in mm/min, e.g. 4673",
-            args.stage_feed
-        );
     }
     let mut settings = StageModel::recommended_settings();
     for spec in &args.stage_set {

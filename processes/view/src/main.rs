@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::Parser;
 use pushq_messages::{DOMAIN_ENV, Domain, wait_for_pipeline};
+use pushq_process::values;
 use pushq_view::viewer::{self, Viewer};
 use pushq_view::{ViewOptions, run};
 
@@ -32,7 +33,8 @@ struct Args {
     connect: Option<String>,
     /// Serve the web viewer on http://localhost:PORT (the `rerun` binary of --viewer
     /// serves it; this process connects to it).
-    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "9090")]
+    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "9090",
+          value_parser = values::count(1u16, u16::MAX - 1, "port"))]
     web: Option<u16>,
     /// Address the viewer this process starts listens on (its web page and gRPC ports):
     /// 0.0.0.0 (or ::) opens it to the network on purpose. The viewer ends with pushq-view.
@@ -44,34 +46,39 @@ struct Args {
     viewer: Option<PathBuf>,
     /// Frames logged per second at most (a camera-paced loop is logged whole; a
     /// lock-step one is sampled).
-    #[arg(long, value_name = "HZ", default_value_t = 60.0)]
+    #[arg(long, value_name = "HZ", default_value_t = 60.0, value_parser = values::rate(0.01, 10_000.0))]
     max_rate: f64,
     /// Log the image of every K-th logged frame (1 = all).
-    #[arg(long, value_name = "K", default_value_t = 1)]
+    #[arg(long, value_name = "K", default_value_t = 1,
+          value_parser = values::count(1u64, 1_000_000, "frames"))]
     image_every: u64,
     /// Shrink logged images by this integer factor (1 = full size).
-    #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=16))]
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = values::count(1u32, 16, "times"))]
     downscale: u32,
     /// Tool positions kept in the trail.
-    #[arg(long, value_name = "N", default_value_t = 50)]
+    #[arg(long, value_name = "N", default_value_t = 50,
+          value_parser = values::count(0usize, 100_000, "positions"))]
     trail: usize,
     /// Learner folder whose table is drawn as the policy ("none" = no policy).
     #[arg(long, value_name = "DIR", default_value = "runs/learner")]
     table: PathBuf,
     /// Seconds between checks of the table for a new checkpoint.
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    #[arg(long, value_name = "S", default_value_t = 5.0, value_parser = values::seconds(0.1, 86_400.0))]
     policy_every_s: f64,
     /// Relative cells around the tool in the greedy field (-R..=R on both axes).
-    #[arg(long, value_name = "R", default_value_t = 12)]
+    #[arg(long, value_name = "R", default_value_t = 12,
+          value_parser = values::count(0i32, 100, "cells"))]
     policy_radius: i32,
     /// Events waiting for the logging thread before new ones are dropped (and counted).
-    #[arg(long, value_name = "N", default_value_t = 64)]
+    #[arg(long, value_name = "N", default_value_t = 64,
+          value_parser = values::count(1usize, 100_000, "events"))]
     queue: usize,
     /// Stop after this many seconds (0 = until SIGINT / SIGTERM).
-    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    #[arg(long, value_name = "S", default_value_t = 0.0,
+          value_parser = values::seconds(0.0, 31_536_000.0))]
     duration_s: f64,
     /// How long to wait for the domain's pipeline before refusing it.
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    #[arg(long, value_name = "S", default_value_t = 5.0, value_parser = values::seconds(0.0, 3_600.0))]
     wait_s: f64,
 }
 
@@ -84,23 +91,23 @@ fn main() -> ExitCode {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args: Args = values::parse_args();
     if args.save.is_none() && args.connect.is_none() && args.web.is_none() {
         bail!("nothing to log to: give --save FILE.rrd, --connect [URL] or --web [PORT]");
     }
     let domain = Domain::from_name(&args.domain)?;
     // Before this process's own node: none of its nodes counts yet.
-    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s.max(0.0)), 0)?;
+    wait_for_pipeline(&domain, Duration::from_secs_f64(args.wait_s), 0)?;
     let (rec, _viewer) = recording(&args, &domain)?;
     let opts = ViewOptions {
         max_rate: args.max_rate,
-        image_every: args.image_every.max(1),
+        image_every: args.image_every,
         downscale: args.downscale,
         trail: args.trail,
         queue: args.queue,
         table: (args.table.as_os_str() != "none").then_some(args.table.clone()),
-        policy_every: Duration::from_secs_f64(args.policy_every_s.max(0.1)),
-        policy_radius: args.policy_radius.max(0),
+        policy_every: Duration::from_secs_f64(args.policy_every_s),
+        policy_radius: args.policy_radius,
         arrow_px: 60.0,
         duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
     };
@@ -157,7 +164,8 @@ fn recording(
     if let Some(port) = args.web {
         // The viewer binary serves the web viewer and a gRPC proxy that this process
         // sends to; browsers opening the page get what it buffered.
-        let grpc_port = port.checked_add(1).context("--web: port too large")?;
+        // The flag's range leaves room for the next port.
+        let grpc_port = port + 1;
         let v = Viewer::spawn(&program, &viewer::web_args(port, grpc_port, bind))
             .with_context(|| format!("--web: start {}", program.display()))?;
         let open = if bind.is_loopback() {
