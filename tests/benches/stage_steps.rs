@@ -7,7 +7,8 @@
 //! motor reports by outcome, the learner's windows (reward of the paper's "column
 //! increased" rule), and the balls delivered over the right edge per minute (from the
 //! sim's truth: a ball re-placed after it was last within a ball and a diagonal step of
-//! the right edge).
+//! the right edge). A run of two minutes or more also prints each minute's balls and
+//! mean window reward, the measure of a table adapting online.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -58,6 +59,11 @@ fn main() {
     let mut outcomes: BTreeMap<String, u64> = BTreeMap::new();
     let (mut first_stats, mut last_stats) = (None::<LearningStats>, None::<LearningStats>);
     let mut windows: Vec<f64> = Vec::new();
+    // Per minute since the first frame: balls delivered, and the windows closed.
+    let mut minutes: Vec<(u64, Vec<f64>)> = Vec::new();
+    let minute = |started: Option<Instant>| {
+        started.map_or(0, |s: Instant| (s.elapsed().as_secs() / 60) as usize)
+    };
     let mut started: Option<Instant> = None;
     let begun = Instant::now();
     let limit = Duration::from_secs_f64(seconds);
@@ -70,6 +76,9 @@ fn main() {
                     let at = pushq_world::Point::new(b[0], b[1]);
                     if t.was_replaced(i) && left_over_edge(&world, at) == Some(true) {
                         delivered += 1;
+                        let m = minute(started);
+                        minutes.resize_with(minutes.len().max(m + 1), Default::default);
+                        minutes[m].0 += 1;
                     }
                 }
             }
@@ -90,6 +99,11 @@ fn main() {
                 && last_stats.is_none_or(|l| l.avg_reward.to_bits() != s.avg_reward.to_bits())
             {
                 windows.push(s.avg_reward);
+                if started.is_some() {
+                    let m = minute(started);
+                    minutes.resize_with(minutes.len().max(m + 1), Default::default);
+                    minutes[m].1.push(s.avg_reward);
+                }
             }
             last_stats = Some(*s);
         }
@@ -126,4 +140,14 @@ fn main() {
         s1.window,
         delivered as f64 * 60.0 / elapsed
     );
+    if elapsed >= 120.0 {
+        for (m, (balls, w)) in minutes.iter().enumerate() {
+            println!(
+                "  minute {}: delivered {balls}, reward windows {} mean {:.3}",
+                m + 1,
+                w.len(),
+                mean(w)
+            );
+        }
+    }
 }
