@@ -8,7 +8,10 @@ use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use pushq_e2e::{bin, eventually, pids_in_domain, signal, unique_domain, wait_with_limit};
+use pushq_e2e::{
+    DomainProcesses, bin, eventually, pids_in_domain, signal, spawn_in_domain, unique_domain,
+    wait_with_limit,
+};
 use pushq_messages::{
     Domain, GroundTruth, LearningStats, MotorOutcome, MotorReport, Receiver, monotonic_ns,
 };
@@ -406,4 +409,82 @@ fn the_loop_crosses_two_hosts_and_flows_again_after_a_link_cut() {
     drop((node_a, node_b));
     learner.stop();
     rig.stop();
+}
+
+/// Zenoh's user-password authentication: a peer with the password the rig's bridge lists
+/// gets a link, a peer with a wrong one never does, and the rig's bridge runs on.
+#[test]
+fn a_peer_without_the_password_gets_no_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let rig_password = write("rig.pw", "rig-secret\n");
+    let rig_peers = write("rig.peers", "learner:learner-secret\n");
+    let good = write("good.pw", "learner-secret\n");
+    let bad = write("bad.pw", "guessed\n");
+    let learner_peers = write("learner.peers", "rig:rig-secret\n");
+    let endpoint = format!("tcp/127.0.0.1:{}", 20_000 + std::process::id() % 20_000);
+    let rig_domain = unique_domain("bridge-auth-rig");
+    let mut rig = DomainProcesses::new(&rig_domain);
+    let rig_log = dir.path().join("rig.log");
+    rig.push(spawn_in_domain(
+        "pushq-bridge",
+        &rig_domain,
+        &[
+            "--out",
+            "state",
+            "--in",
+            "command",
+            "--listen",
+            &endpoint,
+            "--user",
+            "rig",
+            "--password-file",
+            &rig_password,
+            "--peers-file",
+            &rig_peers,
+        ],
+        &rig_log,
+    ));
+    for (password, expect_link) in [(&bad, false), (&good, true)] {
+        let domain = unique_domain("bridge-auth-lrn");
+        let mut learner = DomainProcesses::new(&domain);
+        let log = dir.path().join(format!("learner-{expect_link}.log"));
+        learner.push(spawn_in_domain(
+            "pushq-bridge",
+            &domain,
+            &[
+                "--in",
+                "state",
+                "--out",
+                "command",
+                "--connect",
+                &endpoint,
+                "--user",
+                "learner",
+                "--password-file",
+                password,
+                "--peers-file",
+                &learner_peers,
+            ],
+            &log,
+        ));
+        let linked = eventually(Duration::from_secs(4), || {
+            std::fs::read_to_string(&log)
+                .unwrap_or_default()
+                .contains("link up: peer")
+        });
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert_eq!(linked, expect_link, "password {password}:\n{text}");
+        if !expect_link {
+            assert!(text.contains("still trying"), "{text}");
+        }
+        assert!(learner.stop().is_empty());
+    }
+    let rig_text = std::fs::read_to_string(&rig_log).unwrap();
+    assert_eq!(rig_text.matches("link up: peer").count(), 1, "{rig_text}");
+    assert!(rig.stop().is_empty(), "{rig_text}");
 }
