@@ -205,7 +205,10 @@ impl BridgeConfig {
         if let Some(auth) = &self.auth {
             settings.extend([
                 ("transport/auth/usrpwd/user", format!("{:?}", auth.user)),
-                ("transport/auth/usrpwd/password", format!("{:?}", auth.password)),
+                (
+                    "transport/auth/usrpwd/password",
+                    format!("{:?}", auth.password),
+                ),
                 (
                     "transport/auth/usrpwd/dictionary_file",
                     format!("{:?}", auth.dictionary.display().to_string()),
@@ -272,8 +275,14 @@ mod tests {
     #[test]
     fn bad_input_is_named() {
         for (e, expected) in [
-            ("udp/127.0.0.1:7447", "endpoint \"udp/127.0.0.1:7447\": expected"),
-            ("tcp/localhost:7447", "endpoint \"tcp/localhost:7447\": expected"),
+            (
+                "udp/127.0.0.1:7447",
+                "endpoint \"udp/127.0.0.1:7447\": expected",
+            ),
+            (
+                "tcp/localhost:7447",
+                "endpoint \"tcp/localhost:7447\": expected",
+            ),
             ("tcp/127.0.0.1:0", "endpoint \"tcp/127.0.0.1:0\": expected"),
         ] {
             let mut c = config();

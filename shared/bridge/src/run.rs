@@ -195,10 +195,7 @@ fn publish<T: Wire>(tx: &Sender<T>, bytes: &[u8]) -> Result<(), Refused> {
 fn command_age(bytes: &[u8], max_age: Duration) -> Result<MotorCommand, Refused> {
     let c = MotorCommand::from_wire(bytes).map_err(|e| Refused::Other(e.to_string()))?;
     let age = monotonic_ns().saturating_sub(c.stamps.captured);
-    if c.action != MotorCommand::STOP
-        && c.stamps.captured != 0
-        && age > max_age.as_nanos() as u64
-    {
+    if c.action != MotorCommand::STOP && c.stamps.captured != 0 && age > max_age.as_nanos() as u64 {
         return Err(Refused::Stale(age));
     }
     Ok(c)
@@ -275,7 +272,10 @@ fn incoming_loop(
             Err(Refused::Other(why)) => {
                 counters.dropped.fetch_add(1, Ordering::Relaxed);
                 if let Some(held) = refused_log.ready() {
-                    tracing::warn!("{}: not published: {why} ({held} more since the last line)", service.key("<rig>"));
+                    tracing::warn!(
+                        "{}: not published: {why} ({held} more since the last line)",
+                        service.key("<rig>")
+                    );
                 }
             }
         }
@@ -307,7 +307,12 @@ impl LinkWatch {
     }
 
     fn poll(&mut self, session: &zenoh::Session) {
-        let peer = session.info().peers_zid().wait().next().map(|z| z.to_string());
+        let peer = session
+            .info()
+            .peers_zid()
+            .wait()
+            .next()
+            .map(|z| z.to_string());
         match (&self.peer, &peer) {
             (None, Some(p)) => {
                 self.ups += 1;
@@ -315,7 +320,11 @@ impl LinkWatch {
                     "link up: peer {p} ({} {:.1} s after {})",
                     self.endpoints,
                     self.since.elapsed().as_secs_f64(),
-                    if self.ups == 1 { "start" } else { "it went down" }
+                    if self.ups == 1 {
+                        "start"
+                    } else {
+                        "it went down"
+                    }
                 );
                 self.since = Instant::now();
             }
@@ -360,7 +369,11 @@ fn counts(counters: &[Counter; 5], services: &[Service], now: u64, ages: bool) -
             let n = c.count.load(Ordering::Relaxed);
             let last = c.last_ns.load(Ordering::Relaxed);
             if ages && last != 0 {
-                format!("{} {n} (last {} ms ago)", s.short(), now.saturating_sub(last) / 1_000_000)
+                format!(
+                    "{} {n} (last {} ms ago)",
+                    s.short(),
+                    now.saturating_sub(last) / 1_000_000
+                )
             } else {
                 format!("{} {n}", s.short())
             }
@@ -395,7 +408,9 @@ pub fn run(domain: &Domain, config: &BridgeConfig) -> Result<Summary, BridgeErro
         std::thread::Builder::new()
             .name("incoming".into())
             .spawn(move || {
-                incoming_loop(&domain, &services, &queue_rx, &counters, &stop, max_age, &ready_tx)
+                incoming_loop(
+                    &domain, &services, &queue_rx, &counters, &stop, max_age, &ready_tx,
+                )
             })
             .map_err(|e| zenoh_error("incoming thread", e))?
     };
@@ -510,7 +525,10 @@ fn mirror_out(
                 if let Some(e) = failure
                     && let Some(held) = put_log.ready()
                 {
-                    tracing::warn!("{}: put failed: {e} ({held} more since)", out.service().short());
+                    tracing::warn!(
+                        "{}: put failed: {e} ({held} more since)",
+                        out.service().short()
+                    );
                 }
             }
         }

@@ -1,7 +1,9 @@
 //! The bytes a message has on the wire: exactly its `#[repr(C)]` layout of
 //! docs/messages.md, so a Zenoh client in any language decodes it with that page alone.
 
-use pushq_messages::{LearningStats, Message, MotorCommand, MotorReport, TrackedState, GroundTruth};
+use pushq_messages::{
+    GroundTruth, LearningStats, Message, MotorCommand, MotorReport, TrackedState,
+};
 
 /// A payload whose length is not its message's size.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
