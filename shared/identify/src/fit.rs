@@ -231,7 +231,7 @@ fn replay(theta: Theta, base: &WorldConfig, steps: &[StepEvent], out: &mut Vec<R
         let start = w.magnet();
         let d = s.action.direction();
         let target = start + Vector::new(d.x * theta.step_x, d.y * theta.step_y);
-        w.move_magnet_to(target, &mut rng);
+        move_in_pieces(&mut w, target, &mut rng);
         let predicted = w.tool();
         let r = (after - predicted).norm();
         let loss = if r <= HUBER_MM {
@@ -256,6 +256,21 @@ fn replay(theta: Theta, base: &WorldConfig, steps: &[StepEvent], out: &mut Vec<R
         offset = next;
     }
     true
+}
+
+/// The longest piece a replayed step's magnet motion is cut into, mm. A stage moves the
+/// magnet continuously (the sim in 2 ms ticks, 0.16 mm at its feed) and the dragged tool
+/// follows a pursuit curve; one jump per step drags it further on a turn, which biased
+/// the fit 4 % high on a sim recording.
+const PIECE_MM: f64 = 0.15;
+
+/// Moves `w`'s magnet to `target` along a line, in pieces of at most [`PIECE_MM`].
+fn move_in_pieces(w: &mut World, target: Point, rng: &mut Pcg64) {
+    let start = w.magnet();
+    let n = ((target - start).norm() / PIECE_MM).ceil().max(1.0) as usize;
+    for k in 1..=n {
+        w.move_magnet_to(start + (target - start) * (k as f64 / n as f64), rng);
+    }
 }
 
 /// Sum of the steps' losses, each weighted by its block's weight.
@@ -602,7 +617,7 @@ mod tests {
             });
             let d = action.direction();
             let target = w.magnet() + Vector::new(d.x * sx, d.y * sy);
-            w.move_magnet_to(target, &mut rng);
+            move_in_pieces(&mut w, target, &mut rng);
             // Two frames of motion, then the settled one the next command is chosen on.
             let mid = Point::from((tool.coords + w.tool().coords) / 2.0);
             rec.frames.insert(
