@@ -48,6 +48,10 @@ pub struct TrainArgs {
     /// No progress bar (logs and CI).
     #[arg(long)]
     quiet: bool,
+    /// Evaluate the table without learning (with `--init`; `--epsilon 0` for greedy):
+    /// the curve is the frozen table's reward in this config's world.
+    #[arg(long)]
+    frozen: bool,
 }
 
 /// Balls `--objects` accepts at most; the world's own check (discs covering at most 30 %
@@ -95,6 +99,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .expect("static template"),
     );
     let mut trainer = Trainer::new(&config, table, args.seed);
+    trainer.set_learning(!args.frozen);
     let windows = args.steps / config.training.window + 1;
     let mut curve = Vec::with_capacity(windows.min(1 << 20) as usize);
     let started = Instant::now();
@@ -126,7 +131,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
             )
         })
         .unwrap_or_default();
-    let meta = TableMeta::for_config(&config, prior_steps + steps, args.seed);
+    // A frozen evaluation leaves the table as it was: its step count too.
+    let learned = if args.frozen { 0 } else { steps };
+    let meta = TableMeta::for_config(&config, prior_steps + learned, args.seed);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
     write_atomic(&args.out.join("curve.csv"), curve_csv(&curve).as_bytes())?;

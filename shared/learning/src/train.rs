@@ -3,8 +3,8 @@
 
 use crate::method::{BallTransition, Learner};
 use crate::{Agent, Config, CurvePoint, Grid, QTable, RewardRule, RewardWindow, StateIndex};
-use pushq_world::{Action, World};
-use rand::SeedableRng;
+use pushq_world::{Action, Millimetres, Randomise, RigDynamics, World};
+use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 /// The random generator of a run: seedable, fast, and the same on every platform.
@@ -26,7 +26,21 @@ pub struct Trainer {
     learning: bool,
     /// One magnet step in grid cells along x and y, rounded.
     step_cells: (i32, i32),
+    /// Domain randomisation (`[world.randomise]`), if any.
+    randomise: Option<Randomiser>,
 }
+
+/// Draws a world around the configured one every `every` steps, from its own
+/// generator so that the run's other draws do not depend on it.
+struct Randomiser {
+    ranges: Randomise,
+    dead_zone: f64,
+    rig: RigDynamics,
+    rng: TrainRng,
+}
+
+/// Mixed into the seed of the randomiser's generator.
+const RANDOMISE_STREAM: u64 = 0x7269_6721;
 
 impl Trainer {
     /// A fresh run; `table` continues from a trained table, else all zeros.
@@ -50,6 +64,12 @@ impl Trainer {
             window: RewardWindow::new(config.training.window),
             steps: 0,
             learning: true,
+            randomise: config.world.randomise.map(|ranges| Randomiser {
+                ranges,
+                dead_zone: config.world.dead_zone.0,
+                rig: config.world.rig.unwrap_or_default(),
+                rng: TrainRng::seed_from_u64(seed ^ RANDOMISE_STREAM),
+            }),
             step_cells: {
                 let (cx, cy) = grid.cells_per_mm();
                 let step = config.world.step.0;
@@ -77,6 +97,17 @@ impl Trainer {
     /// else 0, so that the average reads as the paper's "fraction of good pushing actions".
     #[inline]
     pub fn step(&mut self) -> (f64, Option<CurvePoint>) {
+        if let Some(r) = &mut self.randomise
+            && self.steps.is_multiple_of(r.ranges.every)
+        {
+            let rng = &mut r.rng;
+            let (dz, rig) = r
+                .ranges
+                .draw(r.dead_zone, r.rig, |lo, hi| rng.random_range(lo..=hi));
+            self.world
+                .set_dynamics(Millimetres(dz), Some(rig))
+                .expect("randomise ranges were validated");
+        }
         let action: Action = self.agent.act(&self.states, &mut self.rng);
         // Start fetching the rows the balls will most likely be in after the move, so
         // the memory latency hides behind the world's step.

@@ -1,7 +1,7 @@
 //! World parameters: one struct, loadable from the `[world]` table of a TOML file.
 //! Every default is the paper's value where it gives one, and a stated choice where not.
 
-use crate::{Millimetres, RigDynamics};
+use crate::{Millimetres, Randomise, RigDynamics};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -84,6 +84,10 @@ pub struct WorldConfig {
     /// exactly as before these options existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rig: Option<RigDynamics>,
+    /// Domain randomisation for training (`[world.randomise]`): worlds drawn around this
+    /// one every `every` steps. Only `pushq-learner train` reads it; None draws nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub randomise: Option<Randomise>,
 }
 
 impl Default for WorldConfig {
@@ -99,6 +103,7 @@ impl Default for WorldConfig {
             objects: 10,
             edge_rule: EdgeRule::Disc,
             rig: None,
+            randomise: None,
         }
     }
 }
@@ -217,6 +222,20 @@ impl WorldConfig {
         }
         if let Some(rig) = &self.rig {
             rig.validate(self.step.0, self.dead_zone.0)?;
+        }
+        if let Some(randomise) = &self.randomise {
+            let step = self.step.0;
+            randomise.validate(self.dead_zone.0, self.rig.unwrap_or_default(), |dz, rig| {
+                let dead_zone = MAX_DEAD_ZONE_STEPS * step;
+                if !(0.0..=dead_zone).contains(&dz) {
+                    return Err(ConfigError {
+                        field: "dead_zone",
+                        expected: format!("a length from 0 to {dead_zone} mm"),
+                        got: show(dz),
+                    });
+                }
+                rig.validate(step, dz)
+            })?;
         }
         Ok(())
     }

@@ -10,6 +10,6 @@ mod world;
 
 pub use action::Action;
 pub use config::{ConfigError, EdgeRule, MAX_DEAD_ZONE_STEPS, WorldConfig};
-pub use rig::{MAX_GAIN_ERROR, RigDynamics};
+pub use rig::{MAX_GAIN_ERROR, Randomise, RigDynamics};
 pub use units::Millimetres;
 pub use world::{Point, StepReport, Vector, World, clamp_to_magnet_range};

@@ -229,3 +229,129 @@ mod tests {
         }
     }
 }
+
+/// Domain randomisation (`[world.randomise]`): every `every` steps training draws a
+/// new world around the configured one, each listed parameter uniform over its
+/// `[low, high]` range (in the field's own units); unlisted ones keep their value.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Randomise {
+    /// Steps between draws (the first world is drawn at step 0).
+    pub every: u64,
+    pub dead_zone: Option<[f64; 2]>,
+    pub breakaway: Option<[f64; 2]>,
+    pub lag: Option<[f64; 2]>,
+    pub overshoot: Option<[f64; 2]>,
+    pub gain_x: Option<[f64; 2]>,
+    pub gain_y: Option<[f64; 2]>,
+    pub backlash_x: Option<[f64; 2]>,
+    pub backlash_y: Option<[f64; 2]>,
+    pub ball_slide: Option<[f64; 2]>,
+    pub ball_slide_jitter: Option<[f64; 2]>,
+}
+
+impl Default for Randomise {
+    fn default() -> Self {
+        Randomise {
+            every: 10_000,
+            dead_zone: None,
+            breakaway: None,
+            lag: None,
+            overshoot: None,
+            gain_x: None,
+            gain_y: None,
+            backlash_x: None,
+            backlash_y: None,
+            ball_slide: None,
+            ball_slide_jitter: None,
+        }
+    }
+}
+
+impl Randomise {
+    fn ranges(&self) -> [(&'static str, Option<[f64; 2]>); 10] {
+        [
+            ("randomise.dead_zone", self.dead_zone),
+            ("randomise.breakaway", self.breakaway),
+            ("randomise.lag", self.lag),
+            ("randomise.overshoot", self.overshoot),
+            ("randomise.gain_x", self.gain_x),
+            ("randomise.gain_y", self.gain_y),
+            ("randomise.backlash_x", self.backlash_x),
+            ("randomise.backlash_y", self.backlash_y),
+            ("randomise.ball_slide", self.ball_slide),
+            ("randomise.ball_slide_jitter", self.ball_slide_jitter),
+        ]
+    }
+
+    /// The dynamics with every listed parameter at `pick(low, high)`; a breakaway below
+    /// the drawn dead zone is raised to it and an overshoot beyond it lowered to it.
+    pub fn draw(
+        &self,
+        dead_zone: f64,
+        rig: RigDynamics,
+        mut pick: impl FnMut(f64, f64) -> f64,
+    ) -> (f64, RigDynamics) {
+        let mut at = |range: Option<[f64; 2]>, v: f64| range.map_or(v, |[lo, hi]| pick(lo, hi));
+        let dz = at(self.dead_zone, dead_zone);
+        let mut r = RigDynamics {
+            breakaway: match self.breakaway {
+                Some(range) => Some(at(Some(range), 0.0)),
+                None => rig.breakaway,
+            },
+            lag: at(self.lag, rig.lag),
+            overshoot: at(self.overshoot, rig.overshoot),
+            gain_x: at(self.gain_x, rig.gain_x),
+            gain_y: at(self.gain_y, rig.gain_y),
+            backlash_x: at(self.backlash_x, rig.backlash_x),
+            backlash_y: at(self.backlash_y, rig.backlash_y),
+            ball_slide: at(self.ball_slide, rig.ball_slide),
+            ball_slide_jitter: at(self.ball_slide_jitter, rig.ball_slide_jitter),
+        };
+        r.breakaway = Some(r.breakaway_mm(dz).max(dz));
+        r.overshoot = r.overshoot.min(dz);
+        (dz, r)
+    }
+
+    /// Checks `every` and each range (finite, low ≤ high), and that the worlds drawn at
+    /// the ranges' ends are valid (`check` validates a drawn world).
+    pub fn validate(
+        &self,
+        dead_zone: f64,
+        rig: RigDynamics,
+        check: impl Fn(f64, RigDynamics) -> Result<(), ConfigError>,
+    ) -> Result<(), ConfigError> {
+        if self.every == 0 {
+            return Err(ConfigError {
+                field: "randomise.every",
+                expected: "expected at least 1 step between draws".into(),
+                got: "0".into(),
+            });
+        }
+        for (field, range) in self.ranges() {
+            if let Some([lo, hi]) = range
+                && !(lo.is_finite() && hi.is_finite() && lo <= hi)
+            {
+                return Err(ConfigError {
+                    field,
+                    expected: "expected [low, high] with low <= high".into(),
+                    got: format!("[{lo}, {hi}]"),
+                });
+            }
+        }
+        for end in [0usize, 1] {
+            let (dz, r) = self.draw(dead_zone, rig, |lo, hi| [lo, hi][end]);
+            check(dz, r).map_err(|e| ConfigError {
+                field: "randomise",
+                expected: format!(
+                    "expected ranges within each field's: at their {} ends, {}: {}",
+                    ["low", "high"][end],
+                    e.field,
+                    e.expected
+                ),
+                got: e.got,
+            })?;
+        }
+        Ok(())
+    }
+}
