@@ -74,7 +74,15 @@ impl Config {
                 line: before.matches('\n').count() + 1,
                 column: before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1,
                 // toml's "invalid type: …" does not say whose value it was: name the field.
-                message: match e.span().and_then(|_| field_at(&text, offset)) {
+                // A tagged table (`[method]`) is read from a buffer, without positions:
+                // then the line holding the value the message quotes, if only one does.
+                message: match e
+                    .span()
+                    .filter(|s| s.start > 0)
+                    .map(|_| offset)
+                    .or_else(|| line_quoted(&text, &message))
+                    .and_then(|at| field_at(&text, at))
+                {
                     Some(field) => format!("{field}: {message}"),
                     None => message,
                 },
@@ -148,6 +156,23 @@ fn field_at(text: &str, offset: usize) -> Option<String> {
     })
 }
 
+/// The offset of the only `key = VALUE` line whose value is the one `message` quotes
+/// (`invalid value: integer \`-1\`, expected usize`).
+fn line_quoted(text: &str, message: &str) -> Option<usize> {
+    let value = message.split('`').nth(1)?;
+    let mut found = text.lines().scan(0, |at, line| {
+        let start = *at;
+        *at += line.len() + 1;
+        Some((start, line))
+    });
+    let hits: Vec<usize> = found
+        .by_ref()
+        .filter(|(_, l)| l.split_once('=').is_some_and(|(_, v)| v.trim() == value))
+        .map(|(start, _)| start)
+        .collect();
+    (hits.len() == 1).then(|| hits[0])
+}
+
 /// Refuses a grid whose Q table (states × actions × 8 bytes) is more than half of
 /// `memory` bytes (or overflows), before anything allocates it: an allocation that
 /// large aborts the process with a backtrace instead of an error.
@@ -197,6 +222,9 @@ mod tests {
         assert_eq!(field_at(text, at).as_deref(), Some("world.objects"));
         assert_eq!(field_at("width = 3", 8).as_deref(), Some("width"));
         assert_eq!(field_at("[world\n", 3), None);
+        let text = "[method]\nkind = \"dyna\"\nplanning_steps = -1\n";
+        let at = line_quoted(text, "invalid value: integer `-1`, expected usize").unwrap();
+        assert_eq!(field_at(text, at).as_deref(), Some("method.planning_steps"));
     }
 
     #[test]
