@@ -148,19 +148,23 @@ fn world(
         &pushq_identify::FitOptions { base, ..opts },
         recording,
     )?;
-    for e in &id.estimates {
-        println!("{e}");
-    }
-    println!(
-        "{} executed steps, replay residual {:.3} mm RMS",
-        id.steps, id.rms_mm
-    );
+    // The config first: a closed stdout (`| head`) must not lose it.
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
     }
     std::fs::write(out, id.to_toml(&recording.display().to_string()))
         .with_context(|| out.display().to_string())?;
-    println!("{}", out.display());
+    let mut text = String::new();
+    for e in &id.estimates {
+        text.push_str(&format!("{e}\n"));
+    }
+    text.push_str(&format!(
+        "{} executed steps, replay residual {:.3} mm RMS\n{}\n",
+        id.steps,
+        id.rms_mm,
+        out.display()
+    ));
+    std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes()).context("stdout")?;
     Ok(())
 }
 

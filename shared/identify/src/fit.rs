@@ -595,7 +595,7 @@ mod tests {
         let mut w = World::new(cfg, &mut rng).unwrap();
         let mut rec = Recording::default();
         let mut seq = 0;
-        let mut seen = |rng: &mut Pcg64, p: Point| {
+        let seen = |rng: &mut Pcg64, p: Point| {
             let mut e = || (0..4).map(|_| rng.random_range(-1.0..1.0)).sum::<f64>() * noise / 1.15;
             Point::new(p.x + e(), p.y + e())
         };
