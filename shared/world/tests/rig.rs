@@ -288,3 +288,27 @@ fn set_dynamics_changes_the_world_and_refuses_a_bad_one() {
         "a refused change leaves the world"
     );
 }
+
+#[test]
+fn the_tool_reaches_every_edge_whatever_the_gain_and_backlash() {
+    for g in [0.85, 1.15] {
+        let mut w = bare(RigDynamics {
+            gain_x: g,
+            gain_y: g,
+            backlash_x: 1.0,
+            backlash_y: 1.0,
+            ..Default::default()
+        });
+        let c = w.config().clone();
+        let r = c.tool_radius();
+        for (a, x, y) in [
+            (Action::NorthWest, r, r),
+            (Action::SouthEast, c.width.0 - r, c.height.0 - r),
+        ] {
+            for _ in 0..100 {
+                w.step(a, &mut rng(0));
+            }
+            assert!((w.tool().x - x).abs() < 1e-9 && (w.tool().y - y).abs() < 1e-9);
+        }
+    }
+}
