@@ -1,6 +1,6 @@
 #!/bin/sh
 # Issue 23 item 5: train on W' alone vs randomised around W', evaluate frozen on W.
-L=/tmp/rig-pushq-learner
+L=target/release/pushq-learner  # run from the repository root
 set -e
 for seed in 1 2 3; do
   nice -n 10 $L train --quiet --config launch/rig-world.toml --steps 4000000 --seed $seed --out runs/rig/alone-$seed
