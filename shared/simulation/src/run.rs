@@ -157,6 +157,11 @@ struct Loop<'a> {
     followed: Option<FollowedGrbl>,
     /// What the last integration saw, kept so that the stage tick allocates nothing.
     events: Vec<Event<MotorCommand>>,
+    /// Whether the stage moved at the last look, so that the world settles once when
+    /// its motion ends.
+    stage_moving: bool,
+    /// The followed controller's position at the last look.
+    followed_at: Option<pushq_world::Point>,
     /// With a camera latency: the states its frames show.
     camera: Option<DelayedCamera>,
     /// With a command latency: how long a command takes to reach the stage.
@@ -248,8 +253,15 @@ impl Loop<'_> {
     /// along, and reports the commands whose motion ended (and a stop that came to rest).
     fn move_stage(&mut self, now_ns: u64) {
         if let Some(f) = &self.followed {
+            // The controller's position is all there is to see of it: at rest when it
+            // did not change over a stage tick.
             let at = f.position();
+            let moving = self.followed_at.replace(at).is_some_and(|last| last != at);
             self.sim.move_magnet_to(at);
+            if self.stage_moving && !moving {
+                self.sim.settle();
+            }
+            self.stage_moving = moving;
             return;
         }
         let Some(motion) = self.motion.as_mut() else {
@@ -258,7 +270,12 @@ impl Loop<'_> {
         let mut events = std::mem::take(&mut self.events);
         motion.advance_to(now_ns, |e| events.push(e));
         let at = motion.position();
+        let moving = motion.is_moving();
         self.sim.move_magnet_to(at);
+        if self.stage_moving && !moving {
+            self.sim.settle();
+        }
+        self.stage_moving = moving;
         for e in events.drain(..) {
             let (c, outcome) = match e {
                 Event::Ended(c) => (c, MotorOutcome::Completed),
@@ -516,6 +533,8 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
         motion: None,
         followed,
         events: Vec::new(),
+        stage_moving: false,
+        followed_at: None,
         camera: None,
         command_latency_ns: opts.latency.command.as_nanos() as u64,
         in_transit: VecDeque::new(),
@@ -574,9 +593,10 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
                 let camera = DelayedCamera::new(opts.latency.camera, &mut lp.sim, monotonic_ns());
                 lp.camera = Some(camera);
             }
-            // The stage ticks whenever something happens between frames: a motion, a
-            // command in transit, or a state a delayed camera must keep.
-            let ticking = lp.motion.is_some() || !opts.latency.is_zero();
+            // The stage ticks whenever something happens between frames: a motion (also a
+            // followed controller's, whose end settles the world), a command in
+            // transit, or a state a delayed camera must keep.
+            let ticking = lp.motion.is_some() || lp.followed.is_some() || !opts.latency.is_zero();
             let stage_tick =
                 if ticking {
                     Some(ws.attach_interval(STAGE_TICK).map_err(|e| {

@@ -4,7 +4,7 @@
 use nalgebra::Point2;
 use pushq_camera::{CameraModel, Disc, FrameLayout, RenderConfig, Renderer, Scene};
 use pushq_messages::{FrameHeader, GroundTruth, MAX_BALLS, Timestamps};
-use pushq_world::{Action, ConfigError, Millimetres, World, WorldConfig};
+use pushq_world::{Action, ConfigError, Millimetres, StepReport, World, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -49,6 +49,13 @@ pub struct Snapshot {
     pub balls: Vec<Point2<f64>>,
     /// Balls re-placed since the snapshot before, one bit per ball.
     pub replaced: u64,
+}
+
+/// The balls a step re-placed, one bit per ball.
+fn replaced_bits(report: &StepReport, balls: usize) -> u64 {
+    (0..balls)
+        .filter(|&i| report.was_replaced(i))
+        .fold(0, |bits, i| bits | 1 << i)
 }
 
 fn render_scene(
@@ -240,13 +247,15 @@ impl Simulator {
         into.replaced = std::mem::take(&mut self.replaced);
     }
 
-    /// Moves the magnet by `action` at once (`None` = STOP: nothing moves).
+    /// Moves the magnet by `action` at once and lets the world come to rest (`None` =
+    /// STOP: nothing moves).
     pub fn apply(&mut self, action: Option<Action>) {
         let Some(action) = action else {
             return;
         };
         let target = self.step_target(self.world.magnet(), action);
         self.move_magnet_to(target);
+        self.settle();
     }
 
     /// Where one step of `action` from `from` takes the magnet, within its range.
@@ -264,11 +273,15 @@ impl Simulator {
         }
         let n = self.world.balls().len();
         let report = self.world.move_magnet_to(target, &mut self.rng);
-        for i in 0..n {
-            if report.was_replaced(i) {
-                self.replaced |= 1 << i;
-            }
-        }
+        self.replaced |= replaced_bits(report, n);
+    }
+
+    /// The stage's motion ended: in a rig world the tool catches up and overshoots and
+    /// pushed balls slide on ([`World::settle`]); the paper's world is already at rest.
+    pub fn settle(&mut self) {
+        let n = self.world.balls().len();
+        let report = self.world.settle(&mut self.rng);
+        self.replaced |= replaced_bits(report, n);
     }
 }
 
