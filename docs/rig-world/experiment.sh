@@ -3,7 +3,7 @@
 L=target/release/pushq-learner  # run from the repository root
 set -e
 for seed in 1 2 3; do
-  nice -n 10 $L train --quiet --config launch/rig-world.toml --steps 4000000 --seed $seed --out runs/rig/alone-$seed
+  nice -n 10 $L train --quiet --config launch/worlds/rig.toml --steps 4000000 --seed $seed --out runs/rig/alone-$seed
   nice -n 10 $L train --quiet --config docs/rig-world/randomised.toml --steps 4000000 --seed $seed --out runs/rig/random-$seed
   nice -n 10 $L train --quiet --config docs/rig-world/evaluation.toml --steps 4000000 --seed $seed --out runs/rig/own-$seed
   nice -n 10 $L train --quiet --steps 4000000 --seed $seed --out runs/rig/paper-$seed
