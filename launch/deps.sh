@@ -6,12 +6,14 @@
 # clang + the slim OpenCV set: the opencv crate's bindings (see .cargo/config.toml).
 # fonts-dejavu-core: the font the reproduction's plots are drawn with.
 # python3 + python3-venv: the test that runs docs/messages.md's Python client.
+# iproute2: `ip netns` and veth pairs for tests/bridge.rs (two hosts in network namespaces).
 PUSHQ_APT_PACKAGES=(
   clang
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libopencv-videoio-dev libopencv-features2d-dev libopencv-highgui-dev
   fonts-dejavu-core
   python3 python3-venv
+  iproute2
 )
 
 # The iceoryx2 Python package, same version as the Rust crate, for tests/clients.rs; the
