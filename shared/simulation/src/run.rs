@@ -596,7 +596,10 @@ pub fn run(domain: &Domain, sim: Simulator, opts: &RunOptions) -> Result<RunSumm
             // The stage ticks whenever something happens between frames: a motion (also a
             // followed controller's, whose end settles the world), a command in
             // transit, or a state a delayed camera must keep.
-            let ticking = lp.motion.is_some() || lp.followed.is_some() || !opts.latency.is_zero();
+            // A followed controller is read at each frame; between frames only where a
+            // rig world must settle when its motion ends (the paper's has nothing to do).
+            let settles = lp.followed.is_some() && lp.sim.world().config().rig.is_some();
+            let ticking = lp.motion.is_some() || settles || !opts.latency.is_zero();
             let stage_tick =
                 if ticking {
                     Some(ws.attach_interval(STAGE_TICK).map_err(|e| {
