@@ -111,7 +111,9 @@ fn record(dir: &Path, table: &Path) -> std::path::PathBuf {
     let commands = std::fs::read_to_string(rec.join("commands.csv")).unwrap();
     assert_eq!(
         commands.lines().next(),
-        Some("seq,command_seq,action,outcome")
+        Some(
+            "seq,command_seq,action,outcome,captured_ns,motor_received_ns,acknowledged_ns,x_mm,y_mm"
+        )
     );
     assert!(
         commands.lines().count() as u64 > RECORDED * 9 / 10,

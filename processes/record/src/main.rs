@@ -23,8 +23,9 @@ enum FormatArg {
 }
 
 /// Records pushq/frames losslessly, with a CSV of the sim's truth and the tracker's
-/// positions per frame (DIR/frames.csv), the commands (DIR/commands.csv, from the motor
-/// reports) and the learner's stats (DIR/stats.csv). Ctrl-C finishes the files and exits 0.
+/// positions per frame (DIR/frames.csv), each frame's capture stamp
+/// (DIR/frame_stamps.csv), the motor reports with their stamps (DIR/commands.csv) and
+/// the learner's stats (DIR/stats.csv). Ctrl-C finishes the files and exits 0.
 #[derive(Debug, Parser)]
 #[command(
     version,
@@ -72,6 +73,10 @@ struct Args {
     out: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = FormatArg::Png)]
     format: FormatArg,
+    /// Write no images: states, truth, commands, reports and stats only (what
+    /// `pushq-calibrate world` reads; such a recording cannot be replayed).
+    #[arg(long, conflicts_with_all = ["format", "png_level", "encoders", "encoder_cpus", "queue"])]
+    no_frames: bool,
     /// Stop after N recorded frames (0 = until SIGINT/SIGTERM).
     #[arg(long, value_name = "N", default_value_t = 0,
           value_parser = values::count(0u64, 1_000_000_000_000, "frames"))]
@@ -142,6 +147,7 @@ fn record(args: Args) -> anyhow::Result<()> {
     opts.png_level = args.png_level;
     opts.encoders = args.encoders;
     opts.encoder_cpus = args.encoder_cpus;
+    opts.images = !args.no_frames;
     let created = !opts.out.exists();
     let watch = Watch::start(&domain, Duration::from_secs_f64(args.wait_s));
     let s = run(&domain, &opts).with_context(|| format!("domain {}", domain.name()));

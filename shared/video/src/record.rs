@@ -2,8 +2,11 @@
 //! FFV1 .avi) through [`crate::encode`]'s threads, and per frame one CSV row per object
 //! joining the sim's truth and the tracker's state by frame seq. Seq gaps (frames it never
 //! saw) and frames the encoders could not take are counted.
-//! The motor reports (each carries its command's action) go to `commands.csv` and the
-//! learner's stats to `stats.csv`, which a replay is compared with ([`crate::compare`]).
+//! The motor reports (each carries its command's action and stamps, `Completed` ones
+//! included) go to `commands.csv`, each frame's capture stamp to `frame_stamps.csv` and
+//! the learner's stats to `stats.csv`, which a replay is compared with ([`crate::compare`]).
+//! With [`RecordOptions::images`] off only the CSVs are written (identification reads
+//! nothing else).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -19,7 +22,7 @@ use pushq_messages::{
 };
 
 use crate::encode::{EncodeStats, EncoderSetup, Encoders, Job};
-use crate::{COMMANDS_CSV, FRAMES_CSV, STATS_CSV};
+use crate::{COMMANDS_CSV, FRAME_STAMPS_CSV, FRAMES_CSV, STATS_CSV};
 
 /// The CSV header of `frames.csv`: `frame` is the index of the image in the recording
 /// (the PNG's number, the video frame), `seq` the pipeline's frame seq, `kind` tool or
@@ -29,10 +32,20 @@ use crate::{COMMANDS_CSV, FRAMES_CSV, STATS_CSV};
 /// (empty when unknown).
 pub const CSV_HEADER: &str = "frame,seq,kind,truth_index,track_id,flags,truth_x_px,truth_y_px,truth_x_mm,truth_y_mm,x_px,y_px,x_mm,y_mm";
 
-/// The CSV header of `commands.csv`: one row per motor report, `seq` the frame the
+/// The CSV header of `commands.csv`: one row per motor report that answers a learner's
+/// command (a `Moved` command's `Completed` report is a second row), `seq` the frame the
 /// command was chosen on, `action` the command's action byte (0-7 an action index, 255
-/// STOP), `outcome` the report's `MotorOutcome` byte.
-pub const COMMANDS_HEADER: &str = "seq,command_seq,action,outcome";
+/// STOP), `outcome` the report's `MotorOutcome` byte; then the report's stamps
+/// (CLOCK_MONOTONIC ns, empty where 0): the frame's capture, the motor's receipt and
+/// `acknowledged` (the controller's `ok`; for `Completed`, when the stage was seen at
+/// rest), and the stage position it reported, mm (empty when unknown).
+pub const COMMANDS_HEADER: &str =
+    "seq,command_seq,action,outcome,captured_ns,motor_received_ns,acknowledged_ns,x_mm,y_mm";
+/// The header of `commands.csv` before the stamps (identification still reads it).
+pub const COMMANDS_HEADER_V1: &str = "seq,command_seq,action,outcome";
+/// The CSV header of `frame_stamps.csv`: every frame received, its seq and capture stamp
+/// (CLOCK_MONOTONIC ns: exposure end, or the sim's render time).
+pub const FRAME_STAMPS_HEADER: &str = "seq,captured_ns";
 /// The CSV header of `stats.csv`: one row per `pushq/stats` message (`avg_reward` empty
 /// until the learner's first window closed).
 pub const STATS_HEADER: &str = "steps,avg_reward,window,epsilon,frozen";
@@ -78,6 +91,9 @@ pub struct RecordOptions {
     /// CPUs the encoder threads run on (empty = any): the CPUs the pipeline's launch file
     /// leaves free.
     pub encoder_cpus: Vec<usize>,
+    /// Write the images; `false` writes the CSVs only (`frame` then numbers the frames
+    /// counted, of which no image exists).
+    pub images: bool,
 }
 
 impl RecordOptions {
@@ -92,6 +108,7 @@ impl RecordOptions {
             png_level: 1,
             encoders: 2,
             encoder_cpus: Vec::new(),
+            images: true,
         }
     }
 }
@@ -106,7 +123,7 @@ pub enum StopReason {
 /// What a recording holds and what it missed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RecordSummary {
-    /// Frames written.
+    /// Frames written (counted, with `images` off).
     pub frames: u64,
     /// Frames never received: gaps in the seqs of received frames.
     pub missed: u64,
@@ -254,7 +271,14 @@ fn prepare_dir(dir: &Path) -> Result<(), RecordError> {
     let entries = std::fs::read_dir(dir).map_err(|e| RecordError::Io(dir.into(), e))?;
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if [FRAMES_CSV, COMMANDS_CSV, STATS_CSV, AVI_FILE].contains(&name.as_str())
+        if [
+            FRAMES_CSV,
+            COMMANDS_CSV,
+            FRAME_STAMPS_CSV,
+            STATS_CSV,
+            AVI_FILE,
+        ]
+        .contains(&name.as_str())
             || name.starts_with("frames_")
         {
             return Err(RecordError::NotEmpty(dir.into(), name));
@@ -282,14 +306,35 @@ impl SideCsv {
     }
 
     fn report(&mut self, r: &MotorReport) {
-        if !crate::compare::answers_command(r) {
+        // The watchdog's own stop answers no command.
+        if r.stamps.learner_published == 0 {
             return;
         }
-        let _ = writeln!(
+        let _ = write!(
             self.line,
             "{},{},{},{}",
             r.frame_seq, r.command_seq, r.action, r.outcome
         );
+        for ns in [
+            r.stamps.captured,
+            r.stamps.motor_received,
+            r.stamps.acknowledged,
+        ] {
+            self.line.push(',');
+            if ns != 0 {
+                let _ = write!(self.line, "{ns}");
+            }
+        }
+        let at = [r.position_x_mm, r.position_y_mm];
+        fmt_opt(
+            &mut self.line,
+            at.iter().all(|v| v.is_finite()).then_some(at),
+        );
+        self.line.push('\n');
+    }
+
+    fn frame(&mut self, seq: u64, captured_ns: u64) {
+        let _ = writeln!(self.line, "{seq},{captured_ns}");
     }
 
     fn stats(&mut self, s: &LearningStats) {
@@ -393,20 +438,24 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     let stats_guard = stats.attach(&ws)?;
     let mut commands_csv = SideCsv::create(opts.out.join(COMMANDS_CSV), COMMANDS_HEADER)?;
     let mut stats_csv = SideCsv::create(opts.out.join(STATS_CSV), STATS_HEADER)?;
+    let mut stamps_csv = SideCsv::create(opts.out.join(FRAME_STAMPS_CSV), FRAME_STAMPS_HEADER)?;
     let mut commands = 0;
 
     let csv_path = opts.out.join(FRAMES_CSV);
     let mut csv = File::create(&csv_path).map_err(|e| RecordError::Io(csv_path.clone(), e))?;
     writeln!(csv, "{CSV_HEADER}").map_err(|e| RecordError::Io(csv_path.clone(), e))?;
-    let mut encoders = Encoders::start(&EncoderSetup {
-        dir: opts.out.clone(),
-        format: opts.format,
-        fps: opts.fps,
-        png_level: opts.png_level,
-        threads: opts.encoders,
-        cpus: opts.encoder_cpus.clone(),
-        queue: opts.queue,
-    })?;
+    let mut encoders = match opts.images {
+        true => Some(Encoders::start(&EncoderSetup {
+            dir: opts.out.clone(),
+            format: opts.format,
+            fps: opts.fps,
+            png_level: opts.png_level,
+            threads: opts.encoders,
+            cpus: opts.encoder_cpus.clone(),
+            queue: opts.queue,
+        })?),
+        false => None,
+    };
     let mut pace = Pace::default();
     let mut rec = Recorder {
         csv,
@@ -425,7 +474,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     tracing::info!(
         out = %opts.out.display(),
         format = ?opts.format,
-        encoders = encoders.thread_count,
+        encoders = encoders.as_ref().map_or(0, |e| e.thread_count),
         cpus = ?opts.encoder_cpus,
         queue = opts.queue,
         "recording pushq/frames, pushq/truth, pushq/state, pushq/motor, pushq/stats"
@@ -433,11 +482,15 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     let mut limit_at: Option<Instant> = None;
     let mut stalled = false;
 
-    let on_frame = |rec: &mut Recorder, enc: &mut Encoders| -> Result<(), RecordError> {
+    let on_frame = |rec: &mut Recorder,
+                    enc: Option<&mut Encoders>,
+                    stamps_csv: &mut SideCsv|
+     -> Result<(), RecordError> {
         let Some(frame) = frames.latest()? else {
             return Ok(());
         };
         let h = *frame.header();
+        stamps_csv.frame(h.seq, h.stamps.captured);
         if let Some(last) = rec.last_seq
             && h.seq > last + 1
         {
@@ -446,6 +499,12 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         }
         rec.last_seq = Some(h.seq);
         rec.newest = rec.newest.max(h.seq);
+        let Some(enc) = enc else {
+            // No images: the frame is counted and its rows written.
+            rec.entry(h.seq).index = Some(rec.next_index);
+            rec.next_index += 1;
+            return Ok(());
+        };
         let channels = match h.format {
             PixelFormat::GREY8 => 1,
             PixelFormat::BGR8 => 3,
@@ -516,8 +575,11 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         if id.has_event_from(&frame_guard) || id.has_missed_deadline(&frame_guard) {
             match limit_at {
                 None => {
-                    on_frame(&mut rec, &mut encoders)?;
-                    pace.frame(&encoders, opts);
+                    on_frame(&mut rec, encoders.as_mut(), &mut stamps_csv)?;
+                    stamps_csv.flush()?;
+                    if let Some(enc) = &encoders {
+                        pace.frame(enc, opts);
+                    }
                 }
                 // Past the limit: consume the wake-up, keep no frame.
                 Some(_) => drop(frames.latest()?),
@@ -531,7 +593,9 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         }
         if limit_at.is_none() && opts.frames != 0 && rec.next_index >= opts.frames {
             limit_at = Some(Instant::now());
-            encoders.close();
+            if let Some(enc) = &mut encoders {
+                enc.close();
+            }
         }
         rec.flush(false)?;
         if let Some(at) = limit_at
@@ -542,9 +606,15 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
         Ok(true)
     });
     // Whatever stopped the loop, finish the files: queued frames, every known row.
-    let max_queue = encoders.max_depth;
+    let max_queue = encoders.as_ref().map_or(0, |e| e.max_depth);
     let flushed = rec.flush(true);
-    let encoded = encoders.finish();
+    let encoded = match encoders {
+        Some(enc) => enc.finish(),
+        None => Ok(EncodeStats {
+            frames: rec.next_index,
+            ..EncodeStats::default()
+        }),
+    };
     let end = match result {
         // The encoder's own error says more than "encoder stopped".
         Err(e) => return Err(encoded.err().unwrap_or(e)),
@@ -554,6 +624,7 @@ pub fn run(domain: &Domain, opts: &RecordOptions) -> Result<RecordSummary, Recor
     flushed?;
     commands_csv.finish()?;
     stats_csv.finish()?;
+    stamps_csv.finish()?;
     rec.csv
         .sync_all()
         .map_err(|e| RecordError::Io(rec.csv_path.clone(), e))?;
