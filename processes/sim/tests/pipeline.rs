@@ -397,29 +397,29 @@ fn a_second_sim_in_the_same_domain_fails_with_one_line_and_sigterm_exits_cleanly
     assert_clean(&domain);
 }
 
+/// Runs the sim with `args`, which it must refuse: a usage or run error (exit 1 or 2)
+/// and one line on stderr, which is returned.
+fn refused(args: &[&str]) -> String {
+    let out = Command::new(SIM)
+        .args(args)
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert!(
+        matches!(out.status.code(), Some(1 | 2)),
+        "{args:?}: {out:?}"
+    );
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+    stderr
+}
+
 #[test]
 fn bad_arguments_fail_with_one_line() {
-    let out = Command::new(SIM)
-        .args(["--domain", "no.dots", "--frames", "1"])
-        .env("RUST_LOG", "error")
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("no.dots"), "{stderr}");
-
-    let out = Command::new(SIM)
-        .args(["--domain", "x", "--objects", "65", "--frames", "1"])
-        .env("RUST_LOG", "error")
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    assert!(
-        stderr.contains("--objects") && stderr.contains("0 to 64") && stderr.lines().count() == 1,
-        "{stderr}"
-    );
+    let e = refused(&["--domain", "no.dots", "--frames", "1"]);
+    assert!(e.contains("no.dots"), "{e}");
+    let e = refused(&["--domain", "x", "--objects", "65", "--frames", "1"]);
+    assert!(e.contains("--objects") && e.contains("0 to 64"), "{e}");
 }
 
 #[test]
@@ -509,19 +509,9 @@ fn a_late_camera_shows_the_stage_late_and_a_late_command_reaches_it_late() {
 #[test]
 fn latencies_need_real_time_and_a_summary_that_measured_the_motor() {
     let run = |extra: &[&str]| {
-        let out = Command::new(SIM)
-            .args(["--domain", "latency-refused", "--frames", "1"])
-            .args(extra)
-            .env("RUST_LOG", "error")
-            .output()
-            .unwrap();
-        assert!(
-            matches!(out.status.code(), Some(1 | 2)),
-            "{extra:?}: {out:?}"
-        );
-        let stderr = String::from_utf8(out.stderr).unwrap();
-        assert_eq!(stderr.lines().count(), 1, "{extra:?}: {stderr}");
-        stderr
+        let mut args = vec!["--domain", "latency-refused", "--frames", "1"];
+        args.extend_from_slice(extra);
+        refused(&args)
     };
     let e = run(&["--pace", "lockstep", "--camera-latency-ms", "40"]);
     assert!(e.contains("need --pace realtime"), "{e}");
