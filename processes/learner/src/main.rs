@@ -7,6 +7,7 @@ mod method;
 mod policy;
 mod reproduce;
 mod restore;
+mod rig;
 mod run;
 mod step;
 mod train;

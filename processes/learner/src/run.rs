@@ -1,26 +1,24 @@
 //! `pushq-learner run`: the learner of the pipeline. A step is a command the stage
 //! executed: once the motor reports its motion ended, the first tracked state after it
 //! backs that step up and chooses the next command; stats and atomic checkpoints on the
-//! side. One WaitSet loop, which also ends on SIGINT / SIGTERM.
+//! side. One WaitSet loop, which also ends on SIGINT / SIGTERM. With `--rig-domain`
+//! repeated it serves several rigs, each in its own domain, all learning one table.
 
 use crate::audit::Audit;
 use crate::flags;
 use crate::method::MethodArgs;
-use crate::step::{Answer, StepGate, Verdict};
+use crate::rig::{CheckpointState, RigPorts, RigStep, StepSettings};
+use crate::step::StepGate;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use pushq_learning::table_file::{self, Checkpoints, TableMeta};
 use pushq_learning::{
-    Agent, Collapse, CollapseGuard, Config, CurvePoint, Grid, OnlineConfig, OnlineLearner, QTable,
-    SeenBall, Zeroing, ZeroingGuard,
+    Agent, Collapse, CollapseGuard, Config, Grid, OnlineConfig, OnlineLearner, QTable, Zeroing,
+    ZeroingGuard,
 };
-use pushq_messages::{
-    CommandSender, DOMAIN_ENV, Domain, LearningStats, MotorCommand, MotorReportReceiver,
-    StateReceiver, StatsSender, TrackedState, TruthReceiver, monotonic_ns, waitset,
-};
+use pushq_messages::{DOMAIN_ENV, monotonic_ns, waitset};
 use pushq_process::Throttle;
 use pushq_process::values;
-use pushq_world::Point;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -28,9 +26,14 @@ use tracing::{error, info, warn};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// iceoryx2 domain of the pipeline.
+    /// iceoryx2 domain of the pipeline (of its one rig, without --rig-domain).
     #[arg(long, env = DOMAIN_ENV, default_value = "pushq")]
     domain: String,
+    /// Serve the rig whose pipeline runs in this iceoryx2 domain (repeatable: K of them
+    /// serve K rigs, each with its own state, step and ε-greedy draws, all backing up
+    /// into the one table). Without it, the one rig of --domain.
+    #[arg(long, value_name = "DOMAIN")]
+    rig_domain: Vec<String>,
     /// Start from a table written by `pushq-learner train` (its folder or q.npy).
     /// Without it, the learner continues from the table in --out if there is one.
     #[arg(long, value_name = "TABLE")]
@@ -94,9 +97,6 @@ pub struct RunArgs {
     #[arg(long, hide = true)]
     learn_from_truth: bool,
 }
-
-/// Frames between two stats messages (the status line reads them).
-const STATS_EVERY: u64 = 25;
 
 pub fn run(args: RunArgs) -> Result<()> {
     let mut config = match &args.config {
@@ -174,39 +174,46 @@ pub fn run(args: RunArgs) -> Result<()> {
     );
     learner.set_learning(!args.frozen);
     learner.set_method(&config.method);
+    let domains = rig_domains(&args)?;
+    learner.set_rigs(domains.len());
 
-    let domain = Domain::from_name(&args.domain)?;
-    let node = domain.node("pushq-learner")?;
-    let states = StateReceiver::new(&node)?;
-    let commands = CommandSender::new(&node)?;
-    let reports = MotorReportReceiver::new(&node)?;
-    let mut gate = StepGate::new(
-        Duration::from_millis(args.settle_ms),
-        Duration::from_millis(args.step_timeout_ms),
-    );
-    let stats = StatsSender::new(&node)?;
     let audit_on = args.audit_truth || args.learn_from_truth;
-    let truths = if audit_on {
-        Some(TruthReceiver::new(&node)?)
-    } else {
-        None
-    };
-    let mut audit = audit_on.then(|| {
-        Audit::new(
-            grid,
-            config.reward,
-            config.agent.gamma,
-            &config.world,
-            10_000,
-        )
-    });
+    let ports = domains
+        .iter()
+        .map(|d| RigPorts::open(d, audit_on))
+        .collect::<Result<Vec<_>>>()?;
+    let mut rigs: Vec<RigStep> = (0..ports.len())
+        .map(|index| {
+            let gate = StepGate::new(
+                Duration::from_millis(args.settle_ms),
+                Duration::from_millis(args.step_timeout_ms),
+            );
+            let audit = audit_on.then(|| {
+                Audit::new(
+                    grid,
+                    config.reward,
+                    config.agent.gamma,
+                    &config.world,
+                    10_000,
+                )
+            });
+            RigStep::new(index, gate, audit)
+        })
+        .collect();
     let ws = waitset()?;
-    let state_guard = states.attach_deadline(&ws, Duration::from_millis(args.state_timeout_ms))?;
+    let state_guards = ports
+        .iter()
+        .map(|p| {
+            p.states
+                .attach_deadline(&ws, Duration::from_millis(args.state_timeout_ms))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let tick = ws
         .attach_interval(Duration::from_secs_f64(args.checkpoint_s.max(0.1)))
         .map_err(|e| anyhow::anyhow!("attach checkpoint interval: {e:?}"))?;
     info!(
-        domain = domain.name(),
+        domain = domains.join(","),
+        rigs = domains.len(),
         frozen = args.frozen,
         method = config.method.name(),
         "learner running"
@@ -218,20 +225,19 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     let mut curve_failed = Throttle::default();
     let learner = RefCell::new(learner);
-    let mut command_seq = 0u64;
-    let (mut frames, mut last_frame) = (0u64, 0u64);
-    let test_delay = Duration::from_micros(args.test_delay_us);
-    if !test_delay.is_zero() {
+    let settings = StepSettings {
+        window: args.window.max(1),
+        step_timeout_ms: args.step_timeout_ms,
+        test_delay: Duration::from_micros(args.test_delay_us),
+        learn_from_truth: args.learn_from_truth,
+    };
+    if !settings.test_delay.is_zero() {
         warn!(
-            ?test_delay,
+            test_delay = ?settings.test_delay,
             "test delay: every command is held back on purpose"
         );
     }
-    let mut seen: Vec<SeenBall> = Vec::with_capacity(pushq_messages::MAX_BALLS);
     let mut checkpoint = CheckpointState { step: 0, at_ns: 0 };
-    // A stalled sim or motor would otherwise log one line per frame.
-    let (mut undelivered, mut silent) = (Throttle::default(), Throttle::default());
-    let mut unanswered = Throttle::default();
     // The score of a checkpoint: the newest window, if one closed since the last save.
     let mut score: Option<f64> = None;
     let mut save = |learner: &OnlineLearner,
@@ -258,72 +264,9 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
 
     let ended = pushq_messages::run(&ws, |id| -> Result<bool> {
-        if id.has_event_from(&state_guard) {
-            // Only the newest state: after a stall, answering older frames would make
-            // the sim (or the motors) replay moves that no longer fit what it sees.
-            let Some(sample) = states.latest()? else {
-                return Ok(true);
-            };
-            // The shared-memory sample itself, unless --learn-from-truth replaces it.
-            let from_truth: TrackedState;
-            let mut s: &TrackedState = &sample;
-            if let (Some(a), Some(t)) = (audit.as_mut(), truths.as_ref()) {
-                // The sim sends a frame's truth just after the frame: under load the
-                // tracked state can come first, so wait for it (briefly).
-                let deadline = std::time::Instant::now() + Duration::from_millis(200);
-                loop {
-                    t.drain(|t| a.push_truth(t))?;
-                    if a.has_truth(s.frame_seq) || std::time::Instant::now() > deadline {
-                        break;
-                    }
-                    std::thread::sleep(Duration::from_micros(50));
-                }
-                if args.learn_from_truth {
-                    from_truth = a.as_tracked(s);
-                    s = &from_truth;
-                }
-            }
+        if let Some(r) = state_guards.iter().position(|g| id.has_event_from(g)) {
             let mut l = learner.borrow_mut();
-            // What the stage did with the last command decides whether this state ends
-            // a step: reports are sent before the frames that show their outcome.
-            reports.drain(|r| {
-                if let Answer::NotExecuted(outcome) = gate.report(r) {
-                    tracing::debug!(
-                        command_seq = r.command_seq,
-                        ?outcome,
-                        "not executed: no backup"
-                    );
-                    l.interrupt();
-                }
-            })?;
-            frames += 1;
-            if frames.is_multiple_of(STATS_EVERY) {
-                let _ = stats.send(stats_of(&l, &checkpoint, &gate, args.window.max(1)));
-            }
-            match gate.state(s.stamps.captured, monotonic_ns()) {
-                Verdict::Wait => return Ok(true),
-                Verdict::Act => {}
-                Verdict::ActAfterTimeout => {
-                    if let Some(held) = unanswered.ready() {
-                        warn!(
-                            held,
-                            "command {command_seq}: no report of its end of motion within {} ms \
-                             (is a motor, or the sim, answering on pushq/motor?); not backed up",
-                            args.step_timeout_ms
-                        );
-                    }
-                    l.interrupt();
-                }
-            }
-            let (command, window) = step(&mut l, s, &mut seen, &mut command_seq, test_delay);
-            if let Some(a) = audit.as_mut() {
-                a.observe(
-                    s,
-                    l.transitions(),
-                    l.agent().table(),
-                    command.action().ok().flatten(),
-                );
-            }
+            let window = rigs[r].on_state(&ports[r], &mut l, &settings, &checkpoint)?;
             if let Some(w) = window {
                 score = Some(w.avg_reward);
                 on_window(&mut guard, w.avg_reward, &args.out);
@@ -334,26 +277,8 @@ pub fn run(args: RunArgs) -> Result<()> {
                     warn!(held, "{}: {e}", curve.path.display());
                 }
             }
-            last_frame = s.frame_seq;
-            match commands.send(command) {
-                Ok(()) => gate.sent(
-                    command.command_seq,
-                    monotonic_ns(),
-                    command.action == MotorCommand::STOP,
-                ),
-                Err(e) => {
-                    // Nothing will answer it: no step to wait for.
-                    l.interrupt();
-                    if let Some(held) = undelivered.ready() {
-                        warn!(held, "command for frame {} not delivered: {e}", s.frame_seq);
-                    }
-                }
-            }
-        } else if id.has_missed_deadline(&state_guard) {
-            if let Some(held) = silent.ready() {
-                warn!(held, "no tracked state for {} ms", args.state_timeout_ms);
-            }
-            learner.borrow_mut().interrupt();
+        } else if let Some(r) = state_guards.iter().position(|g| id.has_missed_deadline(g)) {
+            rigs[r].on_silence(&ports[r], &mut learner.borrow_mut(), args.state_timeout_ms);
         } else if id.has_event_from(&tick) {
             let l = learner.borrow();
             // `checkpoint.step` is what the last save held (0 at start: the loaded table).
@@ -379,19 +304,21 @@ pub fn run(args: RunArgs) -> Result<()> {
         Ok(true)
     });
     // Stop the motors before anything else, then keep what was learned.
-    let _ = commands.send(MotorCommand::new(
-        0,
-        command_seq + 1,
-        Default::default(),
-        None,
-    ));
-    if let Some(a) = audit.as_ref() {
-        a.finish();
+    for (p, r) in ports.iter().zip(&rigs) {
+        p.stop(r);
     }
     let l = learner.into_inner();
+    for (p, r) in ports.iter().zip(&rigs) {
+        r.finish(p, &l);
+    }
     if l.is_learning() {
         save(&l, &mut checkpoint, score.take()).context("final checkpoint")?;
-        info!(steps = l.steps(), out = %args.out.display(), "table saved");
+        info!(
+            steps = l.steps(),
+            backups = l.backups(),
+            out = %args.out.display(),
+            "table saved"
+        );
     }
     ended.map(|_| ())
 }
@@ -423,11 +350,6 @@ impl CurveFile {
         // One write per line: a crash loses at most the line being written.
         f.write_all(format!("{step},{avg_reward:.6}\n").as_bytes())
     }
-}
-
-struct CheckpointState {
-    step: u64,
-    at_ns: u64,
 }
 
 /// Says so, loudly, when the windowed reward collapses (and when it comes back).
@@ -484,58 +406,15 @@ fn same_table(a: &Path, b: &Path) -> bool {
     dir(a) == dir(b)
 }
 
-/// One pipeline step for one tracked frame: learn from it, answer it. Also returns the
-/// reward window this step closed, if any.
-fn step(
-    learner: &mut OnlineLearner,
-    s: &TrackedState,
-    seen: &mut Vec<SeenBall>,
-    command_seq: &mut u64,
-    test_delay: Duration,
-) -> (MotorCommand, Option<CurvePoint>) {
-    let mut stamps = s.stamps;
-    stamps.learner_received = monotonic_ns();
-    let mut window = None;
-    let action = match s.tool() {
-        Some(tool) => {
-            seen.clear();
-            seen.extend(s.balls().iter().map(|b| SeenBall {
-                id: b.id,
-                at: Point::new(b.mm[0], b.mm[1]),
-            }));
-            let (action, closed) = learner.observe(Point::new(tool.mm[0], tool.mm[1]), seen);
-            window = closed;
-            Some(action)
-        }
-        None => {
-            // Without the tool there is no state: hold still and start afresh.
-            learner.interrupt();
-            None
-        }
-    };
-    *command_seq += 1;
-    if !test_delay.is_zero() {
-        std::thread::sleep(test_delay);
+/// The domains of the rigs served: each `--rig-domain` once, or the one `--domain`.
+fn rig_domains(args: &RunArgs) -> Result<Vec<String>> {
+    if args.rig_domain.is_empty() {
+        return Ok(vec![args.domain.clone()]);
     }
-    stamps.learner_published = monotonic_ns();
-    (
-        MotorCommand::new(s.frame_seq, *command_seq, stamps, action),
-        window,
-    )
-}
-
-fn stats_of(l: &OnlineLearner, c: &CheckpointState, gate: &StepGate, window: u64) -> LearningStats {
-    LearningStats {
-        steps: l.steps(),
-        // NaN: no window has closed yet (the status line shows "-", not a false 0).
-        avg_reward: l.last_point().map_or(f64::NAN, |p| p.avg_reward),
-        window,
-        epsilon: l.agent().params().epsilon,
-        last_checkpoint_step: c.step,
-        last_checkpoint_ns: c.at_ns,
-        frozen: u8::from(!l.is_learning()),
-        reserved: [0; 7],
-        not_executed: gate.not_executed(),
-        unanswered: gate.unanswered(),
+    for (i, d) in args.rig_domain.iter().enumerate() {
+        if args.rig_domain[..i].contains(d) {
+            bail!("--rig-domain {d}: given twice (one rig per domain)");
+        }
     }
+    Ok(args.rig_domain.clone())
 }

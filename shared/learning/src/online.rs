@@ -1,6 +1,8 @@
 //! Learning from what the camera sees: each tracked frame is one step. Balls are matched
 //! across frames by the tracker's ids and earn the headless trainer's reward on their
-//! observed positions, through a hysteresis that tracking jitter cannot cross.
+//! observed positions, through a hysteresis that tracking jitter cannot cross. Several
+//! rigs can feed one learner: each keeps its own last observation and ε-greedy draws,
+//! all back up into the one table.
 
 use crate::{
     Agent, BallTransition, CurvePoint, Grid, Learner, MethodConfig, QTable, RewardRule,
@@ -68,6 +70,25 @@ struct Previous {
     balls: Vec<Held>,
 }
 
+/// What one rig's steps need of their own: its last observation (a transition spans
+/// one rig's consecutive frames only) and its random draws (ε-greedy, planning).
+struct Rig {
+    rng: Pcg64Mcg,
+    previous: Option<Previous>,
+    steps: u64,
+}
+
+impl Rig {
+    /// Rig 0 draws from `seed` itself, so a one-rig learner is what it always was.
+    fn new(seed: u64, index: usize) -> Rig {
+        Rig {
+            rng: Pcg64Mcg::seed_from_u64(seed.wrapping_add(index as u64)),
+            previous: None,
+            steps: 0,
+        }
+    }
+}
+
 /// The agent acting on observations, one step per frame.
 pub struct OnlineLearner {
     agent: Agent,
@@ -75,9 +96,9 @@ pub struct OnlineLearner {
     reward: RewardRule,
     config: OnlineConfig,
     world: WorldConfig,
-    rng: Pcg64Mcg,
+    seed: u64,
+    rigs: Vec<Rig>,
     learning: bool,
-    previous: Option<Previous>,
     window: RewardWindow,
     steps: u64,
     states: Vec<StateIndex>,
@@ -109,9 +130,9 @@ impl OnlineLearner {
             reward,
             config,
             world,
-            rng: Pcg64Mcg::seed_from_u64(seed),
+            seed,
+            rigs: vec![Rig::new(seed, 0)],
             learning: true,
-            previous: None,
             window: RewardWindow::new(window),
             steps: 0,
             states: Vec::new(),
@@ -147,9 +168,33 @@ impl OnlineLearner {
         self.learning
     }
 
-    /// Backs up the last action's outcome for every ball seen before and now, then
-    /// chooses the next action. Returns the action and, when it closes one, the window.
+    /// Serves `rigs` rigs from now on (1 at start): rig `r` draws from `seed + r`.
+    pub fn set_rigs(&mut self, rigs: usize) {
+        let seed = self.seed;
+        let have = self.rigs.len();
+        self.rigs
+            .extend((have..rigs.max(1)).map(|r| Rig::new(seed, r)));
+        self.rigs.truncate(rigs.max(1));
+    }
+
+    pub fn rigs(&self) -> usize {
+        self.rigs.len()
+    }
+
+    /// [`OnlineLearner::observe_on`] rig 0: the one-rig learner.
     pub fn observe(&mut self, tool: Point, balls: &[SeenBall]) -> (Action, Option<CurvePoint>) {
+        self.observe_on(0, tool, balls)
+    }
+
+    /// Backs up rig `rig`'s last action's outcome for every ball it saw before and sees
+    /// now, into the one table, then chooses that rig's next action. Returns the action
+    /// and, when this step closes one, the reward window (all rigs' steps together).
+    pub fn observe_on(
+        &mut self,
+        rig: usize,
+        tool: Point,
+        balls: &[SeenBall],
+    ) -> (Action, Option<CurvePoint>) {
         let tool_cell = self.grid.cell(tool);
         self.states.clear();
         self.states.extend(
@@ -164,7 +209,7 @@ impl OnlineLearner {
         self.columns.clear();
         self.transitions.clear();
         self.backups.clear();
-        if let Some(prev) = self.previous.take() {
+        if let Some(prev) = self.rigs[rig].previous.take() {
             let mut step_reward: f64 = 0.0;
             self.before.clear();
             self.before.extend(prev.balls.iter().map(|h| h.ball.at));
@@ -226,10 +271,15 @@ impl OnlineLearner {
                 });
             }
             if self.learning {
-                self.method
-                    .step(&mut self.agent, prev.action, &self.backups, &mut self.rng);
+                self.method.step(
+                    &mut self.agent,
+                    prev.action,
+                    &self.backups,
+                    &mut self.rigs[rig].rng,
+                );
             }
             self.steps += 1;
+            self.rigs[rig].steps += 1;
             point = self.window.push(step_reward);
             kept = prev.balls;
         } else {
@@ -237,14 +287,14 @@ impl OnlineLearner {
                 .extend(balls.iter().map(|b| self.grid.cell(b.at).0));
         }
 
-        let action = self.agent.act(&self.states, &mut self.rng);
+        let action = self.agent.act(&self.states, &mut self.rigs[rig].rng);
         kept.clear();
         kept.extend((0..balls.len()).map(|k| Held {
             ball: balls[k],
             state: self.states[k],
             column: self.columns[k],
         }));
-        self.previous = Some(Previous {
+        self.rigs[rig].previous = Some(Previous {
             action,
             tool,
             balls: kept,
@@ -252,10 +302,15 @@ impl OnlineLearner {
         (action, point)
     }
 
-    /// Forgets the last observation (the tool was lost, or the loop paused), so that
-    /// no transition spans the gap.
+    /// [`OnlineLearner::interrupt_on`] rig 0.
     pub fn interrupt(&mut self) {
-        self.previous = None;
+        self.interrupt_on(0);
+    }
+
+    /// Forgets rig `rig`'s last observation (the tool was lost, or the loop paused), so
+    /// that no transition spans the gap; the other rigs' steps go on.
+    pub fn interrupt_on(&mut self, rig: usize) {
+        self.rigs[rig].previous = None;
         self.transitions.clear();
     }
 
@@ -287,8 +342,14 @@ impl OnlineLearner {
         }
     }
 
+    /// Steps backed up into the table, all rigs together.
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Rig `rig`'s steps.
+    pub fn rig_steps(&self, rig: usize) -> u64 {
+        self.rigs[rig].steps
     }
 
     /// The backups of the last [`OnlineLearner::observe`] (none after an interrupt).
@@ -600,6 +661,39 @@ mod tests {
                 "N = {objects}: no push through a chain"
             );
         }
+    }
+
+    /// Two rigs, one table: a transition spans one rig's consecutive frames only, and
+    /// both rigs' backups land in the same table.
+    #[test]
+    fn each_rig_backs_up_its_own_steps_into_the_one_table() {
+        let mut l = learner();
+        l.set_rigs(2);
+        let w = 1.0 / l.grid.cells_per_mm().0;
+        let (a, b) = (Point::new(12.5 * w, 20.0), Point::new(40.5 * w, 60.0));
+        let seen = |at: Point| [SeenBall { id: 0, at }];
+        l.observe_on(0, beside(a), &seen(a));
+        // Rig 1's first frame: nothing of rig 0's is backed up against it.
+        assert!(l.observe_on(1, beside(b), &seen(b)).1.is_none());
+        assert!(l.transitions().is_empty());
+        // Each rig's push pays once, against its own last frame.
+        let a2 = Point::new(15.5 * w, 20.0);
+        assert_eq!(
+            l.observe_on(0, beside(a2), &seen(a2)).1.unwrap().avg_reward,
+            1.0
+        );
+        let b2 = Point::new(43.5 * w, 60.0);
+        assert_eq!(
+            l.observe_on(1, beside(b2), &seen(b2)).1.unwrap().avg_reward,
+            1.0
+        );
+        assert_eq!((l.steps(), l.rig_steps(0), l.rig_steps(1)), (2, 1, 1));
+        // Rig 1 interrupted: its next frame backs nothing up, rig 0 goes on.
+        l.interrupt_on(1);
+        assert!(l.observe_on(1, beside(b2), &seen(b2)).1.is_none());
+        assert!(l.observe_on(0, beside(a2), &seen(a2)).1.is_some());
+        assert_eq!((l.rig_steps(0), l.rig_steps(1)), (2, 1));
+        assert!(l.agent().table().values().iter().any(|&v| v > 0.0));
     }
 
     #[test]
