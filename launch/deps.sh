@@ -18,9 +18,10 @@ PUSHQ_APT_PACKAGES=(
 
 # The iceoryx2 Python package, same version as the Rust crate, for tests/clients.rs; the
 # Rerun SDK of pushq-view's rerun crate (its wheel ships the `rerun` viewer), for
-# tests/view.rs and the live view.
+# tests/view.rs and the live view; Zenoh's Python API, same version as pushq-bridge's
+# zenoh, for python/zenoh_states.py and its test in tests/bridge.rs.
 PUSHQ_PYTHON_VENV=target/pyenv
-PUSHQ_PYTHON_PACKAGES=(iceoryx2==0.10.0 rerun-sdk==0.36.3)
+PUSHQ_PYTHON_PACKAGES=(iceoryx2==0.10.0 rerun-sdk==0.36.3 eclipse-zenoh==1.10.2)
 
 # Where the install steps' full output (apt, dpkg, pip) is appended.
 PUSHQ_INSTALL_LOG=${PUSHQ_INSTALL_LOG:-target/install.log}
@@ -52,7 +53,7 @@ pushq_launch_programs() {
 }
 
 pushq_ensure_python_client() {
-  if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2, rerun' 2>/dev/null; then
+  if "$PUSHQ_PYTHON_VENV/bin/python" -c 'import iceoryx2, rerun, zenoh' 2>/dev/null; then
     return
   fi
   pushq_step "python3 -m venv $PUSHQ_PYTHON_VENV (Python client and view tests)" \

@@ -1,167 +1,130 @@
-//! The loop across two hosts: two network namespaces joined by a veth pair, a rig host
-//! (pushq-sim with its real-time GRBL stage, tracker, bridge; iceoryx2 domain A) and a
-//! learner host (bridge, learner; domain B), each under its own pushq-supervisor. The loop
-//! closes over Zenoh; the link is cut for 3 s (`ip link set down`) and restored, and the
-//! loop must flow again within a second of its return. Needs root (`ip netns`).
+//! The loop across two hosts: two network namespaces, a rig host (pushq-sim with its
+//! real-time GRBL stage, tracker, bridge; iceoryx2 domain A) and a learner host (bridge,
+//! learner; domain B), each under its own pushq-supervisor. Over a veth pair the loop
+//! closes over Zenoh, the link is cut for 3 s (`ip link set down`) and must flow again
+//! within a second of its return; over a link delaying every packet 5 ms ± 2 ms (a lab
+//! network) the loop keeps its step rate. Needs root (`ip netns`): without it they fail.
 
 use std::path::Path;
-use std::process::{Child, Command};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use pushq_e2e::netns::{Hosts, RIG_IP};
 use pushq_e2e::{
-    DomainProcesses, bin, eventually, pids_in_domain, signal, spawn_in_domain, unique_domain,
-    wait_with_limit,
+    DomainProcesses, Supervised, eventually, launch_process, python, spawn_in_domain,
+    unique_domain, wait_with_limit,
 };
+use pushq_messages::iceoryx2::prelude::{Node as IoxNode, ipc};
 use pushq_messages::{
-    Domain, GroundTruth, LearningStats, MotorOutcome, MotorReport, Receiver, monotonic_ns,
+    GroundTruth, LearningStats, MotorOutcome, MotorReport, Receiver, monotonic_ns,
 };
 
-const RIG_IP: &str = "10.77.0.1";
-const LEARNER_IP: &str = "10.77.0.2";
+type Node = IoxNode<ipc::Service>;
 
-/// Two namespaces and the veth between them, removed on drop.
-struct Hosts {
-    rig: String,
-    learner: String,
-    rig_dev: String,
-}
+/// The namespace tests run one at a time: each is a whole pipeline on two hosts, and two
+/// at once on 2 cores would measure each other.
+static TWO_HOSTS: Mutex<()> = Mutex::new(());
 
-fn ip(args: &[&str]) {
-    let out = Command::new("ip").args(args).output().expect("run ip");
+fn two_hosts() -> std::sync::MutexGuard<'static, ()> {
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
     assert!(
-        out.status.success(),
-        "ip {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
+        root,
+        "the bridge tests need root for ip netns and veth pairs: run them as root"
     );
+    TWO_HOSTS.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-impl Hosts {
-    fn new() -> Hosts {
-        let id = std::process::id();
-        let h = Hosts {
-            rig: format!("pq-rig-{id}"),
-            learner: format!("pq-lrn-{id}"),
-            rig_dev: format!("pqr{id}"),
-        };
-        let lrn_dev = format!("pql{id}");
-        ip(&["netns", "add", &h.rig]);
-        ip(&["netns", "add", &h.learner]);
-        ip(&[
-            "link", "add", &h.rig_dev, "type", "veth", "peer", "name", &lrn_dev,
-        ]);
-        ip(&["link", "set", &h.rig_dev, "netns", &h.rig]);
-        ip(&["link", "set", &lrn_dev, "netns", &h.learner]);
-        for (ns, dev, addr) in [
-            (&h.rig, &h.rig_dev, RIG_IP),
-            (&h.learner, &lrn_dev, LEARNER_IP),
-        ] {
-            ip(&["-n", ns, "addr", "add", &format!("{addr}/24"), "dev", dev]);
-            ip(&["-n", ns, "link", "set", dev, "up"]);
-            ip(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        h
-    }
-
-    fn rig_link(&self, up: bool) {
-        let state = if up { "up" } else { "down" };
-        ip(&["-n", &self.rig, "link", "set", &self.rig_dev, state]);
-    }
+/// The rig's bridge listens here (inside the rig's namespace).
+fn endpoint() -> String {
+    format!("tcp/{RIG_IP}:7447")
 }
 
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        // Deleting a namespace deletes the veth pair with it.
-        for ns in [&self.rig, &self.learner] {
-            let _ = Command::new("ip").args(["netns", "del", ns]).output();
-        }
-    }
-}
-
-/// One host's pushq-supervisor, run inside its namespace.
-struct Host {
-    domain: String,
-    child: Child,
-    log: std::path::PathBuf,
-}
-
-impl Host {
-    fn start(ns: &str, dir: &Path, name: &str, domain: &str, processes: &str) -> Host {
-        let file = dir.join(format!("{name}.toml"));
-        std::fs::write(
-            &file,
-            format!("domain = \"{domain}\"\nstatus_interval_s = 1.0\n{processes}"),
-        )
-        .unwrap();
-        let log = dir.join(format!("{name}.log"));
-        let out = std::fs::File::create(&log).unwrap();
-        let child = Command::new("ip")
-            .args(["netns", "exec", ns])
-            .arg(bin("pushq-supervisor"))
-            .arg(&file)
-            .env("RUST_LOG", "info")
-            .stdin(std::process::Stdio::null())
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .expect("start ip netns exec pushq-supervisor");
-        Host {
-            domain: domain.to_string(),
-            child,
-            log,
-        }
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    fn domain(&self) -> Domain {
-        Domain::from_name(&self.domain).unwrap()
-    }
-
-    /// Ctrl-C, a clean exit, and no process or file of the domain left.
-    fn stop(mut self) {
-        signal(&self.child, libc::SIGINT);
-        let status = wait_with_limit(&mut self.child, Duration::from_secs(20));
-        assert!(
-            status.success(),
-            "supervisor exit {status}:\n{}",
-            self.log()
-        );
-        assert!(
-            eventually(Duration::from_secs(2), || pids_in_domain(&self.domain)
-                .is_empty()),
-            "processes left: {:?}",
-            pids_in_domain(&self.domain)
-        );
-        let left = self.domain().leftovers();
-        assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
-    }
-}
-
-impl Drop for Host {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
-fn process(name: &str, program: &str, args: &[&str], ready: &[&str]) -> String {
-    let q = |v: &[&str]| {
-        v.iter()
-            .map(|a| format!("{a:?}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    format!(
-        "\n[[process]]\nname = \"{name}\"\nprogram = \"{}\"\nargs = [{}]\nready = [{}]\n",
-        bin(program).display(),
-        q(args),
-        q(ready)
+/// A bridge of rig `r1` over [`endpoint`]: `way` is `--listen` (the rig) or `--connect`.
+fn bridge(out: &str, inc: &str, way: &str) -> String {
+    launch_process(
+        "bridge",
+        "pushq-bridge",
+        &[
+            "--rig",
+            "r1",
+            "--out",
+            out,
+            "--in",
+            inc,
+            way,
+            &endpoint(),
+            "--insecure",
+            "--status-interval-s",
+            "1",
+        ],
+        if way == "--connect" {
+            &["pushq/state"]
+        } else {
+            &[]
+        },
     )
+}
+
+/// The rig host: sim at 25 frames/s with its GRBL stage, tracker, bridge listening.
+fn start_rig(hosts: &Hosts, dir: &Path) -> Supervised {
+    let rig = Hosts::supervise(
+        &hosts.rig,
+        dir,
+        "rig",
+        &unique_domain("bridge-rig"),
+        &[
+            launch_process(
+                "sim",
+                "pushq-sim",
+                &["--pace", "realtime", "--fps", "25"],
+                &["pushq/frames"],
+            ),
+            launch_process("tracker", "pushq-tracker", &[], &["pushq/state"]),
+            bridge("state,motor", "command,stats", "--listen"),
+        ]
+        .concat(),
+    );
+    let a = rig.domain();
+    assert!(
+        eventually(Duration::from_secs(30), || a
+            .service_exists("pushq/frames")
+            .unwrap_or(false)),
+        "the rig did not start:\n{}",
+        rig.log()
+    );
+    rig
+}
+
+/// [`start_rig`] and the learner host: bridge connecting, `pushq-learner run --fresh`.
+fn start_both(hosts: &Hosts, dir: &Path) -> (Supervised, Supervised) {
+    let rig = start_rig(hosts, dir);
+    let learner_out = dir.join("learner");
+    let learner = Hosts::supervise(
+        &hosts.learner,
+        dir,
+        "learner",
+        &unique_domain("bridge-lrn"),
+        &[
+            bridge("command,stats", "state,motor", "--connect"),
+            launch_process(
+                "learner",
+                "pushq-learner",
+                &["run", "--fresh", "--out", learner_out.to_str().unwrap()],
+                &[],
+            ),
+        ]
+        .concat(),
+    );
+    let b = learner.domain();
+    assert!(
+        eventually(Duration::from_secs(30), || b
+            .service_exists("pushq/command")
+            .unwrap_or(false)),
+        "the learner host did not start:\n{}",
+        learner.log()
+    );
+    (rig, learner)
 }
 
 /// What the test sees of both domains, polled every 2 ms.
@@ -174,10 +137,23 @@ struct Watch {
     magnet: Vec<(Instant, [f64; 2])>,
     /// (seen at, report) on the learner host.
     crossed: Vec<(Instant, MotorReport)>,
-    steps: u64,
+    /// The learner's newest stats.
+    last: LearningStats,
 }
 
 impl Watch {
+    /// Watches the rig's domain and the learner host's.
+    fn new(rig: &Node, learner: &Node) -> Watch {
+        Watch {
+            truth: Receiver::new(rig).unwrap(),
+            reports: Receiver::new(learner).unwrap(),
+            stats: Receiver::new(learner).unwrap(),
+            magnet: Vec::new(),
+            crossed: Vec::new(),
+            last: LearningStats::default(),
+        }
+    }
+
     fn poll_for(&mut self, d: Duration) {
         let end = Instant::now() + d;
         while Instant::now() < end {
@@ -195,7 +171,7 @@ impl Watch {
             self.crossed.push((now, *r));
         }
         while let Some(s) = self.stats.receive().unwrap() {
-            self.steps = s.steps;
+            self.last = *s;
         }
     }
 
@@ -207,125 +183,89 @@ impl Watch {
     }
 }
 
-#[test]
-fn the_loop_crosses_two_hosts_and_flows_again_after_a_link_cut() {
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("SKIPPED: the bridge test needs root for ip netns and veth pairs");
-        return;
-    }
-    let hosts = Hosts::new();
-    let dir = tempfile::tempdir().unwrap();
-    let (rig_domain, learner_domain) = (unique_domain("bridge-rig"), unique_domain("bridge-lrn"));
-    let endpoint = format!("tcp/{RIG_IP}:7447");
-    let rig = Host::start(
-        &hosts.rig,
-        dir.path(),
-        "rig",
-        &rig_domain,
-        &[
-            process(
-                "sim",
-                "pushq-sim",
-                &["--pace", "realtime", "--fps", "25"],
-                &["pushq/frames"],
-            ),
-            process("tracker", "pushq-tracker", &[], &["pushq/state"]),
-            process(
-                "bridge",
-                "pushq-bridge",
-                &[
-                    "--rig",
-                    "r1",
-                    "--out",
-                    "state,motor",
-                    "--in",
-                    "command,stats",
-                    "--listen",
-                    &endpoint,
-                    "--insecure",
-                    "--status-interval-s",
-                    "1",
-                ],
-                &[],
-            ),
-        ]
-        .concat(),
-    );
-    let learner_out = dir.path().join("learner");
-    let learner = Host::start(
-        &hosts.learner,
-        dir.path(),
-        "learner",
-        &learner_domain,
-        &[
-            process(
-                "bridge",
-                "pushq-bridge",
-                &[
-                    "--rig",
-                    "r1",
-                    "--out",
-                    "command,stats",
-                    "--in",
-                    "state,motor",
-                    "--connect",
-                    &endpoint,
-                    "--insecure",
-                    "--status-interval-s",
-                    "1",
-                ],
-                &["pushq/state"],
-            ),
-            process(
-                "learner",
-                "pushq-learner",
-                &["run", "--fresh", "--out", learner_out.to_str().unwrap()],
-                &[],
-            ),
-        ]
-        .concat(),
-    );
-    let (a, b) = (rig.domain(), learner.domain());
-    assert!(
-        eventually(Duration::from_secs(30), || {
-            a.service_exists("pushq/frames").unwrap_or(false)
-                && b.service_exists("pushq/command").unwrap_or(false)
-        }),
-        "pipelines did not start:\n{}\n{}",
-        rig.log(),
-        learner.log()
-    );
-    let (node_a, node_b) = (a.node("e2e-test").unwrap(), b.node("e2e-test").unwrap());
-    let mut w = Watch {
-        truth: Receiver::new(&node_a).unwrap(),
-        reports: Receiver::new(&node_b).unwrap(),
-        stats: Receiver::new(&node_b).unwrap(),
-        magnet: Vec::new(),
-        crossed: Vec::new(),
-        steps: 0,
-    };
-
-    // The loop closes across the hosts: the rig's reports, second ones (Completed)
-    // included, reach the learner, and the learner counts steps.
+/// The loop closes across the hosts: the rig's reports, second ones (Completed) included,
+/// reach the learner, and the learner counts steps.
+fn loop_closes(w: &mut Watch, rig: &Supervised, learner: &Supervised) {
     let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(40) && (w.completed() < 25 || w.steps == 0) {
+    while start.elapsed() < Duration::from_secs(40) && (w.completed() < 25 || w.last.steps == 0) {
         w.poll_for(Duration::from_millis(50));
     }
     assert!(
-        w.completed() >= 25 && w.steps > 0,
+        w.completed() >= 25 && w.last.steps > 0,
         "{} Completed reports crossed, {} learner steps in {:?}\nrig:\n{}\nlearner:\n{}",
         w.completed(),
-        w.steps,
+        w.last.steps,
         start.elapsed(),
         rig.log(),
         learner.log()
     );
-    let steps_before = w.steps;
+}
+
+/// What the loop did over one stretch of time.
+#[derive(Debug)]
+struct Stretch {
+    /// Frames the rig's sim showed (one truth each).
+    frames: usize,
+    steps: u64,
+    unanswered: u64,
+    /// One way across the link, from the reports' stamps (one machine, one clock):
+    /// the state (tracker_published -> learner_received) and its command
+    /// (learner_published -> motor_received), sorted.
+    state_leg: Vec<Duration>,
+    command_leg: Vec<Duration>,
+}
+
+impl Stretch {
+    fn watch(w: &mut Watch, d: Duration) -> Stretch {
+        let (frames, crossed, stats) = (w.magnet.len(), w.crossed.len(), w.last);
+        w.poll_for(d);
+        let leg = |a: u64, b: u64| (a != 0 && b >= a).then(|| Duration::from_nanos(b - a));
+        let reports = &w.crossed[crossed..];
+        let mut state_leg: Vec<Duration> = reports
+            .iter()
+            .filter_map(|(_, r)| leg(r.stamps.tracker_published, r.stamps.learner_received))
+            .collect();
+        let mut command_leg: Vec<Duration> = reports
+            .iter()
+            .filter_map(|(_, r)| leg(r.stamps.learner_published, r.stamps.motor_received))
+            .collect();
+        state_leg.sort();
+        command_leg.sort();
+        Stretch {
+            frames: w.magnet.len() - frames,
+            steps: w.last.steps - stats.steps,
+            unanswered: w.last.unanswered - stats.unanswered,
+            state_leg,
+            command_leg,
+        }
+    }
+
+    fn frames_per_step(&self) -> f64 {
+        self.frames as f64 / self.steps.max(1) as f64
+    }
+
+    fn median(v: &[Duration]) -> Duration {
+        v.get(v.len() / 2).copied().unwrap_or_default()
+    }
+}
+
+#[test]
+fn the_loop_crosses_two_hosts_and_flows_again_after_a_link_cut() {
+    let _one = two_hosts();
+    let hosts = Hosts::veth();
+    let dir = tempfile::tempdir().unwrap();
+    let (rig, learner) = start_both(&hosts, dir.path());
+    let (a, b) = (rig.domain(), learner.domain());
+    let (node_a, node_b) = (a.node("e2e-test").unwrap(), b.node("e2e-test").unwrap());
+    let mut w = Watch::new(&node_a, &node_b);
+
+    let start = Instant::now();
+    loop_closes(&mut w, &rig, &learner);
+    let steps_before = w.last.steps;
     eprintln!(
         "loop closed: {} Completed reports crossed, {} steps, after {:?}",
         w.completed(),
-        w.steps,
+        w.last.steps,
         start.elapsed()
     );
 
@@ -397,9 +337,9 @@ fn the_loop_crosses_two_hosts_and_flows_again_after_a_link_cut() {
     );
     w.poll_for(Duration::from_secs(3));
     assert!(
-        w.steps > steps_before,
+        w.last.steps > steps_before,
         "no learner step after the cut: {}",
-        w.steps
+        w.last.steps
     );
     let learner_log = learner.log();
     for line in ["link up: peer", "link down: peer"] {
@@ -407,8 +347,135 @@ fn the_loop_crosses_two_hosts_and_flows_again_after_a_link_cut() {
     }
     drop(w);
     drop((node_a, node_b));
-    learner.stop();
-    rig.stop();
+    learner.stop(libc::SIGINT);
+    rig.stop(libc::SIGINT);
+}
+
+/// A lab network instead of a veth: every packet both ways held 5 ms ± 2 ms (what `tc
+/// netem delay 5ms 2ms` would do on each end, in order). The same pipeline runs 10 s with
+/// no delay, then 10 s delayed: the delay is on both legs of every step, no command is
+/// lost to it (none unanswered, which a stale refusal would also show), and the step rate
+/// holds: each step's path grows by two legs of at most 7 ms, less than one 40 ms frame,
+/// so a step may wait one more frame, no more.
+#[test]
+fn over_a_lab_network_of_5_ms_and_2_ms_jitter_the_loop_keeps_its_step_rate() {
+    const MS: Duration = Duration::from_millis(1);
+    let _one = two_hosts();
+    let hosts = Hosts::delayed();
+    let dir = tempfile::tempdir().unwrap();
+    let (rig, learner) = start_both(&hosts, dir.path());
+    let (a, b) = (rig.domain(), learner.domain());
+    let (node_a, node_b) = (a.node("e2e-test").unwrap(), b.node("e2e-test").unwrap());
+    let mut w = Watch::new(&node_a, &node_b);
+    loop_closes(&mut w, &rig, &learner);
+
+    let plain = Stretch::watch(&mut w, Duration::from_secs(10));
+    hosts.set_delay(5 * MS, 2 * MS);
+    w.poll_for(Duration::from_secs(1));
+    let delayed = Stretch::watch(&mut w, Duration::from_secs(10));
+    for (name, s) in [("no delay", &plain), ("5 ms ± 2 ms", &delayed)] {
+        eprintln!(
+            "{name}: {} frames, {} steps ({:.2} frames a step), {} unanswered; one way: \
+             state {:?}..{:?} (median {:?}), command {:?}..{:?} (median {:?})",
+            s.frames,
+            s.steps,
+            s.frames_per_step(),
+            s.unanswered,
+            s.state_leg.first().copied().unwrap_or_default(),
+            s.state_leg.last().copied().unwrap_or_default(),
+            Stretch::median(&s.state_leg),
+            s.command_leg.first().copied().unwrap_or_default(),
+            s.command_leg.last().copied().unwrap_or_default(),
+            Stretch::median(&s.command_leg),
+        );
+    }
+    let logs = || format!("rig:\n{}\nlearner:\n{}", rig.log(), learner.log());
+    assert!(
+        plain.steps >= 20 && delayed.steps >= 20,
+        "steps {} then {} in 10 s\n{}",
+        plain.steps,
+        delayed.steps,
+        logs()
+    );
+    // The delay line is in the path: every state and command crossed it, held at least
+    // 5 - 2 ms (with no delay a leg is well under a millisecond).
+    for (leg, v) in [
+        ("state", &delayed.state_leg),
+        ("command", &delayed.command_leg),
+    ] {
+        assert!(v.len() >= 20, "{leg}: {} reports with both stamps", v.len());
+        assert!(v[0] >= 3 * MS, "{leg} leg {:?} < 3 ms: not delayed", v[0]);
+    }
+    assert!(hosts.packets_delayed() > 0);
+    assert_eq!(
+        (plain.unanswered, delayed.unanswered),
+        (0, 0),
+        "commands unanswered (lost, or refused as stale)\n{}",
+        logs()
+    );
+    assert!(
+        delayed.frames_per_step() <= plain.frames_per_step() + 1.25,
+        "the step rate fell: {:.2} frames a step delayed, {:.2} without\n{}",
+        delayed.frames_per_step(),
+        plain.frames_per_step(),
+        logs()
+    );
+    drop(w);
+    drop((node_a, node_b));
+    learner.stop(libc::SIGINT);
+    rig.stop(libc::SIGINT);
+}
+
+/// python/zenoh_states.py, a Zenoh client written from docs/bridge.md (eclipse-zenoh from
+/// PyPI in the venv), run on the learner host: it prints the rig's tracked states, decoded
+/// with python/pushq.py, straight from the rig's bridge.
+#[test]
+fn a_python_zenoh_client_prints_the_rigs_tracked_states_from_the_other_host() {
+    let _one = two_hosts();
+    let hosts = Hosts::veth();
+    let dir = tempfile::tempdir().unwrap();
+    let rig = start_rig(&hosts, dir.path());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut client = Hosts::exec(&hosts.learner, python())
+        .arg(root.join("python/zenoh_states.py"))
+        .args(["--connect", &endpoint(), "--rig", "r1", "--count", "25"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the Python client");
+    let status = wait_with_limit(&mut client, Duration::from_secs(60));
+    let out = client.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(status.success(), "{stderr}\nrig:\n{}", rig.log());
+    // "frame_seq ball_count tool_found tool_x tool_y" then x y of each ball.
+    let rows: Vec<Vec<f64>> = stdout
+        .lines()
+        .map(|l| l.split_whitespace().map(|w| w.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 25, "{stdout}");
+    assert!(
+        rows.windows(2).all(|p| p[1][0] > p[0][0]),
+        "frame_seq increases: {stdout}"
+    );
+    // The sim's default world: 10 balls on a 141.34 x 106.005 mm slide, all tracked.
+    let on_slide = |x: f64, y: f64| (-3.0..=144.4).contains(&x) && (-3.0..=109.0).contains(&y);
+    for r in &rows {
+        assert_eq!(r[1], 10.0, "10 balls: {r:?}");
+        assert_eq!(r.len(), 5 + 2 * 10, "{r:?}");
+        assert_eq!(r[2], 1.0, "tool found: {r:?}");
+        for xy in r[3..].chunks(2) {
+            assert!(on_slide(xy[0], xy[1]), "{xy:?} off the slide: {r:?}");
+        }
+        // Not a zeroed or garbled state: the balls are apart.
+        assert!(
+            r[5..].chunks(2).any(|xy| xy[0] != r[5] || xy[1] != r[6]),
+            "{r:?}"
+        );
+    }
+    rig.stop(libc::SIGINT);
 }
 
 /// Zenoh's user-password authentication: a peer with the password the rig's bridge lists

@@ -2,22 +2,18 @@
 //! the real sim, tracker and learner processes over iceoryx2 in a domain of its own.
 
 use pushq_e2e::{
-    bin, command, eventually, pids_in_domain, signal, spawn_supervisor, unique_domain,
-    wait_with_limit,
+    Supervised, bin, command, eventually, pids_in_domain, spawn_supervisor, unique_domain,
 };
 use pushq_messages::{
     CommandReceiver, Domain, GroundTruth, LearningStats, MotorOutcome, MotorReport,
     MotorReportReceiver, MotorReportSender, Receiver, StateReceiver, TrackedState,
 };
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::process::Child;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 struct Pipeline {
-    domain: String,
-    child: Child,
-    log: PathBuf,
+    supervisor: Supervised,
     _dir: tempfile::TempDir,
 }
 
@@ -76,27 +72,28 @@ args = [{}]
     let file = dir.path().join("launch.toml");
     std::fs::write(&file, launch).unwrap();
     let log = dir.path().join("supervisor.log");
-    let child = spawn_supervisor(&file, &log);
     Pipeline {
-        domain,
-        child,
-        log,
+        supervisor: Supervised::new(spawn_supervisor(&file, &log), &domain, log),
         _dir: dir,
     }
 }
 
 impl Pipeline {
     fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
+        self.supervisor.log()
     }
 
     fn domain(&self) -> Domain {
-        Domain::from_name(&self.domain).unwrap()
+        self.supervisor.domain()
+    }
+
+    fn name(&self) -> &str {
+        self.supervisor.name()
     }
 
     /// The pid of this pipeline's process `program` (e.g. `pushq-tracker`).
     fn pid_of(&self, program: &str) -> u32 {
-        pids_in_domain(&self.domain)
+        pids_in_domain(self.name())
             .into_iter()
             // /proc's comm keeps 15 characters of the name.
             .find(|(_, n)| program.starts_with(n.as_str()))
@@ -115,31 +112,8 @@ impl Pipeline {
     }
 
     /// Stops with `sig` and checks that nothing of the pipeline is left.
-    fn stop(mut self, sig: libc::c_int) {
-        signal(&self.child, sig);
-        let status = wait_with_limit(&mut self.child, Duration::from_secs(20));
-        assert!(
-            status.success(),
-            "supervisor exit {status}; log:\n{}",
-            self.log()
-        );
-        assert!(
-            eventually(Duration::from_secs(2), || pids_in_domain(&self.domain)
-                .is_empty()),
-            "processes left: {:?}",
-            pids_in_domain(&self.domain)
-        );
-        let left = self.domain().leftovers();
-        assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
-    }
-}
-
-impl Drop for Pipeline {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
+    fn stop(self, sig: libc::c_int) {
+        self.supervisor.stop(sig);
     }
 }
 
@@ -339,7 +313,7 @@ fn ctrl_c_leaves_no_process_and_no_file() {
     let p = start("sigint", &[], "never");
     let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
     assert!(states.len() >= 50, "log:\n{}", p.log());
-    let names: Vec<String> = pids_in_domain(&p.domain)
+    let names: Vec<String> = pids_in_domain(p.name())
         .into_iter()
         .map(|(_, n)| n)
         .collect();
@@ -385,7 +359,7 @@ fn pause_each_process(tag: &str, sim_args: &[&str]) {
             p.log()
         );
         assert!(
-            pids_in_domain(&p.domain).iter().any(|(q, _)| *q == pid),
+            pids_in_domain(p.name()).iter().any(|(q, _)| *q == pid),
             "{name} exited after SIGCONT (round {round}); log:\n{}",
             p.log()
         );
@@ -410,7 +384,7 @@ fn a_killed_tracker_comes_back_and_the_loop_resumes() {
     let p = start("restart", &[], "on-failure");
     let (before, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 50);
     assert!(before.len() >= 50, "log:\n{}", p.log());
-    let tracker = pids_in_domain(&p.domain)
+    let tracker = pids_in_domain(p.name())
         .into_iter()
         .find(|(_, n)| n.starts_with("pushq-tracker"))
         .expect("tracker running");
@@ -428,7 +402,7 @@ fn a_killed_tracker_comes_back_and_the_loop_resumes() {
         "loop did not resume; log:\n{}",
         p.log()
     );
-    let new_tracker = pids_in_domain(&p.domain)
+    let new_tracker = pids_in_domain(p.name())
         .into_iter()
         .find(|(_, n)| n.starts_with("pushq-tracker"));
     assert!(new_tracker.is_some_and(|(pid, _)| pid != tracker.0));
@@ -472,7 +446,7 @@ fn a_tracker_killed_six_times_comes_back_fast_each_time() {
         last_seq = more.iter().map(|s| s.frame_seq).max().unwrap_or(newest);
     }
     assert!(
-        p.child.try_wait().unwrap().is_none(),
+        p.supervisor.running(),
         "the pipeline ended; log:\n{}",
         p.log()
     );
@@ -494,7 +468,7 @@ fn a_table_for_another_grid_stops_the_pipeline_with_a_clear_error() {
         .unwrap();
     assert!(o.status.success());
     let mut p = start("badgrid", &["--table", table.to_str().unwrap()], "never");
-    let status = wait_with_limit(&mut p.child, Duration::from_secs(30));
+    let status = p.supervisor.wait(Duration::from_secs(30));
     assert!(!status.success());
     let log = p.log();
     assert!(
@@ -503,7 +477,7 @@ fn a_table_for_another_grid_stops_the_pipeline_with_a_clear_error() {
     );
     assert!(log.contains("learner exited"), "log:\n{log}");
     assert!(eventually(Duration::from_secs(2), || pids_in_domain(
-        &p.domain
+        p.name()
     )
     .is_empty()));
     assert!(
@@ -519,7 +493,7 @@ fn a_second_frame_publisher_is_refused() {
     let (states, _) = watch(&p, Duration::from_secs(30), false, |s, _| s.len() >= 10);
     assert!(states.len() >= 10, "log:\n{}", p.log());
     let o = std::process::Command::new(bin("pushq-sim"))
-        .env("PUSHQ_DOMAIN", &p.domain)
+        .env("PUSHQ_DOMAIN", p.name())
         .args(["--pace", "lockstep"])
         .output()
         .unwrap();

@@ -1,5 +1,8 @@
 //! Helpers for the end-to-end tests: finding the built process binaries, running them,
-//! and signalling them as a user's terminal would.
+//! and signalling them as a user's terminal would. [`netns`] makes two hosts on one
+//! machine for the bridge.
+
+pub mod netns;
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Output};
@@ -52,6 +55,111 @@ pub fn spawn_supervisor(file: &std::path::Path, log: &std::path::Path) -> Child 
         .stdin(std::process::Stdio::null())
         .spawn()
         .expect("start pushq-supervisor")
+}
+
+/// A `pushq-supervisor` a test started for one domain (with [`spawn_supervisor`] or in a
+/// network namespace), its output in a log file. Dropping it kills the supervisor (a failed
+/// assertion included); [`Supervised::stop`] stops it as a user does and checks it left
+/// nothing behind.
+pub struct Supervised {
+    domain: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Supervised {
+    /// `child` is the supervisor of `domain`, writing to the file `log`.
+    pub fn new(child: Child, domain: &str, log: PathBuf) -> Supervised {
+        Supervised {
+            domain: domain.to_string(),
+            child,
+            log,
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        &self.domain
+    }
+
+    pub fn domain(&self) -> pushq_messages::Domain {
+        pushq_messages::Domain::from_name(&self.domain).expect("a valid domain name")
+    }
+
+    /// The log so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Whether the supervisor still runs.
+    pub fn running(&mut self) -> bool {
+        self.child.try_wait().expect("try_wait").is_none()
+    }
+
+    /// Waits for the supervisor to exit by itself, failing the test after `limit`.
+    pub fn wait(&mut self, limit: Duration) -> std::process::ExitStatus {
+        wait_with_limit(&mut self.child, limit)
+    }
+
+    /// Sends `sig` (SIGINT as Ctrl-C, SIGTERM) and asserts a clean exit within 20 s, no
+    /// process of the domain left and no iceoryx2 file of it.
+    pub fn stop(mut self, sig: libc::c_int) {
+        signal(&self.child, sig);
+        let status = wait_with_limit(&mut self.child, Duration::from_secs(20));
+        assert!(
+            status.success(),
+            "supervisor exit {status}; log:\n{}",
+            self.log()
+        );
+        assert!(
+            eventually(Duration::from_secs(2), || pids_in_domain(&self.domain)
+                .is_empty()),
+            "processes left: {:?}",
+            pids_in_domain(&self.domain)
+        );
+        let left = self.domain().leftovers();
+        assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
+    }
+}
+
+impl Drop for Supervised {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The venv's Python (target/pyenv, made by launch/deps.sh's `pushq_ensure_python_client`
+/// with iceoryx2, rerun-sdk and eclipse-zenoh); `PUSHQ_PYTHON` overrides it.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("PUSHQ_PYTHON") {
+        return p.into();
+    }
+    let py = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python");
+    assert!(
+        py.exists(),
+        "{} missing: run ./launch/test (it creates the venv)",
+        py.display()
+    );
+    py
+}
+
+/// One `[[process]]` table of a launch file: pushq binary `program` (its path in this
+/// build) with `args`, ready once the services `ready` exist.
+pub fn launch_process(name: &str, program: &str, args: &[&str], ready: &[&str]) -> String {
+    let q = |v: &[&str]| {
+        v.iter()
+            .map(|a| format!("{a:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    format!(
+        "\n[[process]]\nname = \"{name}\"\nprogram = \"{}\"\nargs = [{}]\nready = [{}]\n",
+        bin(program).display(),
+        q(args),
+        q(ready)
+    )
 }
 
 /// Runs to completion, returning the output; panics with stderr if it cannot start.
