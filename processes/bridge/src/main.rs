@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use pushq_bridge::{BridgeConfig, Service, UserPassword, run};
+use pushq_bridge::{BridgeConfig, Refusals, Service, TlsFiles, UserPassword, init_logging, run};
 use pushq_messages::{DOMAIN_ENV, Domain};
 use pushq_process::values;
 
@@ -40,6 +40,17 @@ struct Args {
     /// that move the stage.
     #[arg(long)]
     insecure: bool,
+    /// This host's certificate (PEM), signed by --tls-ca: presented to every peer, when
+    /// listening and when connecting. Needed by `tls/` endpoints.
+    #[arg(long, value_name = "FILE", requires_all = ["tls_key", "tls_ca"])]
+    tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// The CA (PEM) every peer's certificate must be signed by: a peer without one is
+    /// refused (mutual authentication).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_ca: Option<PathBuf>,
     /// A link silent this long is closed and dialled again.
     #[arg(long, value_name = "MS", default_value_t = 1000, allow_negative_numbers = true,
           value_parser = values::count(100u64, 60_000, "ms"))]
@@ -68,10 +79,19 @@ fn service(s: &str) -> Result<Service, String> {
 }
 
 fn main() -> ExitCode {
-    pushq_process::run("pushq-bridge", real_main)
+    // As pushq_process::run, with the layer that hears Zenoh's refusals.
+    let refusals = init_logging();
+    match real_main(&refusals) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let line = format!("{e:#}").replace('\n', " ");
+            eprintln!("pushq-bridge: error: {line}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
-fn real_main() -> anyhow::Result<()> {
+fn real_main(refusals: &Refusals) -> anyhow::Result<()> {
     let args: Args = values::parse_args();
     let domain = Domain::from_name(&args.domain)?;
     let auth = match (args.user, args.password_file, args.peers_file) {
@@ -106,9 +126,13 @@ fn real_main() -> anyhow::Result<()> {
         max_command_age: Duration::from_millis(args.max_command_age_ms),
         status_interval: Duration::from_secs_f64(args.status_interval_s),
         auth,
+        tls: match (args.tls_cert, args.tls_key, args.tls_ca) {
+            (Some(cert), Some(key), Some(ca)) => Some(TlsFiles { cert, key, ca }),
+            _ => None,
+        },
     }
     .check()?;
-    let s = run(&domain, &config).with_context(|| format!("domain {}", domain.name()))?;
+    let s = run(&domain, &config, refusals).with_context(|| format!("domain {}", domain.name()))?;
     let list = |v: &[(Service, u64)]| {
         v.iter()
             .map(|(s, n)| format!("{} {n}", s.short()))

@@ -3,7 +3,7 @@
 //! the Zenoh configuration built from them (peer mode, no scouting, short lease).
 
 use std::net::{IpAddr, SocketAddr};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use pushq_messages::{COMMAND, MOTOR, STATE, STATS, TRUTH};
@@ -66,6 +66,15 @@ pub struct UserPassword {
     pub dictionary: PathBuf,
 }
 
+/// TLS with mutual authentication: this host's certificate and key (presented both when
+/// listening and when connecting) and the CA every peer's certificate must be signed by.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TlsFiles {
+    pub cert: PathBuf,
+    pub key: PathBuf,
+    pub ca: PathBuf,
+}
+
 /// Everything one bridge needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BridgeConfig {
@@ -90,6 +99,8 @@ pub struct BridgeConfig {
     /// One status line this often.
     pub status_interval: Duration,
     pub auth: Option<UserPassword>,
+    /// Needed by every `tls/` endpoint.
+    pub tls: Option<TlsFiles>,
 }
 
 /// The default endpoint when none is given: loopback only.
@@ -108,25 +119,49 @@ pub enum ConfigError {
     BothWays(&'static str),
     #[error("no service to bridge: give --out and/or --in")]
     Nothing,
-    #[error("endpoint {0:?}: expected tcp/<IP address>:<port>, e.g. tcp/127.0.0.1:7447")]
+    #[error(
+        "endpoint {0:?}: expected tls/<IP address>:<port> or tcp/<IP address>:<port>, \
+         e.g. tls/192.0.2.10:7447"
+    )]
     BadEndpoint(String),
     #[error(
         "endpoint {0}: plain TCP off loopback lets anyone on that network move the stage; \
-         refused unless --insecure (TLS is not available yet, see docs/bridge.md)"
+         refused unless --insecure; use a tls/ endpoint with certificates (docs/bridge.md)"
     )]
     Insecure(String),
+    #[error(
+        "endpoint {0}: TLS needs this host's certificate, its key and the CA: --tls-cert, --tls-key, --tls-ca"
+    )]
+    NoTlsFiles(String),
+    #[error("{what} {}: {detail}", path.display())]
+    BadTlsFile {
+        what: &'static str,
+        path: PathBuf,
+        detail: String,
+    },
     #[error("--lease-ms {0}: expected 100 to 60000")]
     BadLease(u128),
     #[error("zenoh configuration {key}: {detail}")]
     Zenoh { key: &'static str, detail: String },
 }
 
-fn check_endpoint(endpoint: &str, insecure: bool) -> Result<(), ConfigError> {
+/// `tls/IP:port` needs the TLS files; `tcp/IP:port` off loopback needs `insecure`.
+fn check_endpoint(endpoint: &str, insecure: bool, tls: bool) -> Result<(), ConfigError> {
     let bad = || ConfigError::BadEndpoint(endpoint.to_string());
-    let addr = endpoint.strip_prefix("tcp/").ok_or_else(bad)?;
+    let (is_tls, addr) = match endpoint.split_once('/') {
+        Some(("tls", addr)) => (true, addr),
+        Some(("tcp", addr)) => (false, addr),
+        _ => return Err(bad()),
+    };
     let addr: SocketAddr = addr.parse().map_err(|_| bad())?;
     if addr.port() == 0 {
         return Err(bad());
+    }
+    if is_tls {
+        if !tls {
+            return Err(ConfigError::NoTlsFiles(endpoint.to_string()));
+        }
+        return Ok(());
     }
     let loopback = match addr.ip() {
         IpAddr::V4(ip) => ip.is_loopback(),
@@ -134,6 +169,24 @@ fn check_endpoint(endpoint: &str, insecure: bool) -> Result<(), ConfigError> {
     };
     if !loopback && !insecure {
         return Err(ConfigError::Insecure(endpoint.to_string()));
+    }
+    Ok(())
+}
+
+/// A PEM file that can be read and holds what it should (`CERTIFICATE` or `PRIVATE KEY`),
+/// so that a wrong path is named here rather than lost in a TLS handshake error.
+fn check_pem(what: &'static str, path: &Path, label: &str) -> Result<(), ConfigError> {
+    let fail = |detail: String| ConfigError::BadTlsFile {
+        what,
+        path: path.to_path_buf(),
+        detail,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
+    let found = text
+        .lines()
+        .any(|l| l.starts_with("-----BEGIN ") && l.contains(label));
+    if !found {
+        return Err(fail(format!("expected a PEM file with a {label} block")));
     }
     Ok(())
 }
@@ -168,7 +221,12 @@ impl BridgeConfig {
             self.listen.push(DEFAULT_LISTEN.to_string());
         }
         for e in self.listen.iter().chain(&self.connect) {
-            check_endpoint(e, self.insecure)?;
+            check_endpoint(e, self.insecure, self.tls.is_some())?;
+        }
+        if let Some(tls) = &self.tls {
+            check_pem("TLS certificate", &tls.cert, "CERTIFICATE")?;
+            check_pem("TLS key", &tls.key, "PRIVATE KEY")?;
+            check_pem("TLS CA", &tls.ca, "CERTIFICATE")?;
         }
         let ms = self.lease.as_millis();
         if !(100..=60_000).contains(&ms) {
@@ -215,6 +273,22 @@ impl BridgeConfig {
                 ),
             ]);
         }
+        if let Some(tls) = &self.tls {
+            let file = |p: &PathBuf| format!("{:?}", p.display().to_string());
+            // Mutual: a listener asks every peer for a certificate signed by the CA; a
+            // connecting bridge presents the same one and checks the listener's against the
+            // CA and the IP address it dialled.
+            settings.extend([
+                ("transport/link/tls/root_ca_certificate", file(&tls.ca)),
+                ("transport/link/tls/listen_certificate", file(&tls.cert)),
+                ("transport/link/tls/listen_private_key", file(&tls.key)),
+                ("transport/link/tls/connect_certificate", file(&tls.cert)),
+                ("transport/link/tls/connect_private_key", file(&tls.key)),
+                ("transport/link/tls/enable_mtls", "true".into()),
+                ("transport/link/tls/verify_name_on_connect", "true".into()),
+                ("transport/link/tls/close_link_on_expiration", "true".into()),
+            ]);
+        }
         let mut config = zenoh::Config::default();
         for (key, value) in settings {
             config
@@ -244,6 +318,7 @@ mod tests {
             max_command_age: Duration::from_millis(500),
             status_interval: Duration::from_secs(5),
             auth: None,
+            tls: None,
         }
     }
 
@@ -270,6 +345,45 @@ mod tests {
         let mut c = config();
         c.listen = vec!["tcp/[::1]:7447".into()];
         c.check().unwrap();
+    }
+
+    #[test]
+    fn tls_endpoints_need_the_three_files_and_no_insecure() {
+        let mut c = config();
+        c.connect = vec!["tls/10.77.0.1:7447".into()];
+        assert_eq!(
+            c.clone().check().unwrap_err(),
+            ConfigError::NoTlsFiles("tls/10.77.0.1:7447".into())
+        );
+        let dir = std::env::temp_dir().join(format!("pushq-bridge-tls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let pem = |name: &str, label: &str| {
+            let p = dir.join(name);
+            std::fs::write(
+                &p,
+                format!("-----BEGIN {label}-----\nAA==\n-----END {label}-----\n"),
+            )
+            .unwrap();
+            p
+        };
+        c.tls = Some(TlsFiles {
+            cert: pem("host.crt", "CERTIFICATE"),
+            key: pem("host.key", "CERTIFICATE"),
+            ca: pem("ca.crt", "CERTIFICATE"),
+        });
+        let msg = c.clone().check().unwrap_err().to_string();
+        assert!(
+            msg.starts_with("TLS key ") && msg.ends_with("with a PRIVATE KEY block"),
+            "{msg}"
+        );
+        c.tls.as_mut().unwrap().key = pem("host.key", "EC PRIVATE KEY");
+        let c = c.check().unwrap();
+        let z = c.zenoh().unwrap();
+        assert_eq!(
+            z.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

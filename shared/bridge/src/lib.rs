@@ -3,9 +3,11 @@
 //! byte layouts of docs/messages.md. `processes/bridge` (pushq-bridge) is its command line.
 
 mod config;
+mod refusals;
 mod run;
 mod wire;
 
-pub use config::{BridgeConfig, ConfigError, DEFAULT_LISTEN, Service, UserPassword};
+pub use config::{BridgeConfig, ConfigError, DEFAULT_LISTEN, Service, TlsFiles, UserPassword};
+pub use refusals::{Refusals, init_logging};
 pub use run::{BridgeError, Summary, run};
 pub use wire::{Wire, WrongSize};

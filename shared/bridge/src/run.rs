@@ -3,6 +3,7 @@
 //! delivers and publishes it into the local domain. The local pipeline never waits for the
 //! network: a full queue drops and counts, a lost link only stops what crosses it.
 
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver as ChannelReceiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -19,6 +20,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use crate::config::{BridgeConfig, ConfigError, Service};
+use crate::refusals::Refusals;
 use crate::wire::Wire;
 
 /// How often the link is looked at.
@@ -285,28 +287,86 @@ fn incoming_loop(
 /// The link as this bridge sees it: up while Zenoh has a peer session.
 struct LinkWatch {
     endpoints: String,
+    connect: Vec<String>,
+    listen: String,
     lease: Duration,
     peer: Option<String>,
     since: Instant,
     announced: bool,
     ups: u64,
+    refusals: Refusals,
+    /// One per reason: a stranger dialling again and again is one line per 10 s, and
+    /// does not hide another peer refused for another reason.
+    refused_log: HashMap<String, Throttle>,
 }
 
 impl LinkWatch {
-    fn new(config: &BridgeConfig) -> LinkWatch {
+    fn new(config: &BridgeConfig, refusals: Refusals) -> LinkWatch {
         let mut endpoints: Vec<String> = config.connect.iter().map(|e| format!("to {e}")).collect();
         endpoints.extend(config.listen.iter().map(|e| format!("on {e}")));
         LinkWatch {
             endpoints: endpoints.join(", "),
+            connect: config.connect.clone(),
+            listen: config.listen.join(", "),
             lease: config.lease,
             peer: None,
             since: Instant::now(),
             announced: false,
             ups: 0,
+            refusals,
+            refused_log: HashMap::new(),
         }
     }
 
+    /// Says, in a line of the bridge's own, each peer the TLS listener refused (Zenoh
+    /// tells the reason, not the peer's address).
+    fn refused(&mut self) {
+        let (refused, warnings) = self.refusals.take();
+        for w in warnings {
+            tracing::warn!("zenoh TLS listener: {w}");
+        }
+        for reason in refused {
+            if self.refused_log.len() >= 64 && !self.refused_log.contains_key(&reason) {
+                self.refused_log.clear();
+            }
+            let throttle = self.refused_log.entry(reason.clone()).or_default();
+            if let Some(held) = throttle.ready() {
+                let more = if held > 0 {
+                    format!(" ({held} more since the last line)")
+                } else {
+                    String::new()
+                };
+                // An alert is the peer refusing this host's certificate, not the reverse.
+                if reason.starts_with("received fatal alert") {
+                    tracing::warn!(
+                        "a peer on {} refused this host's certificate: TLS handshake \
+                         failed: {reason}{more}",
+                        self.listen
+                    );
+                } else {
+                    tracing::warn!(
+                        "refused a peer on {}: TLS handshake failed: {reason}{more}",
+                        self.listen
+                    );
+                }
+            }
+        }
+    }
+
+    /// Why the first endpoint dialled did not answer, as Zenoh said last.
+    fn dial_failure(&self) -> String {
+        self.connect
+            .iter()
+            .find_map(|e| {
+                self.refusals
+                    .last_dial_failure(e)
+                    .map(|r| format!(" (last attempt to {e}: {r})"))
+            })
+            .unwrap_or_default()
+    }
+
     fn poll(&mut self, session: &zenoh::Session) {
+        self.refused();
         let peer = session
             .info()
             .peers_zid()
@@ -341,9 +401,10 @@ impl LinkWatch {
             }
             (None, None) if !self.announced && self.since.elapsed() >= 2 * self.lease => {
                 tracing::warn!(
-                    "no peer {} for {:.1} s: still trying, the local pipeline runs on",
+                    "no peer {} for {:.1} s{}: still trying, the local pipeline runs on",
                     self.endpoints,
-                    self.since.elapsed().as_secs_f64()
+                    self.since.elapsed().as_secs_f64(),
+                    self.dial_failure()
                 );
                 self.announced = true;
             }
@@ -386,8 +447,13 @@ fn counts(counters: &[Counter; 5], services: &[Service], now: u64, ages: bool) -
     }
 }
 
-/// Mirrors `config`'s services between `domain` and Zenoh until SIGINT / SIGTERM.
-pub fn run(domain: &Domain, config: &BridgeConfig) -> Result<Summary, BridgeError> {
+/// Mirrors `config`'s services between `domain` and Zenoh until SIGINT / SIGTERM;
+/// `refusals` is filled by the process's log layer ([`Refusals::layer`]).
+pub fn run(
+    domain: &Domain,
+    config: &BridgeConfig,
+    refusals: &Refusals,
+) -> Result<Summary, BridgeError> {
     let session = zenoh::open(config.zenoh()?)
         .wait()
         .map_err(|e| zenoh_error("open session", e))?;
@@ -422,7 +488,7 @@ pub fn run(domain: &Domain, config: &BridgeConfig) -> Result<Summary, BridgeErro
         for s in &config.incoming {
             subscribers.push(subscribe(&session, *s, &config.rig, &queue_tx, &counters)?);
         }
-        mirror_out(domain, config, &session, &counters)
+        mirror_out(domain, config, &session, &counters, refusals)
     });
     stop.store(true, Ordering::Relaxed);
     let _ = thread.join();
@@ -484,6 +550,7 @@ fn mirror_out(
     config: &BridgeConfig,
     session: &zenoh::Session,
     counters: &Counters,
+    refusals: &Refusals,
 ) -> Result<u64, BridgeError> {
     let node = domain.node("pushq-bridge")?;
     let mut outs = Vec::new();
@@ -505,7 +572,7 @@ fn mirror_out(
     let link_guard = ws
         .attach_interval(LINK_POLL)
         .map_err(|e| MessagesError::WaitSet(format!("attach link poll: {e:?}")))?;
-    let mut link = LinkWatch::new(config);
+    let mut link = LinkWatch::new(config, refusals.clone());
     tracing::info!(
         "pushq-bridge: rig {} in domain {}, out [{}], in [{}], {}, lease {} ms",
         config.rig,
