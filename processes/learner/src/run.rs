@@ -412,6 +412,7 @@ fn rig_domains(args: &RunArgs) -> Result<Vec<String>> {
         return Ok(vec![args.domain.clone()]);
     }
     for (i, d) in args.rig_domain.iter().enumerate() {
+        pushq_messages::Domain::from_name(d).map_err(|e| anyhow::anyhow!("--rig-domain: {e}"))?;
         if args.rig_domain[..i].contains(d) {
             bail!("--rig-domain {d}: given twice (one rig per domain)");
         }
