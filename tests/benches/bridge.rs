@@ -132,6 +132,17 @@ fn start_pair(
     (rig, learner)
 }
 
+/// Ctrl-C to both supervisors (each must leave no process or file), then the domains'
+/// 16-byte markers, which iceoryx2 never removes, go too.
+fn stop_pair(rig: Supervised, learner: Supervised) {
+    let domains = [rig.domain(), learner.domain()];
+    learner.stop(libc::SIGINT);
+    rig.stop(libc::SIGINT);
+    for d in domains {
+        let _ = d.purge_if_idle();
+    }
+}
+
 /// pushq-profile on the rig host for `seconds`; its summary.json and samples.csv.
 fn profile(hosts: &Hosts, domain: &str, seconds: f64, out: &Path) -> (serde_json::Value, String) {
     let mut p = Hosts::exec(&hosts.rig, bin("pushq-profile"))
@@ -260,8 +271,7 @@ fn at_camera_pace(hosts: &Hosts, seconds: f64) -> (f64, f64) {
         rig.log(),
         learner.log()
     );
-    learner.stop(libc::SIGINT);
-    rig.stop(libc::SIGINT);
+    stop_pair(rig, learner);
     (p50, p99)
 }
 
@@ -309,8 +319,7 @@ fn lock_step(hosts: &Hosts, seconds: f64) -> f64 {
         quantile_ms(&turn, 0.5),
         quantile_ms(&turn, 0.99)
     );
-    learner.stop(libc::SIGINT);
-    rig.stop(libc::SIGINT);
+    stop_pair(rig, learner);
     fps
 }
 
