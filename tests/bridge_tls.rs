@@ -242,7 +242,7 @@ fn plain_tcp_off_loopback_and_tls_without_files_are_refused_at_start() {
     refused(
         &["--out", "state", "--connect", "tcp/10.77.0.1:7447"],
         "endpoint tcp/10.77.0.1:7447: plain TCP off loopback lets anyone on that network \
-         move the stage; refused unless --insecure",
+         move the stage; refused unless insecure = true ([bridge]) or --insecure",
     );
     refused(
         &["--out", "state", "--connect", "tls/10.77.0.1:7447"],

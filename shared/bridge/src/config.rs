@@ -2,60 +2,11 @@
 //! in, the Zenoh endpoints (checked: loopback unless said otherwise in so many words), and
 //! the Zenoh configuration built from them (peer mode, no scouting, short lease).
 
-use std::net::{IpAddr, SocketAddr};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
-use pushq_messages::{COMMAND, MOTOR, STATE, STATS, TRUTH};
-
-/// The pushq services a bridge can carry (frames are not bridged yet).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Service {
-    State,
-    Command,
-    Motor,
-    Stats,
-    Truth,
-}
-
-impl Service {
-    pub const ALL: [Service; 5] = [
-        Service::State,
-        Service::Command,
-        Service::Motor,
-        Service::Stats,
-        Service::Truth,
-    ];
-
-    /// The iceoryx2 service name (`pushq/state`, ...).
-    pub fn iceoryx2_name(self) -> &'static str {
-        match self {
-            Service::State => STATE,
-            Service::Command => COMMAND,
-            Service::Motor => MOTOR,
-            Service::Stats => STATS,
-            Service::Truth => TRUTH,
-        }
-    }
-
-    /// The last part of its names: `state`, `command`, `motor`, `stats`, `truth`.
-    pub fn short(self) -> &'static str {
-        let name = self.iceoryx2_name();
-        name.strip_prefix("pushq/").unwrap_or(name)
-    }
-
-    /// Its Zenoh key expression for rig `rig`: `pushq/<rig>/<service>`.
-    pub fn key(self, rig: &str) -> String {
-        format!("pushq/{rig}/{}", self.short())
-    }
-
-    pub fn parse(s: &str) -> Result<Service, ConfigError> {
-        Service::ALL
-            .into_iter()
-            .find(|svc| svc.short() == s || svc.iceoryx2_name() == s)
-            .ok_or_else(|| ConfigError::UnknownService(s.to_string()))
-    }
-}
+use pushq_launch::bridge::{check_directions, check_endpoint, check_rig, check_tls_files};
+pub use pushq_launch::{BridgeRule, Service};
 
 /// Zenoh user-password authentication: this bridge's own user and password, and the
 /// peers it accepts (a `user:password` line each).
@@ -109,86 +60,15 @@ pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 /// A refused configuration, naming the flag or value.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum ConfigError {
-    #[error(
-        "service {0:?}: expected one of state, command, motor, stats, truth (frames are not bridged)"
-    )]
-    UnknownService(String),
-    #[error("--rig {0:?}: expected 1-32 characters of A-Z a-z 0-9 _ -")]
-    BadRig(String),
-    #[error("service {0}: both outgoing and incoming (a bridge would echo its own messages)")]
-    BothWays(&'static str),
+    /// The rules a `[bridge]` table is checked by too.
+    #[error(transparent)]
+    Rule(#[from] BridgeRule),
     #[error("no service to bridge: give --out and/or --in")]
     Nothing,
-    #[error(
-        "endpoint {0:?}: expected tls/<IP address>:<port> or tcp/<IP address>:<port>, \
-         e.g. tls/192.0.2.10:7447"
-    )]
-    BadEndpoint(String),
-    #[error(
-        "endpoint {0}: plain TCP off loopback lets anyone on that network move the stage; \
-         refused unless --insecure; use a tls/ endpoint with certificates (docs/bridge.md)"
-    )]
-    Insecure(String),
-    #[error(
-        "endpoint {0}: TLS needs this host's certificate, its key and the CA: --tls-cert, --tls-key, --tls-ca"
-    )]
-    NoTlsFiles(String),
-    #[error("{what} {}: {detail}", path.display())]
-    BadTlsFile {
-        what: &'static str,
-        path: PathBuf,
-        detail: String,
-    },
     #[error("--lease-ms {0}: expected 100 to 60000")]
     BadLease(u128),
     #[error("zenoh configuration {key}: {detail}")]
     Zenoh { key: &'static str, detail: String },
-}
-
-/// `tls/IP:port` needs the TLS files; `tcp/IP:port` off loopback needs `insecure`.
-fn check_endpoint(endpoint: &str, insecure: bool, tls: bool) -> Result<(), ConfigError> {
-    let bad = || ConfigError::BadEndpoint(endpoint.to_string());
-    let (is_tls, addr) = match endpoint.split_once('/') {
-        Some(("tls", addr)) => (true, addr),
-        Some(("tcp", addr)) => (false, addr),
-        _ => return Err(bad()),
-    };
-    let addr: SocketAddr = addr.parse().map_err(|_| bad())?;
-    if addr.port() == 0 {
-        return Err(bad());
-    }
-    if is_tls {
-        if !tls {
-            return Err(ConfigError::NoTlsFiles(endpoint.to_string()));
-        }
-        return Ok(());
-    }
-    let loopback = match addr.ip() {
-        IpAddr::V4(ip) => ip.is_loopback(),
-        IpAddr::V6(ip) => ip.is_loopback(),
-    };
-    if !loopback && !insecure {
-        return Err(ConfigError::Insecure(endpoint.to_string()));
-    }
-    Ok(())
-}
-
-/// A PEM file that can be read and holds what it should (`CERTIFICATE` or `PRIVATE KEY`),
-/// so that a wrong path is named here rather than lost in a TLS handshake error.
-fn check_pem(what: &'static str, path: &Path, label: &str) -> Result<(), ConfigError> {
-    let fail = |detail: String| ConfigError::BadTlsFile {
-        what,
-        path: path.to_path_buf(),
-        detail,
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
-    let found = text
-        .lines()
-        .any(|l| l.starts_with("-----BEGIN ") && l.contains(label));
-    if !found {
-        return Err(fail(format!("expected a PEM file with a {label} block")));
-    }
-    Ok(())
 }
 
 fn json_list(items: &[String]) -> String {
@@ -199,21 +79,8 @@ fn json_list(items: &[String]) -> String {
 impl BridgeConfig {
     /// Checks names, directions and endpoints. No endpoint at all = listen on loopback.
     pub fn check(mut self) -> Result<BridgeConfig, ConfigError> {
-        let rig_ok = (1..=32).contains(&self.rig.len())
-            && self
-                .rig
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !rig_ok {
-            return Err(ConfigError::BadRig(self.rig));
-        }
-        self.outgoing.sort();
-        self.outgoing.dedup();
-        self.incoming.sort();
-        self.incoming.dedup();
-        if let Some(s) = self.outgoing.iter().find(|s| self.incoming.contains(s)) {
-            return Err(ConfigError::BothWays(s.iceoryx2_name()));
-        }
+        check_rig(&self.rig)?;
+        check_directions(&mut self.outgoing, &mut self.incoming)?;
         if self.outgoing.is_empty() && self.incoming.is_empty() {
             return Err(ConfigError::Nothing);
         }
@@ -224,9 +91,7 @@ impl BridgeConfig {
             check_endpoint(e, self.insecure, self.tls.is_some())?;
         }
         if let Some(tls) = &self.tls {
-            check_pem("TLS certificate", &tls.cert, "CERTIFICATE")?;
-            check_pem("TLS key", &tls.key, "PRIVATE KEY")?;
-            check_pem("TLS CA", &tls.ca, "CERTIFICATE")?;
+            check_tls_files(&tls.cert, &tls.key, &tls.ca)?;
         }
         let ms = self.lease.as_millis();
         if !(100..=60_000).contains(&ms) {
@@ -338,7 +203,7 @@ mod tests {
         c.connect = vec!["tcp/10.77.0.1:7447".into()];
         assert_eq!(
             c.clone().check().unwrap_err(),
-            ConfigError::Insecure("tcp/10.77.0.1:7447".into())
+            ConfigError::Rule(BridgeRule::Insecure("tcp/10.77.0.1:7447".into()))
         );
         c.insecure = true;
         c.check().unwrap();
@@ -353,7 +218,7 @@ mod tests {
         c.connect = vec!["tls/10.77.0.1:7447".into()];
         assert_eq!(
             c.clone().check().unwrap_err(),
-            ConfigError::NoTlsFiles("tls/10.77.0.1:7447".into())
+            ConfigError::Rule(BridgeRule::NoTlsFiles("tls/10.77.0.1:7447".into()))
         );
         let dir = std::env::temp_dir().join(format!("pushq-bridge-tls-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -406,13 +271,19 @@ mod tests {
         }
         let mut c = config();
         c.rig = "a/b".into();
-        assert_eq!(c.check().unwrap_err(), ConfigError::BadRig("a/b".into()));
+        assert_eq!(
+            c.check().unwrap_err(),
+            ConfigError::Rule(BridgeRule::BadRig("a/b".into()))
+        );
         let mut c = config();
         c.incoming.push(Service::State);
-        assert_eq!(c.check().unwrap_err(), ConfigError::BothWays("pushq/state"));
+        assert_eq!(
+            c.check().unwrap_err(),
+            ConfigError::Rule(BridgeRule::BothWays("pushq/state"))
+        );
         assert_eq!(
             Service::parse("frames"),
-            Err(ConfigError::UnknownService("frames".into()))
+            Err(BridgeRule::UnknownService("frames".into()))
         );
     }
 }

@@ -13,6 +13,8 @@ use std::time::Duration;
 use serde::Deserialize;
 use toml::Spanned;
 
+use crate::bridge::{BridgeTable, RawBridge, TABLE_FLAGS};
+
 /// Default readiness timeout of a process that names `ready` services.
 pub const DEFAULT_READY_TIMEOUT: Duration = Duration::from_secs(10);
 /// Default number of restarts a restartable process gets within [`DEFAULT_RESTART_WINDOW`].
@@ -43,6 +45,8 @@ const MAX_RESTARTS: (i64, i64) = (0, 1000);
 /// The supervisor's own program: a launch file that starts it would nest supervisors
 /// without end.
 pub const SUPERVISOR_PROGRAM: &str = "pushq-supervisor";
+/// The program the `[bridge]` table's flags go to.
+pub const BRIDGE_PROGRAM: &str = "pushq-bridge";
 /// Longest iceoryx2 service name (bytes), as `ServiceName::new` accepts it.
 const MAX_SERVICE_NAME_LEN: usize = pushq_messages::iceoryx2::constants::MAX_SERVICE_NAME_LENGTH;
 /// Longest domain name accepted: it becomes a file-name prefix in `/dev/shm` and `/tmp`.
@@ -115,6 +119,8 @@ pub struct LaunchFile {
     pub grace_period: Duration,
     /// In start order.
     pub processes: Vec<ProcessSpec>,
+    /// The `[bridge]` table, already in its pushq-bridge process's `args`.
+    pub bridge: Option<BridgeTable>,
 }
 
 impl LaunchFile {
@@ -297,6 +303,7 @@ struct RawLaunchFile {
     grace_period_s: Option<Spanned<f64>>,
     #[serde(default)]
     process: Vec<RawProcess>,
+    bridge: Option<Spanned<RawBridge>>,
 }
 
 #[derive(Deserialize)]
@@ -360,10 +367,24 @@ impl Source<'_> {
         let field = match (self.process_index(offset), key) {
             (Some(i), Some(k)) if k != "process" => format!("process[{i}].{k}"),
             (Some(i), _) => format!("process[{i}]"),
+            (None, Some(k)) if k != "bridge" && self.in_bridge_table(offset) => {
+                format!("bridge.{k}")
+            }
             (None, Some(k)) => k,
             (None, None) => "(syntax)".into(),
         };
         self.error(span, field, message.to_string())
+    }
+
+    /// Whether `offset` is under the `[bridge]` header.
+    fn in_bridge_table(&self, offset: usize) -> bool {
+        let before = &self.text[..offset.min(self.text.len())];
+        before
+            .lines()
+            .rev()
+            .map(str::trim)
+            .find(|l| l.starts_with('['))
+            .is_some_and(|l| l.trim_matches(|c| c == '[' || c == ']').trim() == "bridge")
     }
 
     /// Index of the `[[process]]` table that contains `offset`, if any.
@@ -461,7 +482,10 @@ impl Source<'_> {
 
         let mut first_seen: HashMap<String, (usize, usize)> = HashMap::new();
         let mut processes = Vec::with_capacity(raw.process.len());
+        // Where each process starts, for errors about its arguments.
+        let mut bridge_args = Vec::with_capacity(raw.process.len());
         for (i, p) in raw.process.into_iter().enumerate() {
+            bridge_args.push(p.name.span());
             let field = |name: &str| format!("process[{i}].{name}");
             let name = p.name.get_ref();
             if name.is_empty() || !name.chars().all(is_name_char) {
@@ -559,13 +583,63 @@ impl Source<'_> {
                 priority,
             });
         }
+        let bridge = match raw.bridge {
+            Some(table) => Some(self.bridge(table, &mut processes, &bridge_args)?),
+            None => None,
+        };
         Ok(LaunchFile {
             path: self.path.to_path_buf(),
             domain,
             status_interval,
             grace_period,
             processes,
+            bridge,
         })
+    }
+
+    /// Checks the `[bridge]` table and appends it, as flags, to the arguments of the one
+    /// process that runs pushq-bridge (which may not give those flags itself).
+    fn bridge(
+        &self,
+        table: Spanned<RawBridge>,
+        processes: &mut [ProcessSpec],
+        name_spans: &[Range<usize>],
+    ) -> Result<BridgeTable, LaunchFileError> {
+        let span = table.span();
+        let checked = table.into_inner().check().map_err(|(at, field, message)| {
+            self.error(at.or(Some(span.clone())), field, message)
+        })?;
+        let runs_bridge =
+            |p: &ProcessSpec| p.program.file_name().is_some_and(|n| n == BRIDGE_PROGRAM);
+        let mut bridges = processes.iter().enumerate().filter(|(_, p)| runs_bridge(p));
+        let Some((i, _)) = bridges.next() else {
+            return Err(self.error(
+                Some(span),
+                "bridge".into(),
+                format!("no [[process]] runs {BRIDGE_PROGRAM} to carry out this table"),
+            ));
+        };
+        if let Some((j, _)) = bridges.next() {
+            return Err(self.error(
+                Some(span),
+                "bridge".into(),
+                format!("processes {i} and {j} both run {BRIDGE_PROGRAM}: the table is for one"),
+            ));
+        }
+        let process = &mut processes[i];
+        if let Some(flag) = process
+            .args
+            .iter()
+            .find(|a| TABLE_FLAGS.iter().any(|f| a.split('=').next() == Some(f)))
+        {
+            return Err(self.error(
+                name_spans.get(i).cloned(),
+                format!("process[{i}].args"),
+                format!("{flag} is said by the [bridge] table: say it there only"),
+            ));
+        }
+        process.args.extend(checked.args());
+        Ok(checked)
     }
 
     /// A non-empty list of distinct CPU numbers this machine has online.

@@ -50,6 +50,7 @@ fn launch(processes: Vec<ProcessSpec>, grace: Duration) -> LaunchFile {
         status_interval: Duration::from_secs(1),
         grace_period: grace,
         processes,
+        bridge: None,
     }
 }
 
