@@ -3,13 +3,14 @@
 //! learner; domain B), each under its own pushq-supervisor. Over a veth pair the loop
 //! closes over Zenoh, the link is cut for 3 s (`ip link set down`) and must flow again
 //! within a second of its return; over a link delaying every packet 5 ms ± 2 ms (a lab
-//! network) the loop keeps its step rate. Needs root (`ip netns`): without it they fail.
+//! network) the loop keeps its step rate; a Python Zenoh client on the learner host prints
+//! the rig's states. Needs root (`ip netns`): without it they fail.
 
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use pushq_e2e::netns::{Hosts, RIG_IP};
+use pushq_e2e::netns::{Hosts, bridge_process, rig_endpoint};
 use pushq_e2e::{
     DomainProcesses, Supervised, eventually, launch_process, python, spawn_in_domain,
     unique_domain, wait_with_limit,
@@ -35,35 +36,9 @@ fn two_hosts() -> std::sync::MutexGuard<'static, ()> {
     TWO_HOSTS.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The rig's bridge listens here (inside the rig's namespace).
-fn endpoint() -> String {
-    format!("tcp/{RIG_IP}:7447")
-}
-
-/// A bridge of rig `r1` over [`endpoint`]: `way` is `--listen` (the rig) or `--connect`.
+/// A bridge of the two hosts with a status line a second.
 fn bridge(out: &str, inc: &str, way: &str) -> String {
-    launch_process(
-        "bridge",
-        "pushq-bridge",
-        &[
-            "--rig",
-            "r1",
-            "--out",
-            out,
-            "--in",
-            inc,
-            way,
-            &endpoint(),
-            "--insecure",
-            "--status-interval-s",
-            "1",
-        ],
-        if way == "--connect" {
-            &["pushq/state"]
-        } else {
-            &[]
-        },
-    )
+    bridge_process(out, inc, way, &["--status-interval-s", "1"])
 }
 
 /// The rig host: sim at 25 frames/s with its GRBL stage, tracker, bridge listening.
@@ -438,7 +413,7 @@ fn a_python_zenoh_client_prints_the_rigs_tracked_states_from_the_other_host() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut client = Hosts::exec(&hosts.learner, python())
         .arg(root.join("python/zenoh_states.py"))
-        .args(["--connect", &endpoint(), "--rig", "r1", "--count", "25"])
+        .args(["--connect", &rig_endpoint(), "--rig", "r1", "--count", "25"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

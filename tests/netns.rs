@@ -19,6 +19,37 @@ pub const RIG_IP: &str = "10.77.0.1";
 /// The learner host's address.
 pub const LEARNER_IP: &str = "10.77.0.2";
 
+/// The rig's bridge listens here, inside the rig's namespace.
+pub fn rig_endpoint() -> String {
+    format!("tcp/{RIG_IP}:7447")
+}
+
+/// A launch file's `[[process]]` of pushq-bridge for rig `r1` over [`rig_endpoint`] (plain
+/// TCP off loopback, so `--insecure`), `out` and `inc` its services, `way` `--listen` (the
+/// rig's) or `--connect` (the learner host's, ready once it publishes `pushq/state`), then
+/// `extra` arguments.
+pub fn bridge_process(out: &str, inc: &str, way: &str, extra: &[&str]) -> String {
+    let endpoint = rig_endpoint();
+    let mut args = vec![
+        "--rig",
+        "r1",
+        "--out",
+        out,
+        "--in",
+        inc,
+        way,
+        &endpoint,
+        "--insecure",
+    ];
+    args.extend(extra);
+    let ready: &[&str] = if way == "--connect" {
+        &["pushq/state"]
+    } else {
+        &[]
+    };
+    crate::launch_process("bridge", "pushq-bridge", &args, ready)
+}
+
 /// Runs `ip ARGS`, failing with its stderr.
 pub fn ip(args: &[&str]) {
     let out = Command::new("ip")

@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use pushq_e2e::netns::{Hosts, LEARNER_IP, RIG_IP};
+use pushq_e2e::netns::{Hosts, LEARNER_IP, RIG_IP, bridge_process, rig_endpoint};
 use pushq_e2e::{
     DomainProcesses, Supervised, bin, eventually, launch_process, unique_domain, wait_with_limit,
 };
@@ -61,30 +61,6 @@ fn quantile_ms(v: &[u64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q) as usize] as f64 / 1e6
 }
 
-fn bridge(out: &str, inc: &str, way: &str) -> String {
-    let endpoint = format!("tcp/{RIG_IP}:7447");
-    launch_process(
-        "bridge",
-        "pushq-bridge",
-        &[
-            "--rig",
-            "r1",
-            "--out",
-            out,
-            "--in",
-            inc,
-            way,
-            &endpoint,
-            "--insecure",
-        ],
-        if way == "--connect" {
-            &["pushq/state"]
-        } else {
-            &[]
-        },
-    )
-}
-
 /// The two hosts' supervisors: rig (`sim_args`, tracker, bridge listening) and learner
 /// (bridge connecting, `learner run --fresh` + `learner_args`), up and linked.
 fn start_pair(
@@ -101,7 +77,7 @@ fn start_pair(
         &[
             launch_process("sim", "pushq-sim", sim_args, &["pushq/frames"]),
             launch_process("tracker", "pushq-tracker", &[], &["pushq/state"]),
-            bridge("state,motor", "command,stats", "--listen"),
+            bridge_process("state,motor", "command,stats", "--listen", &[]),
         ]
         .concat(),
     );
@@ -114,7 +90,7 @@ fn start_pair(
         "learner",
         &unique_domain("bbench-lrn"),
         &[
-            bridge("command,stats", "state,motor", "--connect"),
+            bridge_process("command,stats", "state,motor", "--connect", &[]),
             launch_process("learner", "pushq-learner", &args, &[]),
         ]
         .concat(),
@@ -517,7 +493,7 @@ fn hops(hosts: &Hosts, seconds: f64) -> [Vec<u64>; 3] {
         unique_domain("bbench-b"),
         unique_domain("bbench-c"),
     );
-    let endpoint = format!("tcp/{RIG_IP}:7447");
+    let endpoint = rig_endpoint();
     let mut bridges = Vec::new();
     for (ns, domain, args) in [
         (&hosts.rig, &a, ["--out", "state", "--listen"]),
