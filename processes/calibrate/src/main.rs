@@ -77,9 +77,12 @@ enum Mode {
         #[arg(long, default_value = "runs/calibration.toml")]
         out: PathBuf,
     },
-    /// Fits the world's step per axis, dead zone and motion delay to a pushq-record
-    /// recording of random or greedy motion (a few minutes), prints each with its
-    /// uncertainty and writes a `[world]` config for `pushq-learner train --config`.
+    /// Fits the world to a pushq-record recording of random or greedy motion (a few
+    /// minutes): the step, dead zone and `[world.rig]` (gain, backlash, breakaway, lag,
+    /// overshoot, ball slide) with the camera latency, replaying the stage's GRBL motion
+    /// between the reports' stamps; prints each with its uncertainty and writes a
+    /// `[world]` config for `pushq-learner train --config`. A recording without stamps
+    /// (before pushq-record wrote them) gets the step per axis and the dead zone only.
     World {
         /// The recording's folder (frames.csv, commands.csv).
         #[arg(long, value_name = "DIR")]
@@ -107,6 +110,15 @@ enum Mode {
         /// recording only: tells the fit's error from the tracker's).
         #[arg(long)]
         truth: bool,
+        /// The stage's jog feed during the recording, mm/min (as pushq-sim --stage-feed;
+        /// pushq-motor logs the feed it jogs at).
+        #[arg(long, value_name = "MM_PER_MIN", default_value_t = 4673.0, allow_negative_numbers = true,
+              value_parser = values::number(1.0, 100_000.0, "mm/min"))]
+        stage_feed: f64,
+        /// A GRBL setting of the stage, e.g. `--stage-set 120=1500` (repeatable), over
+        /// docs/hardware.md's recommended ones (as pushq-sim --stage-set; `$$` prints a rig's).
+        #[arg(long, value_name = "N=V")]
+        stage_set: Vec<String>,
     },
 }
 
@@ -168,6 +180,27 @@ fn world(
     Ok(())
 }
 
+/// The stage of `--stage-feed` and `--stage-set`: GRBL at the recommended settings with
+/// the given ones changed, checked as GRBL 1.1h checks `$N=V`.
+fn stage_profile(feed_mm_min: f64, set: &[String]) -> anyhow::Result<pushq_identify::StageProfile> {
+    let mut settings = pushq_simulation::StageModel::recommended_settings();
+    for spec in set {
+        let parsed = spec.split_once('=').and_then(|(n, v)| {
+            Some((n.trim().parse::<u32>().ok()?, v.trim().parse::<f64>().ok()?))
+        });
+        let Some((n, v)) = parsed.filter(|(_, v)| v.is_finite()) else {
+            anyhow::bail!("--stage-set {spec:?}: expected N=V, e.g. 120=1500");
+        };
+        settings.store(n, v).map_err(|code| {
+            anyhow::anyhow!("--stage-set {spec:?}: GRBL 1.1h refuses ${n}={v} (error:{code})")
+        })?;
+    }
+    Ok(pushq_identify::StageProfile {
+        settings,
+        feed_mm_min,
+    })
+}
+
 fn real_main() -> anyhow::Result<()> {
     match values::parse_args::<Args>().mode {
         Mode::World {
@@ -178,6 +211,8 @@ fn real_main() -> anyhow::Result<()> {
             bootstrap,
             truth,
             first_s,
+            stage_feed,
+            stage_set,
         } => world(
             &recording,
             config.as_deref(),
@@ -187,6 +222,7 @@ fn real_main() -> anyhow::Result<()> {
                 fps,
                 bootstrap,
                 truth,
+                stage: Some(stage_profile(stage_feed, &stage_set)?),
                 ..pushq_identify::FitOptions::default()
             },
         )?,

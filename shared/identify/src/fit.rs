@@ -1,6 +1,8 @@
-//! The fit: the recording's executed steps replayed through pushq's own world model
-//! (`pushq_world::World`), one step at a time from the tracked tool position, and the
-//! parameters chosen that make the replay's tool land where the tracker saw it.
+//! The fit's entry point and the paper-world fit. A stamped recording (pushq-record since
+//! issue 23 item 4) goes to the rig fit ([`crate::motion`]); an older one gets the
+//! paper-world fit here: the executed steps replayed through pushq's own world model
+//! (`pushq_world::World`), one step at a time from the tracked tool position, the step per
+//! axis and the dead zone chosen that make the replay's tool land where the tracker saw it.
 //! The magnet is never seen: its offset from the tool is carried from step to step by the
 //! model itself. Uncertainty: a block bootstrap over steps (re-weighted blocks of
 //! consecutive steps, so the carried offset stays intact).
@@ -11,6 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::Serialize;
 
+use crate::nelder_mead::minimise;
 use crate::{Recording, RecordingError};
 
 /// An executed command and what the tracker saw of it.
@@ -68,6 +71,9 @@ pub struct FitOptions {
     pub fps: f64,
     /// Fit to the sim's true tool positions instead of the tracked ones.
     pub truth: bool,
+    /// The stage's motion (GRBL settings and jog feed): with it a stamped recording gets
+    /// the rig fit; without it, or for an old recording, the paper-world fit.
+    pub stage: Option<crate::StageProfile>,
 }
 
 impl Default for FitOptions {
@@ -79,6 +85,7 @@ impl Default for FitOptions {
             seed: 1,
             fps: 25.0,
             truth: false,
+            stage: None,
         }
     }
 }
@@ -123,8 +130,11 @@ pub struct Identified {
     pub world: WorldConfig,
     /// Executed steps the fit used (both ends tracked).
     pub steps: usize,
-    /// RMS distance between the replayed and the tracked tool after a step, mm.
+    /// RMS distance between the replayed and the tracked tool, mm (after each step, or
+    /// in every frame for the rig fit).
     pub rms_mm: f64,
+    /// What the fit says about itself (what was not fitted, how the ± were computed).
+    pub notes: Vec<String>,
 }
 
 impl Identified {
@@ -146,9 +156,9 @@ impl Identified {
         for e in &self.estimates {
             out.push_str(&format!("# {e}\n"));
         }
-        out.push_str(
-            "# world.step is the mean of step_x and step_y (the world has one step for both axes)\n",
-        );
+        for n in &self.notes {
+            out.push_str(&format!("# {n}\n"));
+        }
         out.push_str(
             &toml::to_string(&File { world: &self.world }).expect("a WorldConfig serializes"),
         );
@@ -292,73 +302,6 @@ fn objective(
         .sum()
 }
 
-/// Nelder–Mead on three parameters from `start` with initial simplex sizes `scale`.
-fn minimise(f: &mut impl FnMut([f64; 3]) -> f64, start: [f64; 3], scale: [f64; 3]) -> [f64; 3] {
-    let mut simplex: Vec<([f64; 3], f64)> = (0..4)
-        .map(|i| {
-            let mut p = start;
-            if i > 0 {
-                p[i - 1] += scale[i - 1];
-            }
-            (p, f(p))
-        })
-        .collect();
-    let lerp = |a: [f64; 3], b: [f64; 3], t: f64| -> [f64; 3] {
-        [
-            a[0] + t * (b[0] - a[0]),
-            a[1] + t * (b[1] - a[1]),
-            a[2] + t * (b[2] - a[2]),
-        ]
-    };
-    for _ in 0..400 {
-        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        let size: f64 = (1..4)
-            .map(|i| {
-                (0..3)
-                    .map(|j| (simplex[i].0[j] - simplex[0].0[j]).abs())
-                    .fold(0.0, f64::max)
-            })
-            .fold(0.0, f64::max);
-        if size < 1e-5 {
-            break;
-        }
-        let mut centroid = [0.0; 3];
-        for (p, _) in &simplex[..3] {
-            for j in 0..3 {
-                centroid[j] += p[j] / 3.0;
-            }
-        }
-        let worst = simplex[3];
-        let reflected = lerp(centroid, worst.0, -1.0);
-        let fr = f(reflected);
-        if fr < simplex[0].1 {
-            let expanded = lerp(centroid, worst.0, -2.0);
-            let fe = f(expanded);
-            simplex[3] = if fe < fr {
-                (expanded, fe)
-            } else {
-                (reflected, fr)
-            };
-        } else if fr < simplex[2].1 {
-            simplex[3] = (reflected, fr);
-        } else {
-            let contracted = lerp(centroid, worst.0, 0.5);
-            let fc = f(contracted);
-            if fc < worst.1 {
-                simplex[3] = (contracted, fc);
-            } else {
-                let best = simplex[0].0;
-                for s in &mut simplex[1..] {
-                    s.0 = lerp(best, s.0, 0.5);
-                    s.1 = f(s.0);
-                }
-            }
-        }
-    }
-    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-    simplex[0].0
-}
-
 /// The `q` quantile of `v` (sorted in place); `None` when empty.
 fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
     if v.is_empty() {
@@ -370,7 +313,7 @@ fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
 
 /// A starting point: steady drags move the tool a whole step, so the upper quantile of
 /// the per-axis motions; then the best dead zone on a grid of 0 to 4 steps.
-fn initial(steps: &[StepEvent], f: &mut impl FnMut([f64; 3]) -> f64) -> Option<[f64; 3]> {
+fn initial(steps: &[StepEvent], f: &mut impl FnMut(&[f64]) -> f64) -> Option<[f64; 3]> {
     let axis = |pick: fn(Vector) -> f64| {
         let mut v: Vec<f64> = steps
             .iter()
@@ -386,7 +329,7 @@ fn initial(steps: &[StepEvent], f: &mut impl FnMut([f64; 3]) -> f64) -> Option<[
     let best = (0..=32)
         .map(|i| {
             let dz = i as f64 * s / 8.0;
-            (dz, f([sx, sy, dz]))
+            (dz, f(&[sx, sy, dz]))
         })
         .min_by(|a, b| a.1.total_cmp(&b.1))?;
     Some([sx, sy, best.0])
@@ -398,6 +341,9 @@ pub fn identify(
     opts: &FitOptions,
     source: &std::path::Path,
 ) -> Result<Identified, RecordingError> {
+    if let Some(stage) = opts.stage.as_ref().filter(|_| rec.stamped()) {
+        return crate::motion::identify_rig(rec, opts, stage, source);
+    }
     let steps = steps_of(rec, opts.truth);
     let usable = steps
         .iter()
@@ -416,8 +362,10 @@ pub fn identify(
     let blocks = steps.len().div_ceil(block);
     let mut scratch = Vec::with_capacity(steps.len());
     let fit_with = |weights: &[f64], start: Option<[f64; 3]>, scratch: &mut Vec<Replayed>| {
-        let mut f =
-            |v: [f64; 3]| objective(Theta::from(&v), &opts.base, &steps, weights, block, scratch);
+        let mut f = |v: &[f64]| {
+            let theta = Theta::from(&[v[0], v[1], v[2]]);
+            objective(theta, &opts.base, &steps, weights, block, scratch)
+        };
         let start = match start {
             Some(s) => s,
             None => initial(&steps, &mut f)?,
@@ -427,9 +375,10 @@ pub fn identify(
             0.05 * start[1],
             0.1 * start[0].min(start[1]),
         ];
-        let first = minimise(&mut f, start, scale);
+        let first = minimise(&mut f, &start, &scale, 400);
         // A restart from the optimum escapes a simplex that collapsed on a kink.
-        Some(minimise(&mut f, first, scale.map(|s| s / 2.0)))
+        let v = minimise(&mut f, &first, &scale.map(|s| s / 2.0), 400);
+        Some([v[0], v[1], v[2]])
     };
     let ones = vec![1.0; blocks];
     let too_short = |detail: &str| RecordingError::TooShort {
@@ -532,11 +481,22 @@ pub fn identify(
         dead_zone: pushq_world::Millimetres(theta.dead_zone),
         ..opts.base.clone()
     };
+    let mut notes = vec![
+        "world.step is the mean of step_x and step_y (the world has one step for both axes)"
+            .to_string(),
+    ];
+    if opts.stage.is_some() {
+        notes.push(format!(
+            "[world.rig] not fitted: {} has no stamps (a recording from before pushq-record wrote them); record again to fit gain, backlash, breakaway, lag, overshoot and ball slide",
+            source.display()
+        ));
+    }
     Ok(Identified {
         estimates,
         world,
         steps: replayed.len(),
         rms_mm,
+        notes,
     })
 }
 
@@ -606,6 +566,7 @@ mod tests {
                 Frame {
                     tool: Some(seen(&mut rng, tool)),
                     truth_tool: Some(tool),
+                    ..Frame::default()
                 },
             );
             let action = Action::ALL[rng.random_range(0..8)];
@@ -614,6 +575,8 @@ mod tests {
                 command_seq: k as u64,
                 action: Some(action),
                 outcome: Some(MotorOutcome::Moved),
+                acknowledged_ns: None,
+                position: None,
             });
             let d = action.direction();
             let target = w.magnet() + Vector::new(d.x * sx, d.y * sy);
@@ -625,6 +588,7 @@ mod tests {
                 Frame {
                     tool: Some(seen(&mut rng, mid)),
                     truth_tool: Some(mid),
+                    ..Frame::default()
                 },
             );
             seq += 2;

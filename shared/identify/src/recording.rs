@@ -1,6 +1,9 @@
-//! A `pushq-record` recording read back for identification: the tracked tool (and the
-//! sim's true tool, when there is one) per frame seq from `frames.csv`, and the motor's
-//! report of each command from `commands.csv`. The images themselves are not read.
+//! A `pushq-record` recording read back for identification: the tracked tool and balls
+//! (and the sim's true tool, when there is one) per frame seq from `frames.csv`, each
+//! frame's capture stamp from `frame_stamps.csv`, and the motor's reports of each command
+//! (with their stamps and stage positions) from `commands.csv`. The images are not read.
+//! Recordings made before pushq-record wrote stamps (no `frame_stamps.csv`, a 4-column
+//! `commands.csv`) still load, without stamps.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -13,6 +16,8 @@ use thiserror::Error;
 pub const FRAMES_CSV: &str = "frames.csv";
 /// The commands' CSV of a recording (as `pushq_video::COMMANDS_CSV`).
 pub const COMMANDS_CSV: &str = "commands.csv";
+/// The frames' capture stamps of a recording (as `pushq_video::FRAME_STAMPS_CSV`).
+pub const FRAME_STAMPS_CSV: &str = "frame_stamps.csv";
 
 /// A recording that cannot be identified from; prints as one line naming the file.
 #[derive(Debug, Error)]
@@ -39,6 +44,10 @@ pub struct Frame {
     pub tool: Option<Point>,
     /// The sim's true tool position, mm (empty columns on a rig).
     pub truth_tool: Option<Point>,
+    /// The tracked balls: tracker id and position, mm.
+    pub balls: Vec<(u32, Point)>,
+    /// The frame's capture stamp, CLOCK_MONOTONIC ns (`None` in an old recording).
+    pub captured_ns: Option<u64>,
 }
 
 /// One command as the motor reported it.
@@ -51,6 +60,11 @@ pub struct Command {
     pub action: Option<Action>,
     /// `None` for an outcome byte this build does not know.
     pub outcome: Option<MotorOutcome>,
+    /// The report's `acknowledged` stamp, ns: the controller's `ok` (the motion's start)
+    /// for `Moved`, the stage seen at rest for `Completed`. `None` in an old recording.
+    pub acknowledged_ns: Option<u64>,
+    /// The stage position the report gave, mm (for `Completed`: where it came to rest).
+    pub position: Option<Point>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -196,6 +210,7 @@ impl Recording {
         let mut rec = Recording::default();
         let t = Table::read(dir.join(FRAMES_CSV))?;
         let (si, ki, fl) = (t.col("seq")?, t.col("kind")?, t.col("flags")?);
+        let idi = t.col("track_id")?;
         let tracked = (t.col("x_mm")?, t.col("y_mm")?);
         let truth = (t.col("truth_x_mm")?, t.col("truth_y_mm")?);
         for (line, row) in t.rows() {
@@ -209,7 +224,14 @@ impl Recording {
                     }
                     f.truth_tool = t.point(line, &row, truth, ("truth_x_mm", "truth_y_mm"))?;
                 }
-                Some("ball") => {}
+                Some("ball") => {
+                    let id: Option<u32> = t.get(line, &row, idi, "track_id")?;
+                    if let (Some(id), Some(p)) =
+                        (id, t.point(line, &row, tracked, ("x_mm", "y_mm"))?)
+                    {
+                        rec.frames.entry(seq).or_default().balls.push((id, p));
+                    }
+                }
                 other => {
                     return Err(t.error(line, format!("kind {other:?}, expected tool or ball")));
                 }
@@ -222,6 +244,16 @@ impl Recording {
             t.col("action")?,
             t.col("outcome")?,
         );
+        // Old recordings have neither stamps nor positions: both or none of the columns.
+        let stamped = t.header.len() > 4;
+        let (ki, xy) = if stamped {
+            (
+                Some(t.col("acknowledged_ns")?),
+                Some((t.col("x_mm")?, t.col("y_mm")?)),
+            )
+        } else {
+            (None, None)
+        };
         for (line, row) in t.rows() {
             let action: u8 = t.need(line, &row, ai, "action")?;
             let action = match action {
@@ -235,10 +267,39 @@ impl Recording {
                 command_seq: t.need(line, &row, ci, "command_seq")?,
                 action,
                 outcome: MotorOutcome::from_u8(t.need(line, &row, oi, "outcome")?),
+                acknowledged_ns: match ki {
+                    Some(i) => t.get(line, &row, i, "acknowledged_ns")?,
+                    None => None,
+                },
+                position: match xy {
+                    Some(xy) => t.point(line, &row, xy, ("x_mm", "y_mm"))?,
+                    None => None,
+                },
             });
         }
+        // A command's reports in the order they came (`Moved`, then `Completed`).
         rec.commands.sort_by_key(|c| c.command_seq);
+        let path = dir.join(FRAME_STAMPS_CSV);
+        if path.exists() {
+            let t = Table::read(path)?;
+            let (si, ci) = (t.col("seq")?, t.col("captured_ns")?);
+            for (line, row) in t.rows() {
+                let seq: u64 = t.need(line, &row, si, "seq")?;
+                if let Some(f) = rec.frames.get_mut(&seq) {
+                    f.captured_ns = t.get(line, &row, ci, "captured_ns")?.filter(|ns| *ns != 0);
+                }
+            }
+        }
         Ok(rec)
+    }
+
+    /// Whether the recording has what the rig fit needs: the commands' stamps and stage
+    /// positions and the frames' capture stamps (pushq-record since issue 23 item 4).
+    pub fn stamped(&self) -> bool {
+        self.commands
+            .iter()
+            .any(|c| c.acknowledged_ns.is_some() && c.position.is_some())
+            && self.frames.values().any(|f| f.captured_ns.is_some())
     }
 }
 

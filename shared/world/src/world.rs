@@ -213,6 +213,18 @@ impl World {
         self.tool
     }
 
+    /// Moves the magnet, the carriage (with its backlash play and gain anchor) and the
+    /// tool by `d`, the balls staying: a replay re-bases its model on a tracked tool while
+    /// keeping the hidden state (the carriage's offset from the tool) as the model left it.
+    pub fn shift(&mut self, d: Vector) {
+        self.magnet += d;
+        self.tool += d;
+        self.rig.anchor += d;
+        self.rig.play += d;
+        self.rig.carriage += d;
+        self.clearance = f64::NEG_INFINITY;
+    }
+
     pub fn balls(&self) -> &[Point] {
         &self.balls
     }
