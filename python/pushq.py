@@ -134,9 +134,22 @@ class GroundTruth(ctypes.Structure):
         return "pushq::GroundTruth"
 
 
+class LinkStatus(ctypes.Structure):
+    """pushq-bridge's link to the other host (stamps: this host's CLOCK_MONOTONIC)."""
+    _fields_ = [("published", ctypes.c_uint64), ("changed", ctypes.c_uint64),
+                ("last_received", ctypes.c_uint64), ("received", ctypes.c_uint64),
+                ("sent", ctypes.c_uint64), ("links_up", ctypes.c_uint64),
+                ("dropped", ctypes.c_uint64),
+                ("up", ctypes.c_uint8), ("reserved", ctypes.c_uint8 * 7)]
+
+    @staticmethod
+    def type_name():
+        return "pushq::LinkStatus"
+
+
 SIZES = {Timestamps: 64, FrameHeader: 88, TrackedPoint: 32, TrackedBall: 40,
          TrackedState: 2672, MotorCommand: 88, MotorReport: 120, LearningStats: 72,
-         GroundTruth: 2184}
+         GroundTruth: 2184, LinkStatus: 64}
 for _cls, _size in SIZES.items():
     assert ctypes.sizeof(_cls) == _size, (_cls.__name__, ctypes.sizeof(_cls), _size)
 
@@ -151,6 +164,7 @@ SERVICES = {
     "pushq/stats": (LearningStats, None, 1, 8, 4, 2, 1, True),
     "pushq/truth": (GroundTruth, None, 1, 8, 4, 2, 0, True),
     "pushq/motor": (MotorReport, None, 1, 8, 64, 2, 0, True),
+    "pushq/link": (LinkStatus, None, 1, 8, 4, 2, 1, True),
 }
 
 

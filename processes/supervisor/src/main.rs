@@ -188,7 +188,7 @@ fn supervise(
     let mut monitor = match StatusMonitor::open(domain) {
         Ok(monitor) => {
             info!(
-                "status every {:.1} s from pushq/state, pushq/stats, pushq/motor",
+                "status every {:.1} s from pushq/state, pushq/stats, pushq/motor, pushq/link",
                 launch.status_interval.as_secs_f64()
             );
             Some(monitor)

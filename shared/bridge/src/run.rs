@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use pushq_messages::iceoryx2::prelude::*;
 use pushq_messages::iceoryx2::waitset::WaitSetGuard;
 use pushq_messages::{
-    Domain, DomainError, GroundTruth, LearningStats, MessagesError, MotorCommand, MotorReport,
-    Receiver, Sender, TrackedState, monotonic_ns, waitset,
+    Domain, DomainError, GroundTruth, LearningStats, LinkStatus, MessagesError, MotorCommand,
+    MotorReport, Receiver, Sender, TrackedState, monotonic_ns, waitset,
 };
 use pushq_process::Throttle;
 use zenoh::Wait;
@@ -23,7 +23,7 @@ use crate::config::{BridgeConfig, ConfigError, Service};
 use crate::refusals::Refusals;
 use crate::wire::Wire;
 
-/// How often the link is looked at.
+/// How often the link is looked at (and its state published on `pushq/link`).
 const LINK_POLL: Duration = Duration::from_millis(100);
 /// Messages from Zenoh waiting for the local publisher before new ones are dropped.
 const INCOMING_QUEUE: usize = 256;
@@ -292,6 +292,8 @@ struct LinkWatch {
     lease: Duration,
     peer: Option<String>,
     since: Instant,
+    /// `since` on the monotonic clock, for [`LinkStatus::changed`].
+    since_ns: u64,
     announced: bool,
     ups: u64,
     refusals: Refusals,
@@ -311,6 +313,7 @@ impl LinkWatch {
             lease: config.lease,
             peer: None,
             since: Instant::now(),
+            since_ns: monotonic_ns(),
             announced: false,
             ups: 0,
             refusals,
@@ -387,6 +390,7 @@ impl LinkWatch {
                     }
                 );
                 self.since = Instant::now();
+                self.since_ns = monotonic_ns();
             }
             (Some(p), None) => {
                 tracing::warn!(
@@ -397,6 +401,7 @@ impl LinkWatch {
                     self.endpoints
                 );
                 self.since = Instant::now();
+                self.since_ns = monotonic_ns();
                 self.announced = true;
             }
             (None, None) if !self.announced && self.since.elapsed() >= 2 * self.lease => {
@@ -411,6 +416,28 @@ impl LinkWatch {
             _ => {}
         }
         self.peer = peer;
+    }
+
+    /// The link as the supervisor's status line shows it.
+    fn status(&self, counters: &Counters) -> LinkStatus {
+        let sum = |c: &[Counter; 5]| c.iter().map(|c| c.count.load(Ordering::Relaxed)).sum();
+        LinkStatus {
+            published: monotonic_ns(),
+            changed: self.since_ns,
+            last_received: counters
+                .incoming
+                .iter()
+                .map(|c| c.last_ns.load(Ordering::Relaxed))
+                .max()
+                .unwrap_or(0),
+            received: sum(&counters.incoming),
+            sent: sum(&counters.out),
+            links_up: self.ups,
+            dropped: counters.dropped.load(Ordering::Relaxed)
+                + counters.stale.load(Ordering::Relaxed),
+            up: u8::from(self.peer.is_some()),
+            reserved: [0; 7],
+        }
     }
 
     fn describe(&self) -> String {
@@ -582,6 +609,7 @@ fn mirror_out(
         link.endpoints,
         config.lease.as_millis()
     );
+    let link_tx = Sender::<LinkStatus>::new(&node)?;
     let mut put_log = Throttle::default();
     let mut last_status = Instant::now();
     pushq_messages::run(&ws, |id| -> Result<bool, BridgeError> {
@@ -601,6 +629,8 @@ fn mirror_out(
         }
         if id.has_event_from(&link_guard) {
             link.poll(session);
+            // Every poll: the supervisor's "last from peer" is then at most a poll old.
+            link_tx.send(link.status(counters))?;
             if last_status.elapsed() >= config.status_interval {
                 last_status = Instant::now();
                 let now = monotonic_ns();

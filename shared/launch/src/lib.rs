@@ -25,4 +25,4 @@ pub use pipeline::{
     DOMAIN_ENV, DomainHooks, Ended, NoDomain, Pipeline, SUPERVISOR_ENV, StartError, StopReport,
 };
 pub use signals::{SAME_REQUEST, SignalWaiter, Termination, Wake};
-pub use status::{DownProcess, SUPERVISOR_NODE, Status, StatusMonitor, StatusWindow};
+pub use status::{DownProcess, Link, SUPERVISOR_NODE, Status, StatusMonitor, StatusWindow};

@@ -1,5 +1,6 @@
 //! The supervisor's status line: which processes are down, frames/s, balls tracked, the
-//! learner's windowed average reward and unexecuted commands, and end-to-end latency
+//! learner's windowed average reward and unexecuted commands, the bridge's link to the
+//! other host (`pushq/link`, where a bridge runs), and end-to-end latency
 //! percentiles (capture -> command published, and capture -> motor acknowledged), read
 //! from the pipeline's own services (`pushq/state`,
 //! `pushq/stats`, `pushq/motor`) through pushq-messages' receivers. It never reads
@@ -12,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use pushq_messages::iceoryx2::prelude::{FileDescriptorBased, Node, ipc};
 use pushq_messages::{
-    Domain, LearningStats, MotorReport, MotorReportReceiver, StateReceiver, StatsReceiver,
-    Timestamps, TrackedState,
+    Domain, LearningStats, LinkReceiver, LinkStatus, MotorReport, MotorReportReceiver,
+    StateReceiver, StatsReceiver, Timestamps, TrackedState, monotonic_ns,
 };
 use tracing::warn;
 
@@ -49,11 +50,51 @@ impl fmt::Display for DownProcess {
     }
 }
 
+/// A bridge that has not published for this long is not known to be linked (it
+/// publishes ten times a second).
+const LINK_SILENT: Duration = Duration::from_secs(2);
+
+/// The bridge's link as its last `pushq/link` message told, aged to the end of the
+/// interval.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    pub up: bool,
+    /// Since the link came up or went down.
+    pub for_: Duration,
+    /// Since the last message from the other host (`None`: none yet).
+    pub last_from_peer: Option<Duration>,
+    /// Since the bridge published this.
+    pub told: Duration,
+}
+
+impl fmt::Display for Link {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.told >= LINK_SILENT {
+            return write!(
+                f,
+                "link unknown (no word from the bridge for {:.1} s)",
+                self.told.as_secs_f64()
+            );
+        }
+        let state = if self.up { "up" } else { "DOWN" };
+        write!(f, "link {state} {:.1} s", self.for_.as_secs_f64())?;
+        match self.last_from_peer {
+            Some(age) if age < Duration::from_secs(10) => {
+                write!(f, ", last from peer {} ms ago", age.as_millis())
+            }
+            Some(age) => write!(f, ", last from peer {:.1} s ago", age.as_secs_f64()),
+            None => write!(f, ", nothing from peer yet"),
+        }
+    }
+}
+
 /// One status interval's figures.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Status {
     /// Processes down at the end of the interval (the supervisor fills this in).
     pub down: Vec<DownProcess>,
+    /// The bridge's link (`None`: no bridge ever published in this domain).
+    pub link: Option<Link>,
     /// Frames produced per second (from the tracker's `frame_seq`), if two states were seen.
     pub frames_per_s: Option<f64>,
     /// Balls in the interval's newest state; `None` when no state came in the interval
@@ -84,6 +125,9 @@ impl fmt::Display for Status {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         for down in &self.down {
             write!(f, "{down}, ")?;
+        }
+        if let Some(link) = &self.link {
+            write!(f, "{link}, ")?;
         }
         // A state older than a process's outage tells nothing of the pipeline now (the
         // tracker died after it): no count from it.
@@ -164,9 +208,17 @@ pub struct StatusWindow {
     commands: usize,
     ack_latencies: Vec<Duration>,
     reports: usize,
+    /// The newest link status and the instant of its `published` stamp.
+    link: Option<(LinkStatus, Instant)>,
 }
 
 impl StatusWindow {
+    /// `now_ns` is the monotonic clock at `now`: the bridge's stamps are of this host.
+    pub fn on_link(&mut self, link: &LinkStatus, now: Instant, now_ns: u64) {
+        let age = Duration::from_nanos(now_ns.saturating_sub(link.published));
+        self.link = Some((*link, now.checked_sub(age).unwrap_or(now)));
+    }
+
     pub fn on_state(&mut self, state: &TrackedState, now: Instant) {
         // A restarted tracker or source counts frames from the start again.
         let restarted = self.newest.is_some_and(|(seq, _)| state.frame_seq < seq);
@@ -214,8 +266,19 @@ impl StatusWindow {
         };
         self.latencies.sort_unstable();
         self.ack_latencies.sort_unstable();
+        let link = self.link.map(|(l, published_at)| {
+            let told = now.saturating_duration_since(published_at);
+            let before = |stamp: u64| Duration::from_nanos(l.published.saturating_sub(stamp));
+            Link {
+                up: l.is_up(),
+                for_: before(l.changed) + told,
+                last_from_peer: (l.last_received != 0).then(|| before(l.last_received) + told),
+                told,
+            }
+        });
         let status = Status {
             down: Vec::new(),
+            link,
             frames_per_s,
             balls: self.balls,
             state_age: self.newest.map(|(_, t)| now.saturating_duration_since(t)),
@@ -255,6 +318,7 @@ pub struct StatusMonitor {
     states: StateReceiver,
     stats: StatsReceiver,
     reports: MotorReportReceiver,
+    links: LinkReceiver,
     window: StatusWindow,
     _node: Node<ipc::Service>,
 }
@@ -266,6 +330,7 @@ impl StatusMonitor {
             states: StateReceiver::new(&node).map_err(|e| e.to_string())?,
             stats: StatsReceiver::new(&node).map_err(|e| e.to_string())?,
             reports: MotorReportReceiver::new(&node).map_err(|e| e.to_string())?,
+            links: LinkReceiver::new(&node).map_err(|e| e.to_string())?,
             window: StatusWindow::default(),
             _node: node,
         })
@@ -288,7 +353,9 @@ impl StatusMonitor {
             self.reports.drain(|r| window.on_report(r)).err(),
         ];
         let stats = self.stats.drain(|s| window.on_stats(s)).err();
-        for e in results.into_iter().chain([stats]).flatten() {
+        let now_ns = monotonic_ns();
+        let links = self.links.drain(|l| window.on_link(l, now, now_ns)).err();
+        for e in results.into_iter().chain([stats, links]).flatten() {
             warn!("status: {e}");
         }
     }
@@ -354,6 +421,45 @@ mod tests {
         assert!(
             s.to_string()
                 .ends_with("no frame->command latency (0 commands)")
+        );
+    }
+
+    #[test]
+    fn the_link_is_shown_aged_to_the_end_of_the_interval() {
+        let mut w = StatusWindow::default();
+        let t0 = Instant::now();
+        let ms = |n: u64| n * 1_000_000;
+        let link = LinkStatus {
+            published: T0 + ms(12_000),
+            changed: T0,
+            last_received: T0 + ms(11_965),
+            up: 1,
+            ..LinkStatus::default()
+        };
+        // Received 100 ms after it was published; the line is made 400 ms later.
+        w.on_link(&link, t0, T0 + ms(12_100));
+        let s = w.finish(t0 + Duration::from_millis(400));
+        assert!(
+            s.to_string()
+                .starts_with("link up 12.5 s, last from peer 535 ms ago, no state"),
+            "{s}"
+        );
+        let down = LinkStatus {
+            up: 0,
+            last_received: 0,
+            ..link
+        };
+        w.on_link(&down, t0, T0 + ms(12_000));
+        let line = w.finish(t0).to_string();
+        assert!(
+            line.starts_with("link DOWN 12.0 s, nothing from peer yet, "),
+            "{line}"
+        );
+        // A bridge that stopped publishing is not believed.
+        let line = w.finish(t0 + Duration::from_secs(3)).to_string();
+        assert!(
+            line.starts_with("link unknown (no word from the bridge for 3.0 s), "),
+            "{line}"
         );
     }
 

@@ -16,7 +16,8 @@ use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::{
-    FrameError, FrameHeader, GroundTruth, LearningStats, MotorCommand, MotorReport, TrackedState,
+    FrameError, FrameHeader, GroundTruth, LearningStats, LinkStatus, MotorCommand, MotorReport,
+    TrackedState,
 };
 
 /// Camera or sim frames: [`FrameHeader`] + `[u8]` pixels.
@@ -31,6 +32,9 @@ pub const STATS: &str = "pushq/stats";
 pub const TRUTH: &str = "pushq/truth";
 /// What the motor (or the sim) did with each command: [`MotorReport`].
 pub const MOTOR: &str = "pushq/motor";
+
+/// The bridge's link to the other host: [`LinkStatus`] (only where pushq-bridge runs).
+pub const LINK: &str = "pushq/link";
 
 /// Every pushq service name.
 pub const ALL_SERVICES: [&str; 6] = [FRAMES, STATE, COMMAND, STATS, TRUTH, MOTOR];
@@ -122,6 +126,17 @@ pub const MOTOR_QOS: Qos = Qos {
     safe_overflow: true,
 };
 
+/// One bridge publishes; the supervisor wants the newest, at once when it opens the
+/// service (history 1), and never slows the bridge.
+pub const LINK_QOS: Qos = Qos {
+    max_publishers: 1,
+    max_subscribers: 8,
+    buffer: 4,
+    borrowed: 2,
+    history: 1,
+    safe_overflow: true,
+};
+
 /// Event companion QoS (iceoryx2 defaults, written out so that every client, also
 /// foreign ones using defaults, opens the same thing).
 const EVENT_MAX_LISTENERS: usize = 16;
@@ -154,6 +169,10 @@ impl Message for LearningStats {
 impl Message for GroundTruth {
     const SERVICE: &'static str = TRUTH;
     const QOS: Qos = TRUTH_QOS;
+}
+impl Message for LinkStatus {
+    const SERVICE: &'static str = LINK;
+    const QOS: Qos = LINK_QOS;
 }
 impl Message for MotorReport {
     const SERVICE: &'static str = MOTOR;
@@ -859,6 +878,8 @@ pub type CommandSender = Sender<MotorCommand>;
 pub type CommandReceiver = Receiver<MotorCommand>;
 pub type StatsSender = Sender<LearningStats>;
 pub type StatsReceiver = Receiver<LearningStats>;
+pub type LinkSender = Sender<LinkStatus>;
+pub type LinkReceiver = Receiver<LinkStatus>;
 pub type TruthSender = Sender<GroundTruth>;
 pub type TruthReceiver = Receiver<GroundTruth>;
 pub type MotorReportSender = Sender<MotorReport>;
