@@ -6,7 +6,7 @@ use pushq_learning::{Grid, QTable, RewardRule, StateIndex, Transition, left_over
 use pushq_messages::{GroundTruth, MAX_BALLS, TrackedBall, TrackedPoint, TrackedState};
 use pushq_world::{Point, WorldConfig};
 use std::collections::VecDeque;
-use tracing::info;
+use tracing::{info, warn};
 
 /// Tracked balls farther than this from every true ball are counted, not compared.
 const MATCH_MM: f64 = 1.0;
@@ -216,7 +216,19 @@ impl Audit {
                 from + a.direction() * self.world.step.get(),
             );
             let stayed = (pt(tc.magnet_mm) - from).norm() < 1e-9;
-            c.not_applied += u64::from(stayed && (could - from).norm() > 1e-9);
+            if stayed && (could - from).norm() > 1e-9 {
+                c.not_applied += 1;
+                // Rare and the rule is 0: each one is logged with what it needs to be traced.
+                warn!(
+                    action = ?a,
+                    from_frame = last,
+                    to_frame = s.frame_seq,
+                    from_captured_ns = tp.stamps.captured,
+                    to_captured_ns = tc.stamps.captured,
+                    magnet_mm = ?tp.magnet_mm,
+                    "audit: a step backed up although the magnet did not move"
+                );
+            }
         }
         let true_tool = self.grid.cell(pt(tc.tool_mm));
         c.tool_cell += u64::from(self.grid.cell(tool) != true_tool);

@@ -187,14 +187,19 @@ struct Loop<'a> {
 impl Loop<'_> {
     fn publish(&mut self) -> Result<(), RunError> {
         // The frame shows the stage where it is now (or, with a camera latency, was).
-        self.advance(monotonic_ns());
+        let now = monotonic_ns();
+        self.advance(now);
         let seq = self.published;
         let mut loan = self.frames.loan_frame(self.sim.header(seq))?;
         let truth = match self.camera.as_mut() {
             Some(camera) => {
                 let shown = camera.shown();
                 self.sim.render_snapshot(shown, loan.pixels_mut())?;
-                let stamps = pushq_messages::Timestamps::captured_at(monotonic_ns());
+                // Stamped when the state was chosen, not when the render ended: a frame
+                // captured at t shows the world at t - latency exactly, however long the
+                // render took (a late render would show an older world than its stamp
+                // says, and a learner waiting the latency out would see a motion unmade).
+                let stamps = pushq_messages::Timestamps::captured_at(now);
                 let truth = self.sim.snapshot_truth(shown, seq, stamps);
                 shown.replaced = 0;
                 truth
