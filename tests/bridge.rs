@@ -56,7 +56,7 @@ fn start_rig(hosts: &Hosts, dir: &Path) -> Supervised {
                 &["pushq/frames"],
             ),
             launch_process("tracker", "pushq-tracker", &[], &["pushq/state"]),
-            bridge("state,motor", "command,stats", "--listen"),
+            bridge("state,motor", "command,stats", "listen"),
         ]
         .concat(),
     );
@@ -81,7 +81,7 @@ fn start_both(hosts: &Hosts, dir: &Path) -> (Supervised, Supervised) {
         "learner",
         &unique_domain("bridge-lrn"),
         &[
-            bridge("command,stats", "state,motor", "--connect"),
+            bridge("command,stats", "state,motor", "connect"),
             launch_process(
                 "learner",
                 "pushq-learner",

@@ -24,30 +24,27 @@ pub fn rig_endpoint() -> String {
     format!("tcp/{RIG_IP}:7447")
 }
 
-/// A launch file's `[[process]]` of pushq-bridge for rig `r1` over [`rig_endpoint`] (plain
-/// TCP off loopback, so `--insecure`), `out` and `inc` its services, `way` `--listen` (the
-/// rig's) or `--connect` (the learner host's, ready once it publishes `pushq/state`), then
-/// `extra` arguments.
+/// A launch file's `[bridge]` table for rig `r1` over [`rig_endpoint`] (plain TCP off
+/// loopback, so `insecure = true`), `out` and `inc` its services, `way` `listen` (the
+/// rig's) or `connect` (the learner host's, ready once it publishes `pushq/state`), and
+/// the `[[process]]` of pushq-bridge the supervisor hands it to, with `extra` arguments.
 pub fn bridge_process(out: &str, inc: &str, way: &str, extra: &[&str]) -> String {
-    let endpoint = rig_endpoint();
-    let mut args = vec![
-        "--rig",
-        "r1",
-        "--out",
-        out,
-        "--in",
-        inc,
-        way,
-        &endpoint,
-        "--insecure",
-    ];
-    args.extend(extra);
-    let ready: &[&str] = if way == "--connect" {
+    let list = |v: &str| {
+        let items: Vec<String> = v.split(',').map(|s| format!("{s:?}")).collect();
+        format!("[{}]", items.join(", "))
+    };
+    let ready: &[&str] = if way == "connect" {
         &["pushq/state"]
     } else {
         &[]
     };
-    crate::launch_process("bridge", "pushq-bridge", &args, ready)
+    format!(
+        "\n[bridge]\nrig = \"r1\"\nout = {}\nin = {}\n{way} = [{:?}]\ninsecure = true\n{}",
+        list(out),
+        list(inc),
+        rig_endpoint(),
+        crate::launch_process("bridge", "pushq-bridge", extra, ready)
+    )
 }
 
 /// Runs `ip ARGS`, failing with its stderr.

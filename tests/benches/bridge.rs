@@ -77,7 +77,7 @@ fn start_pair(
         &[
             launch_process("sim", "pushq-sim", sim_args, &["pushq/frames"]),
             launch_process("tracker", "pushq-tracker", &[], &["pushq/state"]),
-            bridge_process("state,motor", "command,stats", "--listen", &[]),
+            bridge_process("state,motor", "command,stats", "listen", &[]),
         ]
         .concat(),
     );
@@ -90,7 +90,7 @@ fn start_pair(
         "learner",
         &unique_domain("bbench-lrn"),
         &[
-            bridge_process("command,stats", "state,motor", "--connect", &[]),
+            bridge_process("command,stats", "state,motor", "connect", &[]),
             launch_process("learner", "pushq-learner", &args, &[]),
         ]
         .concat(),
