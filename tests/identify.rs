@@ -1,13 +1,15 @@
 //! The world identified from a recording (issue 23 item 4): the camera-paced sim pipeline
-//! (GRBL stage, tracker, a learner acting at random) runs a world whose step and dead zone
-//! differ from the default and from each other, `pushq-record` records it, and
+//! (GRBL stage, a camera 40 ms late, tracker, a learner acting at random) runs a rig world
+//! whose every `[world.rig]` parameter, step and dead zone differ from the default and from
+//! launch/worlds/rig.toml and standin.toml, `pushq-record --no-frames` records it, and
 //! `pushq-calibrate world` must recover each hidden parameter within 10 % from the
-//! recording alone (the tracked tool and the motor reports; the sim's truth is not read).
-//! The fitted config must load in `pushq-learner train --config`. Bad recordings: one
-//! line naming the file, exit 2.
+//! recording alone (the tracked tool and balls, the frames' capture stamps, the motor
+//! reports' stamps and positions; the sim's truth is not read). The fitted config must
+//! load in `pushq-learner train --config`. Bad recordings: one line naming the file, exit 2.
 //!
-//! `PUSHQ_IDENTIFY_MINUTES=5` records 5 minutes instead of the default 1.5 and also
-//! fits its first 1 and 2 minutes (how much recording is enough; docs/identify.md).
+//! The recording is the issue's 5 minutes (docs/identify.md: 1 minute misses by up to
+//! 15 %, 2 minutes miss the ball slide by 10.5 %); `PUSHQ_IDENTIFY_MINUTES=M` records M
+//! minutes instead and, from 5 on, also prints the fits of its first 1 and 2 minutes.
 
 use pushq_e2e::{
     command, eventually, pids_in_domain, run, signal, spawn_in_domain, spawn_supervisor, stderr,
@@ -16,10 +18,43 @@ use pushq_e2e::{
 use std::path::Path;
 use std::time::Duration;
 
-/// The hidden world: a shorter step than the default 2.197 mm and a dead zone of
-/// 1.5 steps (the default is 1), so neither default would pass.
-const STEP_MM: f64 = 1.8;
-const DEAD_ZONE_MM: f64 = 2.7;
+/// The hidden world: every parameter non-zero (none needs an absolute tolerance), 40 balls
+/// so that random motion pushes enough of them for the slide.
+const HIDDEN: &str = "[world]
+step = 2.0
+dead_zone = 2.4
+objects = 40
+
+[world.rig]
+breakaway = 3.4
+lag = 0.7
+overshoot = 0.8
+gain_x = 1.07
+gain_y = 0.94
+backlash_x = 0.6
+backlash_y = 0.35
+ball_slide = 1.0
+ball_slide_jitter = 0.5
+";
+/// Each hidden parameter as `pushq-calibrate world` prints it.
+const PARAMETERS: [(&str, f64); 11] = [
+    ("step", 2.0),
+    ("dead_zone", 2.4),
+    ("breakaway", 3.4),
+    ("lag", 0.7),
+    ("overshoot", 0.8),
+    ("gain_x", 1.07),
+    ("gain_y", 0.94),
+    ("backlash_x", 0.6),
+    ("backlash_y", 0.35),
+    ("ball_slide", 1.0),
+    ("ball_slide_jitter", 0.5),
+];
+const CAMERA_LATENCY_MS: f64 = 40.0;
+/// The sim's frame shows a state up to one 2 ms stage tick older than its latency asks
+/// (more when a loaded machine delays a tick), and is stamped after rendering: the fitted
+/// latency is a few ms above the configured one.
+const LATENCY_SLACK_MS: f64 = 6.0;
 const FPS: f64 = 25.0;
 /// The issue's bound on each parameter's error.
 const TOLERANCE: f64 = 0.10;
@@ -28,10 +63,10 @@ fn minutes() -> f64 {
     std::env::var("PUSHQ_IDENTIFY_MINUTES")
         .ok()
         .and_then(|m| m.parse().ok())
-        .unwrap_or(1.5)
+        .unwrap_or(5.0)
 }
 
-/// `name = value ± u mm (n steps)` lines of pushq-calibrate world's stdout.
+/// `name = value ± u unit (n steps)` lines of pushq-calibrate world's stdout.
 fn estimate(out: &str, name: &str) -> f64 {
     let line = out
         .lines()
@@ -45,14 +80,10 @@ fn estimate(out: &str, name: &str) -> f64 {
 }
 
 /// Runs sim + tracker + learner (random actions) under the supervisor with the hidden
-/// world, and records `frames` frames of it into `rec`.
+/// world, and records `frames` frames of it into `rec`, without images.
 fn record(dir: &Path, rec: &Path, frames: u64) {
     let hidden = dir.join("hidden.toml");
-    std::fs::write(
-        &hidden,
-        format!("[world]\nstep = {STEP_MM}\ndead_zone = {DEAD_ZONE_MM}\n"),
-    )
-    .unwrap();
+    std::fs::write(&hidden, HIDDEN).unwrap();
     let domain = unique_domain("identify");
     let launch = format!(
         r#"domain = "{domain}"
@@ -62,7 +93,7 @@ grace_period_s = 3.0
 [[process]]
 name = "sim"
 program = "pushq-sim"
-args = ["--pace", "realtime", "--fps", "{FPS}", "--stage", "grbl", "--config", {hidden:?}]
+args = ["--pace", "realtime", "--fps", "{FPS}", "--stage", "grbl", "--camera-latency-ms", "{CAMERA_LATENCY_MS}", "--config", {hidden:?}]
 ready = ["pushq/frames"]
 
 [[process]]
@@ -90,6 +121,7 @@ args = ["run", "--fresh", "--epsilon", "1", "--out", {learner:?}]
         &[
             "--out",
             rec.to_str().unwrap(),
+            "--no-frames",
             "--frames",
             &frames.to_string(),
             "--wait-s",
@@ -126,43 +158,57 @@ fn calibrate(rec: &Path, out: &Path, extra: &[&str]) -> String {
 }
 
 #[test]
-fn hidden_step_and_dead_zone_are_recovered_from_a_recorded_sim_pipeline() {
+fn hidden_rig_world_is_recovered_from_a_recorded_sim_pipeline() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
     let minutes = minutes();
     record(dir.path(), &rec, (minutes * 60.0 * FPS) as u64);
+    // --no-frames: the CSVs only.
+    let images = std::fs::read_dir(&rec)
+        .unwrap()
+        .filter(|e| {
+            let name = e.as_ref().unwrap().file_name();
+            let name = name.to_string_lossy();
+            name.ends_with(".png") || name.ends_with(".avi")
+        })
+        .count();
+    assert_eq!(images, 0, "--no-frames wrote images");
     let mut lengths = vec![minutes];
-    if minutes >= 5.0 {
+    if minutes >= 5.0 && std::env::var("PUSHQ_IDENTIFY_MINUTES").is_ok() {
         lengths.extend([1.0, 2.0]);
     }
     for m in lengths {
         let out = dir.path().join(format!("world-{m}.toml"));
         let first = format!("{}", m * 60.0);
-        let printed = calibrate(&rec, &out, &["--first-s", &first]);
+        let printed = calibrate(&rec, &out, &["--first-s", &first, "--bootstrap", "20"]);
         eprintln!("--- first {m} min:\n{printed}");
-        for (name, hidden) in [
-            ("step_x", STEP_MM),
-            ("step_y", STEP_MM),
-            ("dead_zone", DEAD_ZONE_MM),
-        ] {
+        let mut failed = Vec::new();
+        for (name, hidden) in PARAMETERS {
             let got = estimate(&printed, name);
             let err = (got - hidden).abs() / hidden;
             eprintln!(
-                "{m} min: {name} {got:.4} vs {hidden} ({:.2} %)",
-                100.0 * err
+                "{m} min: {name} {got:.4} vs {hidden} ({:+.2} %)",
+                100.0 * (got - hidden) / hidden
             );
-            if m == minutes {
-                assert!(
-                    err <= TOLERANCE,
-                    "{name}: {got} vs hidden {hidden}\n{printed}"
-                );
+            if err > TOLERANCE {
+                failed.push(format!("{name}: {got} vs hidden {hidden}"));
             }
         }
+        let latency = estimate(&printed, "camera_latency");
+        eprintln!("{m} min: camera_latency {latency:.2} ms vs {CAMERA_LATENCY_MS}");
+        if !(CAMERA_LATENCY_MS..=CAMERA_LATENCY_MS + LATENCY_SLACK_MS).contains(&latency) {
+            failed.push(format!(
+                "camera_latency: {latency} ms vs {CAMERA_LATENCY_MS}"
+            ));
+        }
+        if m == minutes {
+            assert!(failed.is_empty(), "{failed:?}\n{printed}");
+        }
     }
-    // The fitted world is a config pushq-learner trains in.
+    // The fitted world is a config pushq-learner trains in, [world.rig] included.
     let world = dir.path().join(format!("world-{minutes}.toml"));
     let text = std::fs::read_to_string(&world).unwrap();
-    assert!(text.contains("[world]"), "{text}");
+    assert!(text.contains("[world.rig]"), "{text}");
     let o = run(command("pushq-learner").args([
         "train",
         "--config",
@@ -175,10 +221,13 @@ fn hidden_step_and_dead_zone_are_recovered_from_a_recorded_sim_pipeline() {
     ]));
     assert!(o.status.success(), "train --config: {}", stderr(&o));
     let fitted = pushq_learning::Config::load(&world).unwrap().world;
+    let rig = fitted.rig.expect("a fitted [world.rig]");
     let meta = std::fs::read_to_string(dir.path().join("train/meta.toml")).unwrap();
     for line in [
         format!("step = {}", fitted.step.0),
         format!("dead_zone = {}", fitted.dead_zone.0),
+        format!("gain_x = {}", rig.gain_x),
+        format!("ball_slide = {}", rig.ball_slide),
     ] {
         assert!(
             meta.contains(&line),

@@ -170,6 +170,9 @@ fn world(
     for e in &id.estimates {
         text.push_str(&format!("{e}\n"));
     }
+    for n in &id.notes {
+        text.push_str(&format!("{n}\n"));
+    }
     text.push_str(&format!(
         "{} executed steps, replay residual {:.3} mm RMS\n{}\n",
         id.steps,

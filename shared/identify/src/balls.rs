@@ -4,15 +4,17 @@
 //! `|ball − tool − s·m̂| = reach`. Their mean is the slide, their spread the jitter
 //! (see [`slide`]).
 
-use pushq_world::{Point, WorldConfig};
+use pushq_world::WorldConfig;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use crate::Recording;
 
 /// A push counts when the ball's motion is this aligned with the tool–ball line
-/// (cosine): a ball that left the tool in a turn is not at contact plus slide.
-const HEAD_ON: f64 = 0.7;
+/// (cosine): a ball that left the tool in a turn is not at contact plus slide. Measured on
+/// a 5-minute sim recording (slide 1.0, jitter 0.5): at 0.7 the slides' median was 1.045
+/// with a tail to 5.8 mm; at 0.98 the median 1.009, nothing beyond slide · (1 + j).
+const HEAD_ON: f64 = 0.98;
 /// A ball moved by less than this (mm) was not pushed (tracking noise is ~0.03 mm).
 const MOVED_MM: f64 = 0.3;
 
@@ -69,11 +71,7 @@ pub(crate) fn gaps(
                 continue;
             }
             let gap = along - disc.sqrt();
-            // Another ball close by may have stopped or pushed it.
-            let crowded = fb.balls.iter().any(|(j, p): &(u32, Point)| {
-                *j != id && (p - end).norm() < 4.0 * cfg.ball_radius() + 1.0
-            });
-            if aligned >= HEAD_ON && !crowded && gap > -0.2 && gap < 3.0 * cfg.step.0 {
+            if aligned >= HEAD_ON && gap > -0.2 && gap < 3.0 * cfg.step.0 {
                 out.push(gap.max(0.0));
             }
         }

@@ -540,7 +540,8 @@ pub(crate) fn identify_rig(
                 uncertainty: s_sd,
                 unit: "mm",
                 events: gaps.len(),
-                note: "median gap of a head-on-pushed ball to the tool at rest (bootstrap ±)".into(),
+                note: "mean slide of a pushed ball beyond its contact with the tool at rest (bootstrap ±)"
+                    .into(),
             });
             estimates.push(Estimate {
                 name: "ball_slide_jitter",
@@ -548,11 +549,11 @@ pub(crate) fn identify_rig(
                 uncertainty: j_sd,
                 unit: "",
                 events: gaps.len(),
-                note: "interquartile range of those gaps over their median".into(),
+                note: "√3 · their sd / their mean (uniform slides; bootstrap ±)".into(),
             });
         }
         None => notes.push(format!(
-            "ball_slide and ball_slide_jitter not fitted: {} head-on pushes seen, expected at least 10 (kept from the base world)",
+            "ball_slide and ball_slide_jitter not fitted: {} pushed balls seen, expected at least 10 (kept from the base world)",
             gaps.len()
         )),
     }
