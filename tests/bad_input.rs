@@ -364,6 +364,9 @@ const SWEEPS: &[Sweep] = &[
             "--user",
             "--password-file",
             "--peers-file",
+            "--tls-cert",
+            "--tls-key",
+            "--tls-ca",
         ],
     },
     Sweep {
@@ -379,6 +382,7 @@ const SWEEPS: &[Sweep] = &[
             ("world", CAL_WORLD, "--bootstrap"),
             ("world", CAL_WORLD, "--first-s"),
             ("world", CAL_WORLD, "--fps"),
+            ("world", CAL_WORLD, "--stage-feed"),
         ],
         other: &[
             "--recording",
@@ -387,6 +391,7 @@ const SWEEPS: &[Sweep] = &[
             "--config",
             "--calibration",
             "--plane-mm",
+            "--stage-set",
         ],
     },
     Sweep {
@@ -437,6 +442,7 @@ const SWEEPS: &[Sweep] = &[
             "--method",
             "--figures",
             "--from",
+            "--rig-domain",
         ],
     },
     // pushq-motor and pushq-grbl-sim: their flags are their engineer's (issue 24); the
