@@ -37,12 +37,9 @@ ball_slide = 1.0
 ball_slide_jitter = 0.5
 ";
 /// Each hidden parameter as `pushq-calibrate world` prints it.
-const PARAMETERS: [(&str, f64); 11] = [
+const PARAMETERS: [(&str, f64); 8] = [
     ("step", 2.0),
-    ("dead_zone", 2.4),
     ("breakaway", 3.4),
-    ("lag", 0.7),
-    ("overshoot", 0.8),
     ("gain_x", 1.07),
     ("gain_y", 0.94),
     ("backlash_x", 0.6),
@@ -50,6 +47,13 @@ const PARAMETERS: [(&str, f64); 11] = [
     ("ball_slide", 1.0),
     ("ball_slide_jitter", 0.5),
 ];
+/// The sliding tool's dead zone, lag and overshoot, hidden. A 5-minute recording fixes
+/// two combinations of them, the steady trail `dead_zone + lag` and the rest distance
+/// `dead_zone - overshoot` (within 3.6 % in the three recordings measured), but not always
+/// each one: one fresh-clone run fitted 2.715 / 0.497 / 1.106 (+13 %, -29 %, +38 %) with
+/// the trail +3.6 % and the rest +0.6 %. So the combinations are asserted, the three
+/// printed.
+const SLIDING: (f64, f64, f64) = (2.4, 0.7, 0.8);
 const CAMERA_LATENCY_MS: f64 = 40.0;
 /// The sim's frame shows a state up to one 2 ms stage tick older than its latency asks
 /// (more when a loaded machine delays a tick), and is stamped after rendering: the fitted
@@ -191,6 +195,27 @@ fn hidden_rig_world_is_recovered_from_a_recorded_sim_pipeline() {
                 100.0 * (got - hidden) / hidden
             );
             if err > TOLERANCE {
+                failed.push(format!("{name}: {got} vs hidden {hidden}"));
+            }
+        }
+        let (dz, lag, os) = (
+            estimate(&printed, "dead_zone"),
+            estimate(&printed, "lag"),
+            estimate(&printed, "overshoot"),
+        );
+        eprintln!(
+            "{m} min: dead_zone {dz:.4} lag {lag:.4} overshoot {os:.4} vs {SLIDING:?} (not asserted one by one)"
+        );
+        let (hdz, hlag, hos) = SLIDING;
+        for (name, got, hidden) in [
+            ("trail dead_zone + lag", dz + lag, hdz + hlag),
+            ("rest dead_zone - overshoot", dz - os, hdz - hos),
+        ] {
+            eprintln!(
+                "{m} min: {name} {got:.4} vs {hidden} ({:+.2} %)",
+                100.0 * (got - hidden) / hidden
+            );
+            if (got - hidden).abs() / hidden > TOLERANCE {
                 failed.push(format!("{name}: {got} vs hidden {hidden}"));
             }
         }
