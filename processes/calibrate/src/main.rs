@@ -186,18 +186,7 @@ fn world(
 /// The stage of `--stage-feed` and `--stage-set`: GRBL at the recommended settings with
 /// the given ones changed, checked as GRBL 1.1h checks `$N=V`.
 fn stage_profile(feed_mm_min: f64, set: &[String]) -> anyhow::Result<pushq_identify::StageProfile> {
-    let mut settings = pushq_simulation::StageModel::recommended_settings();
-    for spec in set {
-        let parsed = spec.split_once('=').and_then(|(n, v)| {
-            Some((n.trim().parse::<u32>().ok()?, v.trim().parse::<f64>().ok()?))
-        });
-        let Some((n, v)) = parsed.filter(|(_, v)| v.is_finite()) else {
-            anyhow::bail!("--stage-set {spec:?}: expected N=V, e.g. 120=1500");
-        };
-        settings.store(n, v).map_err(|code| {
-            anyhow::anyhow!("--stage-set {spec:?}: GRBL 1.1h refuses ${n}={v} (error:{code})")
-        })?;
-    }
+    let settings = pushq_simulation::StageModel::recommended_settings_with(set)?;
     Ok(pushq_identify::StageProfile {
         settings,
         feed_mm_min,

@@ -213,18 +213,7 @@ fn stage_model(args: &Args) -> anyhow::Result<StageModel> {
         None if lockstep => return Ok(StageModel::Instant),
         _ => {}
     }
-    let mut settings = StageModel::recommended_settings();
-    for spec in &args.stage_set {
-        let parsed = spec.split_once('=').and_then(|(n, v)| {
-            Some((n.trim().parse::<u32>().ok()?, v.trim().parse::<f64>().ok()?))
-        });
-        let Some((n, v)) = parsed.filter(|(_, v)| v.is_finite()) else {
-            anyhow::bail!("--stage-set {spec:?}: expected N=V, e.g. 120=1500");
-        };
-        settings.store(n, v).map_err(|code| {
-            anyhow::anyhow!("--stage-set {spec:?}: GRBL 1.1h refuses ${n}={v} (error:{code})")
-        })?;
-    }
+    let settings = StageModel::recommended_settings_with(&args.stage_set)?;
     Ok(match args.stage {
         Some(StageArg::GrblPty) => StageModel::GrblPty {
             link: args.grbl_link.clone(),

@@ -11,4 +11,4 @@ pub use latency::{Latency, LatencyError, MAX_LATENCY};
 pub use pushq_camera::RenderConfig;
 pub use run::{Pace, RunOptions, RunSummary, StopReason, run};
 pub use sim::{SimError, SimSettings, Simulator, Snapshot};
-pub use stage::{Completion, Event, GrblMotion, Refused, StageModel};
+pub use stage::{Completion, Event, GrblMotion, Refused, StageModel, StageSetError};

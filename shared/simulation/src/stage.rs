@@ -45,6 +45,33 @@ impl StageModel {
             .with(10, 3.0)
             .with(1, 255.0)
     }
+
+    /// The recommended settings with `$N=V` changes (`--stage-set 120=1500`, as the sim
+    /// and `pushq-calibrate world` take them), each checked as GRBL 1.1h checks it.
+    pub fn recommended_settings_with(changes: &[String]) -> Result<Settings, StageSetError> {
+        let mut settings = Self::recommended_settings();
+        for spec in changes {
+            let parsed = spec.split_once('=').and_then(|(n, v)| {
+                Some((n.trim().parse::<u32>().ok()?, v.trim().parse::<f64>().ok()?))
+            });
+            let Some((n, v)) = parsed.filter(|(_, v)| v.is_finite()) else {
+                return Err(StageSetError::Malformed(spec.clone()));
+            };
+            settings
+                .store(n, v)
+                .map_err(|code| StageSetError::Refused(spec.clone(), n, v, code))?;
+        }
+        Ok(settings)
+    }
+}
+
+/// A `--stage-set` change that is not `N=V` or that GRBL 1.1h refuses.
+#[derive(Debug, thiserror::Error)]
+pub enum StageSetError {
+    #[error("--stage-set {0:?}: expected N=V, e.g. 120=1500")]
+    Malformed(String),
+    #[error("--stage-set {0:?}: GRBL 1.1h refuses ${1}={2} (error:{3})")]
+    Refused(String, u32, f64, u32),
 }
 
 /// GRBL's motion of the magnet in plane coordinates (mm, x right, y down), integrated
